@@ -1,0 +1,443 @@
+"""Scenario files: TOML in, frozen typed dataclasses out.
+
+A scenario names everything an episode needs: the world, the map handed to trackers,
+the route, the stereo rig, the sensors with their noise, the GNSS outage script, the
+dynamic clutter and the episode length. :func:`load_scenario` reads a shipped name
+(``"urban_grid"``) or a path, rejects unknown keys and wrong types with the file, the
+dotted key and what was expected, and applies caller overrides the same strict way.
+
+Overrides (``gymnasium.make(..., episode_frames=50, stereo={"mode": "noise_model"})``
+or the flat form ``stereo__mode="noise_model"``) are validated exactly like file keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+
+class ScenarioError(ValueError):
+    """A scenario file or override is malformed; the message names file and key."""
+
+
+@dataclass(frozen=True)
+class CityConfig:
+    """Parameters of the procedural city generator (``world.kind = "procedural"``)."""
+
+    blocks_x: int = 4
+    blocks_y: int = 3
+    block_size_m: float = 90.0
+    street_width_m: float = 14.0
+    sidewalk_width_m: float = 3.0
+    building_height_m: tuple[float, float] = (8.0, 30.0)
+    buildings_per_side: tuple[int, int] = (2, 5)
+    facade_relief: float = 1.0
+    poles_per_100m: float = 4.0
+    trees_per_100m: float = 3.0
+    parked_cars_per_100m: float = 4.0
+    tunnel_length_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Where the static world comes from.
+
+    Attributes:
+        kind: ``"procedural"`` (seeded city generator) or ``"mesh"`` (a file).
+        seed: seed of the generator; the world is fixed per scenario, not per episode.
+        mesh_file: OBJ/PLY/GLB path for ``kind = "mesh"``, relative to the scenario file.
+        city: generator parameters.
+    """
+
+    kind: Literal["procedural", "mesh"] = "procedural"
+    seed: int = 0
+    mesh_file: str = ""
+    city: CityConfig = field(default_factory=CityConfig)
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """The prior map handed to trackers.
+
+    Attributes:
+        kind: ``"mesh"`` (the static mesh itself) or ``"points"`` (a point cloud
+            sampled from it like a mobile-mapping survey).
+        points_per_m2: survey density for ``"points"``.
+        noise_m: isotropic survey noise (1-sigma, metres) for ``"points"``.
+        max_range_m: survey range from the streets for ``"points"``.
+    """
+
+    kind: Literal["mesh", "points"] = "mesh"
+    points_per_m2: float = 20.0
+    noise_m: float = 0.02
+    max_range_m: float = 40.0
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    """Route over the street graph and its speed profile.
+
+    The route is drawn per episode from ``seed`` and the episode seed. Worlds loaded
+    from a mesh file have no street graph: they need ``waypoints_xy`` (metres, world
+    frame), which the route then follows at ``ground_z_m``.
+    """
+
+    seed: int = 0
+    length_m: float = 1000.0
+    cruise_speed_mps: float = 10.0
+    turn_speed_mps: float = 5.0
+    max_accel_mps2: float = 1.5
+    turn_probability: float = 0.5
+    lane_offset_m: float = 1.8
+    pitch_amplitude_deg: float = 0.4
+    roll_amplitude_deg: float = 0.4
+    waypoints_xy: tuple[tuple[float, float], ...] = ()
+    ground_z_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """Stereo rig.
+
+    ``preset`` fills intrinsics and resolution: ``"default"`` (640x192, fx 358 px,
+    baseline 0.54 m: half a KITTI camera, fast) or ``"kitti"`` (1242x375, fx 721 px,
+    baseline 0.54 m). Any explicit non-zero value overrides the preset.
+    ``vehicle_T_camera`` is ``[x, y, z, roll, pitch, yaw]`` (m, deg) of the left
+    camera's *vehicle-aligned* frame (x forward, y left, z up) in the vehicle frame;
+    the optical OpenCV frame is derived from it.
+    """
+
+    preset: Literal["default", "kitti"] = "default"
+    width: int = 0
+    height: int = 0
+    fx: float = 0.0
+    fy: float = 0.0
+    cx: float = 0.0
+    cy: float = 0.0
+    baseline_m: float = 0.0
+    vehicle_T_camera: tuple[float, float, float, float, float, float] = (
+        1.5, 0.0, 1.6, 0.0, 0.0, 0.0,
+    )
+    max_depth_m: float = 80.0
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    """How the observed depth is made.
+
+    Attributes:
+        mode: ``"sgbm"`` (OpenCV StereoSGBM on the rendered pair) or
+            ``"noise_model"`` (rendered depth + disparity-domain noise and dropout).
+        num_disparities: SGBM search range in pixels (multiple of 16).
+        block_size: SGBM block size (odd).
+        noise_px: disparity noise 1-sigma for ``"noise_model"``.
+        dropout: share of pixels dropped for ``"noise_model"``.
+        prune: apply v-disparity pruning to build the cost mask.
+    """
+
+    mode: Literal["sgbm", "noise_model"] = "sgbm"
+    num_disparities: int = 64
+    block_size: int = 5
+    noise_px: float = 0.25
+    dropout: float = 0.15
+    prune: bool = True
+
+
+@dataclass(frozen=True)
+class GnssConfig:
+    """GNSS-INS receiver model (metres, degrees, seconds)."""
+
+    rate_hz: float = 10.0
+    sigma_m: float = 0.5
+    vertical_sigma_m: float = 1.0
+    bias_sigma_m: float = 1.0
+    bias_tau_s: float = 60.0
+    canyon_gain: float = 4.0
+    attitude_sigma_deg: float = 0.3
+    heading_sigma_deg: float = 1.0
+
+
+@dataclass(frozen=True)
+class OutageConfig:
+    """GNSS outage script; the union of all three kinds is applied.
+
+    Attributes:
+        intervals_s: ``[[t0, t1], ...]`` seconds from episode start (half-open).
+        periodic_on_frames, periodic_off_frames: the paper's pattern, b frames with
+            GNSS then k without, repeating from ``periodic_start_frame``; 0 disables.
+        zones: names of world zones (e.g. ``"tunnel"``) where GNSS is lost.
+    """
+
+    intervals_s: tuple[tuple[float, float], ...] = ()
+    periodic_on_frames: int = 0
+    periodic_off_frames: int = 0
+    periodic_start_frame: int = 0
+    zones: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    """Wheel speed and yaw-rate sensor model."""
+
+    speed_sigma_mps: float = 0.05
+    speed_scale_bias: float = 0.01
+    yaw_rate_sigma_dps: float = 0.2
+    yaw_rate_bias_dps: float = 0.05
+
+
+@dataclass(frozen=True)
+class ClutterConfig:
+    """Dynamic objects seen by the cameras but absent from the map."""
+
+    seed: int = 0
+    moving_cars: int = 0
+    pedestrians: int = 0
+    max_distance_m: float = 60.0
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """The depth cost trackers minimise (see :mod:`stereoloc_gym.cost`).
+
+    Attributes:
+        downsample: the virtual depth is rendered at ``1/downsample`` of the rig
+            resolution; the stereo disparity is pooled to the same grid.
+        truncation_px: disparity residuals are truncated at this many pixels
+            (full-resolution pixels).
+        min_depth_m: pixels nearer than this are ignored.
+    """
+
+    downsample: int = 4
+    truncation_px: float = 2.0
+    min_depth_m: float = 1.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One scenario: what a world, a trajectory, a rig and sensors are made from."""
+
+    name: str
+    description: str = ""
+    rate_hz: float = 10.0
+    episode_frames: int = 600
+    divergence_m: float = 10.0
+    world: WorldConfig = field(default_factory=WorldConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    route: RouteConfig = field(default_factory=RouteConfig)
+    rig: RigConfig = field(default_factory=RigConfig)
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    gnss: GnssConfig = field(default_factory=GnssConfig)
+    outages: OutageConfig = field(default_factory=OutageConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    clutter: ClutterConfig = field(default_factory=ClutterConfig)
+    cost: CostConfig = field(default_factory=CostConfig)
+    source_file: str = ""
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_type_name(args[0])}"
+        return f"a list of {len(args)} values ({', '.join(_type_name(a) for a in args)})"
+    if dataclasses.is_dataclass(tp):
+        return "a table"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(value: Any, tp: Any, where: str) -> Any:
+    """Check ``value`` against annotation ``tp``; return the typed value."""
+    origin = typing.get_origin(tp)
+    bad = ScenarioError(f"{where}: expected {_type_name(tp)}, got {value!r}")
+    if origin is Literal:
+        if value not in typing.get_args(tp):
+            raise bad
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise bad
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise bad
+        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if origin in (typing.Union, types.UnionType):
+        raise TypeError("unions are not used in scenario schemas")
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise bad
+        return _build(tp, value, where)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise bad
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise bad
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise bad
+        return value
+    raise TypeError(f"unsupported schema type {tp!r}")
+
+
+def _build(cls: type, table: dict[str, Any], where: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.name != "source_file"}
+    kwargs: dict[str, Any] = {}
+    for key, value in table.items():
+        dotted = f"{where}.{key}" if where else key
+        if key not in names:
+            raise ScenarioError(
+                f"unknown key {dotted!r}; expected one of: {', '.join(sorted(names))}"
+            )
+        kwargs[key] = _coerce(value, hints[key], dotted)
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # a required field is missing
+        raise ScenarioError(f"{where or 'scenario'}: {exc}") from None
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _nest_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
+    nested: dict[str, Any] = {}
+    for key, value in overrides.items():
+        parts = key.split("__")
+        node = nested
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"override {key!r} conflicts with another override")
+        node[parts[-1]] = value
+    return nested
+
+
+def scenario_names() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    root = importlib.resources.files("stereoloc_gym.scenarios")
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    """Turn a shipped scenario name or a path into an existing file path."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ScenarioError(f"scenario file {str(p)!r} does not exist")
+        return p
+    res = importlib.resources.files("stereoloc_gym.scenarios") / f"{name_or_path}.toml"
+    if not res.is_file():
+        raise ScenarioError(
+            f"unknown scenario {str(name_or_path)!r}; shipped: {', '.join(scenario_names())}"
+            " (or pass a path to a .toml file)"
+        )
+    return Path(str(res))
+
+
+def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
+    """Load and validate a scenario.
+
+    Args:
+        name_or_path: a shipped scenario name (see :func:`scenario_names`) or a path.
+        **overrides: keys to replace, as nested dicts (``rig={"width": 320}``) or
+            flat with ``__`` (``rig__width=320``); validated like file keys.
+
+    Returns:
+        The frozen :class:`Scenario`; ``source_file`` holds the resolved path.
+
+    Raises:
+        ScenarioError: naming the file and the dotted key at fault.
+    """
+    path = resolve_scenario_path(name_or_path)
+    try:
+        with open(path, "rb") as fh:
+            table = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        base = _build(Scenario, table, "")
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    if overrides:
+        try:
+            merged = _merge(table, _nest_overrides(overrides))
+            base = _build(Scenario, merged, "")
+        except ScenarioError as exc:
+            raise ScenarioError(f"{path} (with overrides): {exc}") from None
+    scn = dataclasses.replace(base, source_file=str(path))
+    validate(scn)
+    return scn
+
+
+def validate(s: Scenario) -> None:
+    """Semantic checks beyond types; raises :class:`ScenarioError` naming the key."""
+    where = s.source_file or s.name
+
+    def fail(key: str, msg: str) -> None:
+        raise ScenarioError(f"{where}: {key}: {msg}")
+
+    if s.rate_hz <= 0:
+        fail("rate_hz", "must be > 0")
+    if s.episode_frames < 2:
+        fail("episode_frames", "must be >= 2")
+    if s.world.kind == "mesh":
+        if not s.world.mesh_file:
+            fail("world.mesh_file", 'required when world.kind = "mesh"')
+        mesh = Path(s.world.mesh_file)
+        if not mesh.is_absolute() and s.source_file:
+            mesh = Path(s.source_file).parent / mesh
+        if not mesh.is_file():
+            fail("world.mesh_file", f"file {str(mesh)!r} does not exist")
+    lo, hi = s.world.city.building_height_m
+    if not 0 < lo <= hi:
+        fail("world.city.building_height_m", "expected 0 < min <= max")
+    if s.stereo.num_disparities % 16 or s.stereo.num_disparities <= 0:
+        fail("stereo.num_disparities", "must be a positive multiple of 16")
+    if s.stereo.block_size % 2 == 0:
+        fail("stereo.block_size", "must be odd")
+    if not 0 <= s.stereo.dropout < 1:
+        fail("stereo.dropout", "must be in [0, 1)")
+    if s.cost.downsample < 1:
+        fail("cost.downsample", "must be >= 1")
+    for i, (t0, t1) in enumerate(s.outages.intervals_s):
+        if t1 <= t0:
+            fail(f"outages.intervals_s[{i}]", f"end {t1} must be after start {t0}")
+    if (s.outages.periodic_on_frames > 0) != (s.outages.periodic_off_frames > 0):
+        fail("outages.periodic_off_frames", "set both periodic_on_frames and _off_frames")
+    if s.gnss.rate_hz <= 0 or s.gnss.rate_hz > s.rate_hz:
+        fail("gnss.rate_hz", f"must be in (0, rate_hz = {s.rate_hz}]")
+
+
+def resolve_mesh_path(s: Scenario) -> Path:
+    """Absolute path of ``world.mesh_file`` (relative to the scenario file)."""
+    mesh = Path(s.world.mesh_file)
+    if not mesh.is_absolute() and s.source_file:
+        mesh = Path(s.source_file).parent / mesh
+    return mesh
