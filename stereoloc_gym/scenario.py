@@ -110,7 +110,9 @@ class RigConfig:
     baseline 0.54 m). Any explicit non-zero value overrides the preset.
     ``vehicle_T_camera`` is ``[x, y, z, roll, pitch, yaw]`` (m, deg) of the left
     camera's *vehicle-aligned* frame (x forward, y left, z up) in the vehicle frame;
-    the optical OpenCV frame is derived from it.
+    the optical OpenCV frame is derived from it. The vehicle origin is the GNSS
+    antenna, 1.7 m above the ground, so the default puts the cameras 1.6 m up and
+    1 m ahead of the antenna.
     """
 
     preset: Literal["default", "kitti"] = "default"
@@ -122,7 +124,7 @@ class RigConfig:
     cy: float = 0.0
     baseline_m: float = 0.0
     vehicle_T_camera: tuple[float, float, float, float, float, float] = (
-        1.5, 0.0, 1.6, 0.0, 0.0, 0.0,
+        1.0, 0.0, -0.1, 0.0, 0.0, 0.0,
     )
     max_depth_m: float = 80.0
 
@@ -211,11 +213,17 @@ class CostConfig:
         truncation_px: disparity residuals are truncated at this many pixels
             (full-resolution pixels).
         min_depth_m: pixels nearer than this are ignored.
+        comparison: ``"disparity"`` (residuals in disparity pixels, the default) or
+            ``"depth"`` (residuals in metres, truncated at ``truncation_m``), kept to
+            measure one against the other.
+        truncation_m: truncation of the ``"depth"`` comparison.
     """
 
     downsample: int = 4
     truncation_px: float = 2.0
     min_depth_m: float = 1.0
+    comparison: Literal["disparity", "depth"] = "disparity"
+    truncation_m: float = 2.0
 
 
 @dataclass(frozen=True)

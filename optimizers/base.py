@@ -1,0 +1,265 @@
+"""The optimizer protocol: ask/tell over a box in R^d, plus a per-frame entry point.
+
+Optimizers know nothing of poses. A tracking step hands one a :class:`FrameTask`: a
+batched cost over a box in R^d (a d-vector is a small perturbation of the frame's
+centre pose; :mod:`stereoloc_gym.geometry` ``perturb``), named anchor points (the
+previous estimate, the constant-velocity prediction), the motion predicted by
+odometry, and a budget of cost evaluations. The optimizer returns a
+:class:`FrameResult`. Budgets are counted in evaluations; exceeding one is an error.
+
+Two ways to implement an optimizer:
+
+* subclass :class:`AskTellOptimizer` and write ``_ask``/``_tell`` (nevergrad's shape);
+  :meth:`Optimizer.solve` then drives the loop until the budget is spent;
+* or override :meth:`Optimizer.solve` directly (particle filters, multi-swarm).
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+class OptimizerError(RuntimeError):
+    """An optimizer misbehaved (NaN, out of the box, over budget); names it and the frame."""
+
+
+@dataclass
+class FrameTask:
+    """One frame's search problem as an optimizer sees it.
+
+    Attributes:
+        cost: batched objective ``(N, d) -> (N,)``; lower is better. Each row costs one
+            evaluation; the task refuses batches that exceed the budget.
+        low, high: ``(d,)`` search box (for poses: metres and radians).
+        budget: evaluations allowed this frame.
+        anchors: named ``(d,)`` points inside the box, e.g. ``"previous"`` (the last
+            estimate) and ``"predicted"`` (constant-velocity prediction).
+        motion: ``(d,)`` displacement since the previous frame predicted by odometry,
+            in this frame's coordinates (particle filters propagate with it).
+        motion_sigma: ``(d,)`` 1-sigma of the process noise per step.
+        frame: frame index, for error messages.
+        reinitialized: True on the first frame and after the tracker was re-initialised
+            (stateful optimizers drop their state).
+        to_pose, from_pose: map d-vectors to ``(N, 4, 4)`` poses and back, so that a
+            stateful optimizer can carry particles across frames (``None`` for
+            analytic test functions).
+    """
+
+    cost: Callable[[FloatArray], FloatArray]
+    low: FloatArray
+    high: FloatArray
+    budget: int
+    anchors: dict[str, FloatArray] = field(default_factory=dict)
+    motion: FloatArray | None = None
+    motion_sigma: FloatArray | None = None
+    frame: int = 0
+    reinitialized: bool = True
+    to_pose: Callable[[FloatArray], FloatArray] | None = None
+    from_pose: Callable[[FloatArray], FloatArray] | None = None
+
+    @property
+    def dim(self) -> int:
+        return int(np.asarray(self.low).shape[0])
+
+    @property
+    def center(self) -> FloatArray:
+        return (np.asarray(self.low) + np.asarray(self.high)) / 2.0
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What an optimizer returns for a frame.
+
+    Attributes:
+        x: ``(d,)`` recommended point (inside the box).
+        cost: its cost.
+        evaluations: cost evaluations spent.
+        extra: optimizer-specific diagnostics (JSON-friendly).
+    """
+
+    x: FloatArray
+    cost: float
+    evaluations: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Optimizer(abc.ABC):
+    """Base class of every registered optimizer.
+
+    Args:
+        rng: the only source of randomness.
+        **params: the optimizer's parameters (see each class's ``defaults``).
+
+    Class attributes:
+        name: registry name.
+        defaults: default parameters; unknown parameters are refused.
+        box_scale: how much wider than the nominal per-frame motion box the tracking
+            task should make the search box for this optimizer (local swarms 1-2,
+            global searches wider); analytic tasks ignore it.
+    """
+
+    name: ClassVar[str] = ""
+    defaults: ClassVar[dict[str, Any]] = {}
+    box_scale: ClassVar[float] = 1.0
+
+    def __init__(self, rng: np.random.Generator, **params: Any) -> None:
+        unknown = set(params) - set(self.defaults)
+        if unknown:
+            raise ValueError(
+                f"optimizer {self.name!r}: unknown parameter(s) {sorted(unknown)}; "
+                f"known: {sorted(self.defaults)}"
+            )
+        self.rng = rng
+        self.params: dict[str, Any] = {**self.defaults, **params}
+
+    def reset(self) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """Forget state carried across frames (called on re-initialisation)."""
+
+    @abc.abstractmethod
+    def solve(self, task: FrameTask) -> FrameResult:
+        """Search one frame within ``task.budget`` evaluations."""
+
+
+class AskTellOptimizer(Optimizer):
+    """An optimizer written as ask/tell; :meth:`solve` runs the loop.
+
+    Subclasses implement :meth:`start` (set up for a task), :meth:`ask` (next batch,
+    ``(n, d)``, never more rows than ``remaining``) and :meth:`tell`.
+    """
+
+    @abc.abstractmethod
+    def start(self, task: FrameTask) -> None:
+        """Prepare a new search on ``task``."""
+
+    @abc.abstractmethod
+    def ask(self, remaining: int) -> FloatArray:
+        """Next candidates, ``(n, d)`` with ``1 <= n <= remaining``."""
+
+    @abc.abstractmethod
+    def tell(self, x: FloatArray, costs: FloatArray) -> None:
+        """Costs ``(n,)`` of the candidates ``x`` ``(n, d)`` last asked."""
+
+    def recommend(self) -> tuple[FloatArray, float]:
+        """Best point seen and its cost."""
+        return self._best_x.copy(), float(self._best_f)
+
+    def _record(self, x: FloatArray, costs: FloatArray) -> None:
+        i = int(np.argmin(costs))
+        if costs[i] < getattr(self, "_best_f", np.inf):
+            self._best_f = float(costs[i])
+            self._best_x = np.array(x[i], dtype=np.float64)
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        self._best_f = np.inf
+        self._best_x = task.center.copy()
+        self.start(task)
+        used = 0
+        while used < task.budget:
+            x = np.asarray(self.ask(task.budget - used), dtype=np.float64)
+            if x.ndim != 2 or x.shape[1] != task.dim or not 1 <= len(x) <= task.budget - used:
+                raise OptimizerError(
+                    f"optimizer {self.name!r}, frame {task.frame}: ask() returned shape "
+                    f"{x.shape}, expected (n, {task.dim}) with 1 <= n <= {task.budget - used}"
+                )
+            f = np.asarray(task.cost(x), dtype=np.float64)
+            used += len(x)
+            self._record(x, f)
+            self.tell(x, f)
+        bx, bf = self.recommend()
+        return FrameResult(x=bx, cost=bf, evaluations=used)
+
+
+def clip_reverse(
+    x: FloatArray, v: FloatArray, low: FloatArray, high: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """PSO bound handling: clamp to the box and reverse the velocity components that hit it."""
+    out = (x < low) | (x > high)
+    return np.clip(x, low, high), np.where(out, -v, v)
+
+
+def resample_out_of_box(
+    x: FloatArray, low: FloatArray, high: FloatArray, rng: np.random.Generator
+) -> FloatArray:
+    """GA/SA bound handling: coordinates outside the box are redrawn uniformly inside it."""
+    out = (x < low) | (x > high)
+    if not out.any():
+        return x
+    fresh = rng.uniform(np.broadcast_to(low, x.shape), np.broadcast_to(high, x.shape))
+    return np.where(out, fresh, x)
+
+
+def checked_solve(optimizer: Optimizer, task: FrameTask) -> FrameResult:
+    """Run ``optimizer.solve(task)`` with the budget enforced and the result checked.
+
+    The task's cost is wrapped so that a batch exceeding the budget raises before it is
+    evaluated; the result must be finite, inside the box, and report the evaluations
+    actually spent.
+
+    Raises:
+        OptimizerError: naming the optimizer and the frame.
+    """
+    who = f"optimizer {optimizer.name!r}, frame {task.frame}"
+    spent = 0
+    inner = task.cost
+
+    def counted(x: FloatArray) -> FloatArray:
+        nonlocal spent
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != task.dim:
+            raise OptimizerError(
+                f"{who}: cost() called with shape {x.shape}, expected (n, {task.dim})"
+            )
+        if spent + len(x) > task.budget:
+            raise OptimizerError(
+                f"{who}: {spent} + {len(x)} evaluations exceed the budget of {task.budget}"
+            )
+        if not np.isfinite(x).all():
+            raise OptimizerError(f"{who}: cost() called with non-finite candidates")
+        spent += len(x)
+        return np.asarray(inner(x), dtype=np.float64)
+
+    wrapped = FrameTask(**{**task.__dict__, "cost": counted})
+    res = optimizer.solve(wrapped)
+    x = np.asarray(res.x, dtype=np.float64)
+    if x.shape != (task.dim,) or not np.isfinite(x).all():
+        raise OptimizerError(f"{who}: returned a non-finite or malformed estimate {res.x!r}")
+    if not np.isfinite(res.cost):
+        raise OptimizerError(f"{who}: returned a non-finite cost {res.cost!r}")
+    tol = 1e-9 * np.maximum(1.0, np.abs(task.high - task.low))
+    if ((x < task.low - tol) | (x > task.high + tol)).any():
+        raise OptimizerError(f"{who}: returned an estimate outside the search box: {x}")
+    if res.evaluations != spent:
+        raise OptimizerError(
+            f"{who}: reported {res.evaluations} evaluations but spent {spent}"
+        )
+    return res
+
+
+def task_anchor(task: FrameTask, *keys: str) -> FloatArray:
+    """The first of ``task.anchors[key]`` present (clipped into the box), else the centre."""
+    for key in keys:
+        if key in task.anchors and task.anchors[key] is not None:
+            a = np.asarray(task.anchors[key], dtype=np.float64)
+            return np.clip(a, task.low, task.high)
+    return np.asarray(task.center, dtype=np.float64).copy()
+
+
+def require_budget(optimizer: Optimizer, task: FrameTask, minimum: int = 1) -> None:
+    """Refuse a frame whose budget cannot buy an evaluated estimate.
+
+    Raises:
+        OptimizerError: naming the optimizer and the frame.
+    """
+    if task.budget < minimum:
+        raise OptimizerError(
+            f"optimizer {optimizer.name!r}, frame {task.frame}: budget {task.budget} "
+            f"is below the minimum of {minimum} evaluation(s)"
+        )

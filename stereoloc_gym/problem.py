@@ -1,0 +1,153 @@
+"""The localization problem of one frame: what a tracker may use, and nothing more.
+
+:class:`LocalizationProblem` exposes the batched depth cost of candidate vehicle
+poses, a counter of evaluations (budgets are counted in evaluations, never in wall
+time), the frame's prior (previous estimates, GNSS-INS reading when there is one,
+odometry) and access to the map: virtual images and depth at any pose. Ground
+truth is never reachable from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stereoloc_gym.cost import ObservedGrid, depth_cost
+from stereoloc_gym.render import CameraView, MapModel, MapRenderer
+from stereoloc_gym.rig import StereoRig
+from stereoloc_gym.scenario import CostConfig
+
+
+class BudgetExceededError(RuntimeError):
+    """More cost evaluations were requested than the frame's budget allows."""
+
+
+@dataclass(frozen=True)
+class Prior:
+    """What is known about the pose of a frame before searching.
+
+    Attributes:
+        frame: frame index in the episode.
+        t_s: timestamp, seconds from episode start.
+        dt_s: time since the previous frame, seconds.
+        previous_estimates: ``(k, 4, 4) float64`` the last ``k <= 2`` pose estimates
+            (``world_T_vehicle``), oldest first; empty at the first frame.
+        gnss_valid: whether a GNSS-INS reading is available this frame.
+        gnss_world_T_vehicle: ``(4, 4)`` pose from the GNSS-INS reading (position
+            fix and INS attitude); identity when ``gnss_valid`` is False.
+        gnss_sigma_m: reported horizontal 1-sigma of the fix; 0 when invalid.
+        speed_mps: odometry forward speed.
+        yaw_rate_rps: odometry yaw rate.
+    """
+
+    frame: int
+    t_s: float
+    dt_s: float
+    previous_estimates: NDArray[np.float64]
+    gnss_valid: bool
+    gnss_world_T_vehicle: NDArray[np.float64]
+    gnss_sigma_m: float
+    speed_mps: float
+    yaw_rate_rps: float
+
+    @property
+    def world_T_vehicle(self) -> NDArray[np.float64]:
+        """The best single prior pose: the last estimate, else the GNSS-INS pose."""
+        if len(self.previous_estimates):
+            return self.previous_estimates[-1].copy()
+        return self.gnss_world_T_vehicle.copy()
+
+
+def _check_poses(world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
+    T = np.asarray(world_T_vehicle, dtype=np.float64)
+    if T.ndim == 2:
+        T = T[None]
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"cost() takes (N, 4, 4) poses, got shape {np.shape(world_T_vehicle)}")
+    bad = ~np.isfinite(T).all(axis=(1, 2))
+    if bad.any():
+        raise ValueError(f"cost() got non-finite poses at batch indices {np.flatnonzero(bad)[:10]}")
+    R = T[:, :3, :3]
+    err = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2))
+    if (err > 1e-6).any() or (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9).any():
+        i = int(np.flatnonzero((err > 1e-6) | (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9))[0])
+        raise ValueError(f"cost() got a non-rigid transform at batch index {i}")
+    return T
+
+
+@dataclass
+class LocalizationProblem:
+    """One frame's localization problem.
+
+    Attributes:
+        prior: see :class:`Prior`.
+        rig: the stereo rig (full resolution).
+        depth_m: ``(H, W) float32`` observed stereo depth, 0 where invalid.
+        mask: ``(H, W) bool`` pixels the cost uses (valid and kept by pruning).
+        max_evaluations: budget of cost evaluations for this frame, or ``None``.
+    """
+
+    prior: Prior
+    rig: StereoRig
+    depth_m: NDArray[np.float32]
+    mask: NDArray[np.bool_]
+    observed: ObservedGrid
+    cost_config: CostConfig
+    renderer: MapRenderer = field(repr=False)
+    max_evaluations: int | None = None
+    _evaluations: int = 0
+
+    @property
+    def evaluations(self) -> int:
+        """Cost evaluations spent on this frame so far (one per candidate pose)."""
+        return self._evaluations
+
+    @property
+    def map(self) -> MapModel:
+        """The prior map (mesh or point cloud) for trackers that work on geometry."""
+        return self.renderer.map
+
+    def cost(self, world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Depth cost of candidate vehicle poses.
+
+        Args:
+            world_T_vehicle: ``(N, 4, 4)`` candidate poses (a single ``(4, 4)`` is
+                taken as ``N = 1``).
+
+        Returns:
+            ``(N,) float64`` truncated mean disparity residual in pixels (see
+            :mod:`stereoloc_gym.cost`); lower is better.
+
+        Raises:
+            ValueError: malformed or non-finite poses.
+            BudgetExceededError: the batch would exceed ``max_evaluations``.
+        """
+        T = _check_poses(world_T_vehicle)
+        n = len(T)
+        if self.max_evaluations is not None and self._evaluations + n > self.max_evaluations:
+            raise BudgetExceededError(
+                f"frame {self.prior.frame}: {self._evaluations} + {n} evaluations exceed the "
+                f"budget of {self.max_evaluations}"
+            )
+        self._evaluations += n
+        virtual = self.renderer.depth(T @ self.rig.vehicle_T_camera)
+        return depth_cost(
+            self.observed,
+            virtual,
+            fx=self.rig.fx,
+            baseline_m=self.rig.baseline_m,
+            cfg=self.cost_config,
+            map_kind=self.renderer.map.kind,
+        )
+
+    def render_virtual(
+        self, world_T_vehicle: NDArray[np.float64], *, full_resolution: bool = True
+    ) -> CameraView:
+        """Virtual left-camera image and depth of the map at a vehicle pose.
+
+        Not counted as a cost evaluation: it is the map, not the cost.
+        """
+        T = _check_poses(world_T_vehicle)[0]
+        return self.renderer.view(T @ self.rig.vehicle_T_camera, full_resolution=full_resolution)

@@ -1,0 +1,335 @@
+"""Rendering with pyrender on EGL: the cameras' view of the world and the map's virtual depth.
+
+Two renderers, each with its own scene and OpenGL context (a pyrender mesh can be
+bound to one context only):
+
+* :class:`WorldRenderer` draws what the cameras see: the static world *and* the
+  dynamic clutter, lit and textured, at the rig resolution; it also gives the true
+  depth and a per-pixel semantic label (pyrender's SEG pass).
+* :class:`MapRenderer` draws the prior map handed to trackers (the static mesh or a
+  sampled point cloud) at any pose and any resolution: the *virtual depth* the cost
+  compares against, and a virtual image for trackers that match features.
+
+Camera poses are given in the OpenCV convention (``world_T_camera``); the conversion
+to pyrender's OpenGL camera is :func:`stereoloc_gym.geometry.opengl_T_opencv` alone.
+pyrender places pixel centres at half-integers, OpenCV at integers: the intrinsics
+passed to pyrender are shifted by half a pixel so that a point projecting to OpenCV
+pixel ``(u, v)`` lands in row ``v``, column ``u`` of the rendered image.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pyrender
+import trimesh
+from numpy.typing import NDArray
+
+from stereoloc_gym import _gl  # noqa: F401  (EGL before OpenGL)
+from stereoloc_gym.geometry import opengl_T_opencv
+from stereoloc_gym.rig import StereoRig
+from stereoloc_gym.world.types import Actor, Label, MeshPart
+
+BACKENDS = ("pyrender",)
+_ZNEAR_M = 0.2
+
+
+def check_backend(backend: str) -> str:
+    """Validate a rendering backend name; no silent fallback to another one."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown render backend {backend!r}; available: {', '.join(BACKENDS)}")
+    return backend
+
+
+class _OffscreenRenderer(pyrender.OffscreenRenderer):
+    """pyrender's offscreen renderer, minus ``eglTerminate`` on delete.
+
+    pyrender's EGL platform terminates the EGL display when one renderer is deleted
+    (explicitly or by the garbage collector). The display is shared by every context
+    of the process, so that kills all other renderers (``EGL_BAD_DISPLAY``): two envs
+    in one process, a closed env beside a live one, ``make_vec``. Here deleting a
+    renderer destroys its own context only.
+    """
+
+    def __init__(self, width: int, height: int, point_size: float = 1.0) -> None:
+        super().__init__(width, height, point_size=point_size)
+        self._renderer._sorted_mesh_nodes = self._sorted_mesh_nodes
+
+    def _sorted_mesh_nodes(self, scene: pyrender.Scene) -> list[pyrender.Node]:
+        """pyrender's order (opaque far-to-near, then transparent) with ties broken by
+        node name (every node here gets a unique, ordered name) instead of set
+        iteration order, so that coincident surfaces always resolve the same way and
+        renders are bit-for-bit reproducible."""
+        cam = scene.get_pose(scene.main_camera_node)[:3, 3]
+
+        def key(n: pyrender.Node) -> tuple[bool, float, str]:
+            dist = float(np.linalg.norm(scene.get_pose(n)[:3, 3] - cam))
+            return (n.mesh.is_transparent, -dist, n.name or "")
+
+        return sorted(scene.mesh_nodes, key=key)
+
+    def __del__(self) -> None:
+        if sys.is_finalizing():  # GL calls at interpreter exit only print noise
+            return
+        try:
+            self.delete()
+        except Exception:  # noqa: BLE001  (a destructor must not raise)
+            pass
+
+    def delete(self) -> None:
+        plat = getattr(self, "_platform", None)
+        if plat is None:
+            return
+        plat.make_current()
+        self._renderer.delete()
+        display = getattr(plat, "_egl_display", None)
+        if display is not None:
+            from OpenGL.EGL import (
+                EGL_NO_CONTEXT,
+                EGL_NO_SURFACE,
+                eglDestroyContext,
+                eglMakeCurrent,
+            )
+
+            eglMakeCurrent(display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
+            if plat._egl_context is not None:
+                eglDestroyContext(display, plat._egl_context)
+            plat._egl_context = None
+            plat._egl_display = None
+        else:
+            plat.delete_context()
+        self._renderer = None
+        self._platform = None
+
+
+def _camera(rig: StereoRig, zfar: float) -> pyrender.IntrinsicsCamera:
+    return pyrender.IntrinsicsCamera(
+        fx=rig.fx, fy=rig.fy, cx=rig.cx + 0.5, cy=rig.cy + 0.5, znear=_ZNEAR_M, zfar=zfar
+    )
+
+
+def _sun_pose() -> NDArray[np.float64]:
+    """A directional light from the south-east, 50 degrees above the horizon."""
+    elev, azim = np.radians(50.0), np.radians(135.0)
+    d = -np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
+    z = -d  # pyrender lights shine along their node's -z
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    return T
+
+
+def _label_color(label: int) -> tuple[int, int, int]:
+    return (int(label), 0, 0)
+
+
+@dataclass(frozen=True)
+class CameraView:
+    """One rendered camera image.
+
+    Attributes:
+        color: ``(H, W, 3) uint8`` RGB, or ``None`` if not requested.
+        depth_m: ``(H, W) float32`` z-depth along the optical axis; 0 where no
+            geometry was hit.
+        labels: ``(H, W) uint8`` :class:`~stereoloc_gym.world.types.Label` ids, or
+            ``None`` if not requested.
+    """
+
+    color: NDArray[np.uint8] | None
+    depth_m: NDArray[np.float32]
+    labels: NDArray[np.uint8] | None = None
+
+
+class WorldRenderer:
+    """Renders the world as the stereo cameras see it (static parts and actors).
+
+    Args:
+        parts: static geometry with visuals.
+        actors: dynamic objects with their per-frame poses.
+        rig: the stereo rig (resolution and intrinsics).
+        backend: ``"pyrender"`` (the only one so far).
+    """
+
+    def __init__(
+        self,
+        parts: Sequence[MeshPart],
+        actors: Sequence[Actor],
+        rig: StereoRig,
+        backend: str = "pyrender",
+    ) -> None:
+        check_backend(backend)
+        self.rig = rig
+        self._scene = pyrender.Scene(ambient_light=np.full(3, 0.45), bg_color=[0.62, 0.74, 0.9, 1])
+        self._seg: dict[pyrender.Node, tuple[int, int, int]] = {}
+        for i, part in enumerate(parts):
+            node = self._scene.add(pyrender.Mesh.from_trimesh(part.mesh), name=f"s{i:05d}")
+            self._seg[node] = _label_color(part.label)
+        self._actor_nodes: list[tuple[pyrender.Node, Actor]] = []
+        self.set_actors(actors)
+        self._scene.add(pyrender.DirectionalLight(intensity=3.0), pose=_sun_pose())
+        self._cam = self._scene.add(_camera(rig, rig.max_depth_m * 4.0), pose=np.eye(4))
+        self._renderer = _OffscreenRenderer(rig.width, rig.height)
+        self._frame = -1
+
+    def set_actors(self, actors: Sequence[Actor]) -> None:
+        """Replace the dynamic clutter (a new episode); the static world stays uploaded."""
+        for node, _ in self._actor_nodes:
+            self._scene.remove_node(node)
+            del self._seg[node]
+        self._actor_nodes = []
+        mesh_cache: dict[int, pyrender.Mesh] = {}
+        for i, actor in enumerate(actors):
+            key = id(actor.mesh)
+            if key not in mesh_cache:
+                mesh_cache[key] = pyrender.Mesh.from_trimesh(actor.mesh)
+            node = self._scene.add(mesh_cache[key], pose=actor.world_T_actor[0], name=f"a{i:05d}")
+            self._seg[node] = _label_color(actor.label)
+            self._actor_nodes.append((node, actor))
+        self._frame = -1
+
+    def set_frame(self, k: int) -> None:
+        """Move every actor to its pose at frame ``k``."""
+        if k == self._frame:
+            return
+        for node, actor in self._actor_nodes:
+            self._scene.set_pose(node, actor.world_T_actor[min(k, len(actor.world_T_actor) - 1)])
+        self._frame = k
+
+    def render(
+        self, world_T_camera: NDArray[np.float64], *, color: bool = True, labels: bool = False
+    ) -> CameraView:
+        """Render one view from an OpenCV camera pose ``(4, 4)``."""
+        self._scene.set_pose(self._cam, np.asarray(world_T_camera) @ opengl_T_opencv())
+        if color:
+            rgb, depth = self._renderer.render(self._scene)
+            rgb = np.ascontiguousarray(rgb[..., :3])
+        else:
+            depth = self._renderer.render(self._scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
+            rgb = None
+        lab = None
+        if labels:
+            seg, _ = self._renderer.render(
+                self._scene, flags=pyrender.RenderFlags.SEG, seg_node_map=self._seg
+            )
+            lab = np.ascontiguousarray(seg[..., 0])
+        return CameraView(color=rgb, depth_m=depth.astype(np.float32, copy=False), labels=lab)
+
+    def close(self) -> None:
+        """Release the OpenGL context."""
+        if self._renderer is not None:
+            self._renderer.delete()
+            self._renderer = None
+
+
+@dataclass(frozen=True)
+class MapModel:
+    """The prior map handed to trackers.
+
+    Attributes:
+        kind: ``"mesh"`` or ``"points"``.
+        mesh: the static mesh with visuals (``kind == "mesh"``).
+        points_m: ``(M, 3) float32`` world points (``kind == "points"``).
+        parts: the textured static parts, for virtual colour images of a mesh map.
+    """
+
+    kind: str
+    mesh: trimesh.Trimesh | None = None
+    points_m: NDArray[np.float32] | None = None
+    parts: tuple[MeshPart, ...] = ()
+
+
+class MapRenderer:
+    """Virtual depth (and image) of the prior map at arbitrary camera poses.
+
+    Args:
+        map_model: the map.
+        rig: the full-resolution rig; :meth:`depth` renders at ``rig.scaled(factor)``.
+        factor: resolution divisor of the virtual depth (the cost's grid).
+        point_size_px: splat size for point maps.
+        backend: ``"pyrender"``.
+    """
+
+    def __init__(
+        self,
+        map_model: MapModel,
+        rig: StereoRig,
+        factor: int = 1,
+        point_size_px: float = 3.0,
+        backend: str = "pyrender",
+    ) -> None:
+        check_backend(backend)
+        self.map = map_model
+        self.rig = rig
+        self.factor = factor
+        self.small_rig = rig.scaled(factor)
+        self._scene = pyrender.Scene(ambient_light=np.full(3, 0.45), bg_color=[0.62, 0.74, 0.9, 1])
+        if map_model.kind == "mesh":
+            if map_model.parts:
+                for i, part in enumerate(map_model.parts):
+                    self._scene.add(pyrender.Mesh.from_trimesh(part.mesh), name=f"s{i:05d}")
+            elif map_model.mesh is not None:
+                self._scene.add(pyrender.Mesh.from_trimesh(map_model.mesh))
+            else:
+                raise ValueError("mesh map has neither parts nor a mesh")
+        elif map_model.kind == "points":
+            if map_model.points_m is None or len(map_model.points_m) == 0:
+                raise ValueError("point map has no points")
+            pts = np.asarray(map_model.points_m, dtype=np.float32)
+            self._scene.add(pyrender.Mesh.from_points(pts, colors=np.full((len(pts), 3), 0.7)))
+        else:
+            raise ValueError(f"unknown map kind {map_model.kind!r}; expected 'mesh' or 'points'")
+        self._scene.add(pyrender.DirectionalLight(intensity=3.0), pose=_sun_pose())
+        zfar = rig.max_depth_m * 4.0
+        self._cam_small = _camera(self.small_rig, zfar)
+        self._cam_full = _camera(rig, zfar)
+        self._cam = self._scene.add(self._cam_small, pose=np.eye(4))
+        self._renderer = _OffscreenRenderer(
+            self.small_rig.width, self.small_rig.height, point_size=point_size_px
+        )
+
+    def _use(self, cam: pyrender.IntrinsicsCamera, r: StereoRig) -> None:
+        if self._cam.camera is not cam:
+            self._cam.camera = cam
+        if (self._renderer.viewport_width, self._renderer.viewport_height) != (r.width, r.height):
+            self._renderer.viewport_width, self._renderer.viewport_height = r.width, r.height
+
+    def depth(self, world_T_camera: NDArray[np.float64]) -> NDArray[np.float32]:
+        """Virtual depth at the cost grid for a batch of OpenCV camera poses.
+
+        Args:
+            world_T_camera: ``(N, 4, 4)`` poses.
+
+        Returns:
+            ``(N, h, w) float32`` z-depth in metres, 0 where the map has nothing.
+        """
+        poses = np.asarray(world_T_camera, dtype=np.float64).reshape(-1, 4, 4)
+        self._use(self._cam_small, self.small_rig)
+        out = np.empty((len(poses), self.small_rig.height, self.small_rig.width), np.float32)
+        gl = opengl_T_opencv()
+        for i, T in enumerate(poses):
+            self._scene.set_pose(self._cam, T @ gl)
+            out[i] = self._renderer.render(self._scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
+        return out
+
+    def view(self, world_T_camera: NDArray[np.float64], *, full_resolution: bool = True) -> CameraView:
+        """Virtual colour image and depth of the map at one OpenCV camera pose."""
+        r, cam = (self.rig, self._cam_full) if full_resolution else (self.small_rig, self._cam_small)
+        self._use(cam, r)
+        self._scene.set_pose(self._cam, np.asarray(world_T_camera) @ opengl_T_opencv())
+        rgb, depth = self._renderer.render(self._scene)
+        return CameraView(color=np.ascontiguousarray(rgb[..., :3]), depth_m=depth.astype(np.float32))
+
+    def close(self) -> None:
+        """Release the OpenGL context."""
+        if self._renderer is not None:
+            self._renderer.delete()
+            self._renderer = None
+
+
+def dynamic_label_mask(labels: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """``(H, W) bool`` True on pixels of dynamic clutter (moving cars, pedestrians)."""
+    return (labels == Label.MOVING_CAR) | (labels == Label.PEDESTRIAN)

@@ -1,0 +1,134 @@
+"""Tests of the optimizer contract (optimizers.base): checked_solve and bound helpers.
+
+The broken optimizers below each violate one rule; checked_solve must catch every one
+with a message naming the optimizer and the frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from opt_testlib import HIGH, LOW, make_task, sphere
+
+from optimizers import (
+    AskTellOptimizer,
+    FrameResult,
+    FrameTask,
+    Optimizer,
+    OptimizerError,
+    checked_solve,
+    clip_reverse,
+    resample_out_of_box,
+)
+from optimizers.base import require_budget, task_anchor
+
+
+class ReturnsNaN(Optimizer):
+    name = "returns_nan"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        task.cost(task.center[None, :])
+        return FrameResult(x=np.full(task.dim, np.nan), cost=0.0, evaluations=1)
+
+
+class ReturnsNaNCost(Optimizer):
+    name = "returns_nan_cost"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        task.cost(task.center[None, :])
+        return FrameResult(x=task.center, cost=float("nan"), evaluations=1)
+
+
+class OutOfBox(Optimizer):
+    name = "out_of_box"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        x = task.high + 1.0
+        f = task.cost(x[None, :])
+        return FrameResult(x=x, cost=float(f[0]), evaluations=1)
+
+
+class OverBudget(Optimizer):
+    name = "over_budget"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        for _ in range(task.budget + 1):
+            task.cost(task.center[None, :])
+        return FrameResult(x=task.center, cost=0.0, evaluations=task.budget)
+
+
+class LiesAboutEvaluations(Optimizer):
+    name = "liar"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        f = task.cost(np.repeat(task.center[None, :], 3, axis=0))
+        return FrameResult(x=task.center, cost=float(f[0]), evaluations=1)
+
+
+class AsksTooMany(AskTellOptimizer):
+    name = "asks_too_many"
+
+    def start(self, task: FrameTask) -> None:
+        self.d = task.dim
+
+    def ask(self, remaining: int) -> np.ndarray:
+        return np.zeros((remaining + 1, self.d))
+
+    def tell(self, x: np.ndarray, costs: np.ndarray) -> None:
+        pass
+
+
+@pytest.mark.parametrize(
+    ("cls", "what"),
+    [
+        (ReturnsNaN, "non-finite or malformed estimate"),
+        (ReturnsNaNCost, "non-finite cost"),
+        (OutOfBox, "outside the search box"),
+        (OverBudget, "exceed the budget"),
+        (LiesAboutEvaluations, "reported 1 evaluations but spent 3"),
+        (AsksTooMany, "ask() returned shape"),
+    ],
+)
+def test_checked_solve_catches_broken_optimizers(cls: type[Optimizer], what: str) -> None:
+    task = make_task(sphere, budget=10, frame=17)
+    with pytest.raises(OptimizerError) as err:
+        checked_solve(cls(np.random.default_rng(0)), task)
+    msg = str(err.value)
+    assert what in msg
+    assert repr(cls.name) in msg and "frame 17" in msg
+
+
+def test_checked_solve_refuses_non_finite_candidates() -> None:
+    class AsksNaN(OverBudget):
+        name = "asks_nan"
+
+        def solve(self, task: FrameTask) -> FrameResult:
+            task.cost(np.full((1, task.dim), np.nan))
+            raise AssertionError("unreachable")
+
+    with pytest.raises(OptimizerError, match=r"'asks_nan', frame 3: .*non-finite"):
+        checked_solve(AsksNaN(np.random.default_rng(0)), make_task(sphere, 5, frame=3))
+
+
+def test_unknown_parameter_is_refused() -> None:
+    with pytest.raises(ValueError, match="unknown parameter"):
+        ReturnsNaN(np.random.default_rng(0), bogus=1)
+
+
+def test_clip_reverse_and_resample() -> None:
+    x = np.array([[-6.0, 0.0, 6.0]])
+    v = np.array([[-1.0, 1.0, 1.0]])
+    lo, hi = np.full(3, -5.0), np.full(3, 5.0)
+    xc, vc = clip_reverse(x, v, lo, hi)
+    np.testing.assert_array_equal(xc, [[-5.0, 0.0, 5.0]])
+    np.testing.assert_array_equal(vc, [[1.0, 1.0, -1.0]])
+    xr = resample_out_of_box(x, lo, hi, np.random.default_rng(0))
+    assert xr[0, 1] == 0.0 and (np.abs(xr) <= 5.0).all()
+
+
+def test_task_anchor_and_require_budget() -> None:
+    task = make_task(sphere, 0, anchors={"previous": np.full(6, 9.0)})
+    np.testing.assert_array_equal(task_anchor(task, "previous"), HIGH)
+    np.testing.assert_array_equal(task_anchor(task, "predicted"), (LOW + HIGH) / 2)
+    with pytest.raises(OptimizerError, match="budget 0"):
+        require_budget(ReturnsNaN(np.random.default_rng(0)), task)

@@ -1,0 +1,147 @@
+"""Routes over the street graph and along waypoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereoloc_gym.geometry import matrix_to_xyzrpy
+from stereoloc_gym.scenario import CityConfig, RouteConfig
+from stereoloc_gym.world.city import generate_city
+from stereoloc_gym.world.route import (
+    ANTENNA_HEIGHT_M,
+    PITCH_PER_LONG_ACCEL_DEG,
+    ROLL_PER_LAT_ACCEL_DEG,
+    generate_route,
+    route_length_m,
+)
+from stereoloc_gym.world.types import World
+
+RATE = 10.0
+
+
+@pytest.fixture(scope="module")
+def world():
+    return generate_city(CityConfig(), 0)
+
+
+def _street_distance(world: World, xy: np.ndarray) -> np.ndarray:
+    st = world.streets
+    a, b = st.nodes_xy[st.edges[:, 0]], st.nodes_xy[st.edges[:, 1]]
+    ab = b - a
+    ap = xy[:, None] - a[None]
+    u = np.clip((ap * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
+    return np.linalg.norm(ap - u[..., None] * ab, axis=-1).min(axis=1)
+
+
+@pytest.fixture(scope="module")
+def routes(world):
+    cfg = RouteConfig()
+    n = int(cfg.length_m / cfg.cruise_speed_mps * RATE)
+    return [generate_route(world, cfg, RATE, n, np.random.default_rng(s)) for s in range(6)]
+
+
+def test_deterministic(world):
+    cfg = RouteConfig()
+    a = generate_route(world, cfg, RATE, 300, np.random.default_rng(7))
+    b = generate_route(world, cfg, RATE, 300, np.random.default_rng(7))
+    c = generate_route(world, cfg, RATE, 300, np.random.default_rng(8))
+    assert np.array_equal(a.world_T_vehicle, b.world_T_vehicle)
+    assert np.array_equal(a.speed_mps, b.speed_mps)
+    assert not np.array_equal(a.world_T_vehicle, c.world_T_vehicle)
+
+
+def test_sampling_and_height(routes):
+    for tr in routes:
+        n = len(tr)
+        np.testing.assert_allclose(tr.t_s, np.arange(n) / RATE)
+        assert tr.world_T_vehicle.shape == (n, 4, 4)
+        np.testing.assert_allclose(tr.world_T_vehicle[:, 2, 3], ANTENNA_HEIGHT_M)
+
+
+def test_stays_on_streets(world, routes):
+    half = world.streets.width_m / 2
+    for tr in routes:
+        d = _street_distance(world, tr.world_T_vehicle[:, :2, 3])
+        assert d.max() <= half - 0.9  # the whole car body stays on the carriageway
+
+
+def test_length_matches_speed_integral(routes):
+    for tr in routes:
+        integral = np.trapezoid(tr.speed_mps, tr.t_s)
+        assert abs(route_length_m(tr) - integral) < 0.01 * integral + 1.0
+        assert route_length_m(tr) > 700.0
+
+
+def test_speed_consistent_with_positions(routes):
+    for tr in routes:
+        p = tr.world_T_vehicle[:, :2, 3]
+        fd = np.linalg.norm(np.diff(p, axis=0), axis=1) * RATE
+        mid = 0.5 * (tr.speed_mps[1:] + tr.speed_mps[:-1])
+        assert np.abs(fd - mid).max() < 0.1
+
+
+def test_yaw_rate_consistent_with_heading(routes):
+    for tr in routes:
+        yaw = np.unwrap(matrix_to_xyzrpy(tr.world_T_vehicle)[:, 5])
+        w = tr.yaw_rate_rps
+        step = np.diff(yaw) - 0.5 * (w[1:] + w[:-1]) / RATE
+        # exact on lines and arcs; off by at most half a step where the curvature jumps
+        assert np.all(np.abs(step) <= 0.5 * np.abs(np.diff(w)) / RATE + 1e-3)
+        assert abs((yaw[-1] - yaw[0]) - np.trapezoid(w, tr.t_s)) < 0.05 * np.abs(w).sum() / RATE
+        # heading follows the direction of travel
+        v = np.diff(tr.world_T_vehicle[:, :2, 3], axis=0)
+        course = np.arctan2(v[:, 1], v[:, 0])
+        err = (course - 0.5 * (yaw[1:] + yaw[:-1]) + np.pi) % (2 * np.pi) - np.pi
+        assert np.abs(err).max() < 0.1
+
+
+def test_turns_and_speed_bounds(routes):
+    cfg = RouteConfig()
+    n_turns = 0
+    for tr in routes:
+        assert tr.speed_mps.max() <= cfg.cruise_speed_mps + 1e-9
+        assert tr.speed_mps.min() >= 0.0
+        acc = np.diff(tr.speed_mps) * RATE
+        assert np.abs(acc).max() <= cfg.max_accel_mps2 * 1.05
+        turning = np.abs(tr.yaw_rate_rps) > 0.1
+        assert np.all(tr.speed_mps[turning] <= cfg.turn_speed_mps + 0.05)
+        n_turns += int(np.sum(np.diff(turning.astype(int)) == 1))
+    assert n_turns >= len(routes)  # ~1 km routes contain turns
+
+
+def test_pitch_roll_bounds(routes):
+    cfg = RouteConfig()
+    for tr in routes:
+        rpy = matrix_to_xyzrpy(tr.world_T_vehicle)
+        lat = np.abs(tr.speed_mps * tr.yaw_rate_rps).max()
+        roll_max = cfg.roll_amplitude_deg + ROLL_PER_LAT_ACCEL_DEG * lat
+        pitch_max = cfg.pitch_amplitude_deg + PITCH_PER_LONG_ACCEL_DEG * cfg.max_accel_mps2
+        assert np.degrees(np.abs(rpy[:, 3])).max() <= roll_max + 1e-6
+        assert np.degrees(np.abs(rpy[:, 4])).max() <= pitch_max + 1e-6
+        assert np.degrees(np.abs(rpy[:, 3])).max() > 0.01
+
+
+def test_long_episode_keeps_driving(world):
+    cfg = RouteConfig(length_m=200.0)
+    tr = generate_route(world, cfg, RATE, 1500, np.random.default_rng(3))
+    assert route_length_m(tr) > 1000.0
+    assert tr.speed_mps[-100:].min() > 1.0
+    d = _street_distance(world, tr.world_T_vehicle[:, :2, 3])
+    assert d.max() <= world.streets.width_m / 2
+
+
+def test_waypoints_for_mesh_worlds():
+    w = World(parts=(), streets=None)
+    with pytest.raises(ValueError, match="route.waypoints_xy"):
+        generate_route(w, RouteConfig(), RATE, 10, np.random.default_rng(0))
+    cfg = RouteConfig(waypoints_xy=((0.0, 0.0), (100.0, 0.0), (100.0, 80.0)), ground_z_m=2.0)
+    tr = generate_route(w, cfg, RATE, 400, np.random.default_rng(0))
+    p = tr.world_T_vehicle[:, :3, 3]
+    np.testing.assert_allclose(p[:, 2], 2.0 + ANTENNA_HEIGHT_M)
+    # near the polyline, ends stopped at the last waypoint
+    near_a = np.abs(p[:, 1]) * (p[:, 0] < 90)
+    assert near_a.max() < 1e-6
+    np.testing.assert_allclose(p[-1, :2], [100.0, 80.0], atol=0.05)
+    assert tr.speed_mps[-1] == 0.0
+    assert np.abs(np.diff(tr.speed_mps) * RATE).max() <= cfg.max_accel_mps2 * 1.05
