@@ -72,7 +72,9 @@ def _check_poses(world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
     R = T[:, :3, :3]
     err = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2))
     if (err > 1e-6).any() or (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9).any():
-        i = int(np.flatnonzero((err > 1e-6) | (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9))[0])
+        i = int(
+            np.flatnonzero((err > 1e-6) | (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9))[0]
+        )
         raise ValueError(f"cost() got a non-rigid transform at batch index {i}")
     return T
 

@@ -315,13 +315,19 @@ class MapRenderer:
             out[i] = self._renderer.render(self._scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
         return out
 
-    def view(self, world_T_camera: NDArray[np.float64], *, full_resolution: bool = True) -> CameraView:
+    def view(
+        self, world_T_camera: NDArray[np.float64], *, full_resolution: bool = True
+    ) -> CameraView:
         """Virtual colour image and depth of the map at one OpenCV camera pose."""
-        r, cam = (self.rig, self._cam_full) if full_resolution else (self.small_rig, self._cam_small)
+        r, cam = (
+            (self.rig, self._cam_full) if full_resolution else (self.small_rig, self._cam_small)
+        )
         self._use(cam, r)
         self._scene.set_pose(self._cam, np.asarray(world_T_camera) @ opengl_T_opencv())
         rgb, depth = self._renderer.render(self._scene)
-        return CameraView(color=np.ascontiguousarray(rgb[..., :3]), depth_m=depth.astype(np.float32))
+        return CameraView(
+            color=np.ascontiguousarray(rgb[..., :3]), depth_m=depth.astype(np.float32)
+        )
 
     def close(self) -> None:
         """Release the OpenGL context."""

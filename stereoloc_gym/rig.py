@@ -20,9 +20,7 @@ ALIGNED_T_OPTICAL = np.array(
 
 _PRESETS = {
     "default": dict(width=640, height=192, fx=358.0, fy=358.0, cx=319.5, cy=95.5, baseline_m=0.54),
-    "kitti": dict(
-        width=1242, height=375, fx=721.5, fy=721.5, cx=609.6, cy=172.9, baseline_m=0.54
-    ),
+    "kitti": dict(width=1242, height=375, fx=721.5, fy=721.5, cx=609.6, cy=172.9, baseline_m=0.54),
 }
 
 

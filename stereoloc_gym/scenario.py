@@ -124,7 +124,12 @@ class RigConfig:
     cy: float = 0.0
     baseline_m: float = 0.0
     vehicle_T_camera: tuple[float, float, float, float, float, float] = (
-        1.0, 0.0, -0.1, 0.0, 0.0, 0.0,
+        1.0,
+        0.0,
+        -0.1,
+        0.0,
+        0.0,
+        0.0,
     )
     max_depth_m: float = 80.0
 
@@ -281,7 +286,8 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
             return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise bad
-        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        pairs = enumerate(zip(value, args, strict=True))
+        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in pairs)
     if origin in (typing.Union, types.UnionType):
         raise TypeError("unions are not used in scenario schemas")
     if dataclasses.is_dataclass(tp):

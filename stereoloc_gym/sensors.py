@@ -79,9 +79,7 @@ def _check_trajectory(traj: Trajectory) -> tuple[FloatArray, FloatArray]:
     t = _check_times(traj.t_s, "traj.t_s")
     T = np.asarray(traj.world_T_vehicle, dtype=np.float64)
     if T.shape != (len(t), 4, 4):
-        raise ValueError(
-            f"traj.world_T_vehicle must have shape ({len(t)}, 4, 4), got {T.shape}"
-        )
+        raise ValueError(f"traj.world_T_vehicle must have shape ({len(t)}, 4, 4), got {T.shape}")
     bad = np.flatnonzero(~np.isfinite(T).all(axis=(1, 2)))
     if bad.size:
         raise ValueError(f"traj.world_T_vehicle[{bad[0]}] is not finite")
@@ -192,9 +190,7 @@ def outage_mask(
     for name in cfg.zones:
         if name not in zones:
             known = ", ".join(sorted(zones)) or "(none)"
-            raise ValueError(
-                f"outages.zones: unknown zone {name!r}; this world defines: {known}"
-            )
+            raise ValueError(f"outages.zones: unknown zone {name!r}; this world defines: {known}")
         if len(t):
             mask |= points_in_polygon(xy, zones[name])
     return mask
@@ -369,8 +365,14 @@ def simulate_gnss(
         raise ValueError(f"sky_openness[{bad[0]}] = {sky[bad[0]]!r} is not in [0, 1]")
     _check_nonneg(
         cfg,
-        ("sigma_m", "vertical_sigma_m", "bias_sigma_m", "canyon_gain",
-         "attitude_sigma_deg", "heading_sigma_deg"),
+        (
+            "sigma_m",
+            "vertical_sigma_m",
+            "bias_sigma_m",
+            "canyon_gain",
+            "attitude_sigma_deg",
+            "heading_sigma_deg",
+        ),
         "gnss",
     )
     if not np.isfinite(cfg.bias_tau_s) or cfg.bias_tau_s <= 0:
@@ -447,9 +449,7 @@ class Odometry:
         return len(self.speed_mps)
 
 
-def simulate_odometry(
-    traj: Trajectory, cfg: OdometryConfig, rng: np.random.Generator
-) -> Odometry:
+def simulate_odometry(traj: Trajectory, cfg: OdometryConfig, rng: np.random.Generator) -> Odometry:
     """Simulate wheel odometry and a yaw-rate gyro along a trajectory.
 
     ``speed = true_speed * (1 + speed_scale_bias) + N(0, speed_sigma_mps)`` and

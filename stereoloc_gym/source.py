@@ -112,9 +112,9 @@ def build_world(cfg: WorldConfig, mesh_path: str = "") -> World:
         from stereoloc_gym.world.city import generate_city
 
         return generate_city(cfg.city, cfg.seed)
-    from stereoloc_gym.world.mesh_io import load_mesh_world
-
     from pathlib import Path
+
+    from stereoloc_gym.world.mesh_io import load_mesh_world
 
     return load_mesh_world(Path(mesh_path))
 

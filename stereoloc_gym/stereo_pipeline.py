@@ -64,7 +64,10 @@ class StereoPipeline:
             raise ValueError(f"frame {frame.index}: neither a depth map nor a stereo pair")
         if self.cfg.prune:
             pr = vdisparity_prune(
-                disp, fx=rig.fx, cy=rig.cy, baseline_m=rig.baseline_m,
+                disp,
+                fx=rig.fx,
+                cy=rig.cy,
+                baseline_m=rig.baseline_m,
                 camera_height_m=rig.camera_height_m,
             )
             keep = valid & pr.keep

@@ -30,7 +30,9 @@ _LABEL_BGR = {
 }
 
 
-def depth_to_color(depth_m: NDArray[np.float32], max_depth_m: float, mask=None) -> NDArray[np.uint8]:
+def depth_to_color(
+    depth_m: NDArray[np.float32], max_depth_m: float, mask=None
+) -> NDArray[np.uint8]:
     """Colour-map a depth image (near = warm); invalid pixels black, unmasked grey."""
     d = np.clip(np.asarray(depth_m, np.float32) / max_depth_m, 0.0, 1.0)
     inv = (np.sqrt(1.0 - d) * 255).astype(np.uint8)
@@ -100,8 +102,12 @@ def compose_frame(env: StereoLocEnv) -> NDArray[np.uint8]:
     else:
         virtual = np.zeros((h, w, 3), np.uint8)
     column = np.concatenate([left, stereo, virtual], axis=0)
-    for i, text in enumerate(["left camera", "stereo depth (grey: pruned)", "virtual depth @ estimate"]):
-        cv2.putText(column, text, (6, i * h + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
+    for i, text in enumerate(
+        ["left camera", "stereo depth (grey: pruned)", "virtual depth @ estimate"]
+    ):
+        cv2.putText(
+            column, text, (6, i * h + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1
+        )
 
     side = 3 * h
     tdm = getattr(env, "_topdown", None)
@@ -125,10 +131,24 @@ def compose_frame(env: StereoLocEnv) -> NDArray[np.uint8]:
     k = min(f.index, len(ptrue) - 1)
     cv2.circle(img, tuple(int(c) for c in ptrue[k]), 4, (0, 0, 0), -1)
     status = "GNSS ok" if f.gnss.valid else "GNSS OUTAGE"
-    cv2.putText(img, f"frame {f.index}  t={f.t_s:.1f}s  {status}", (6, 16),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    cv2.putText(
+        img,
+        f"frame {f.index}  t={f.t_s:.1f}s  {status}",
+        (6, 16),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.45,
+        (0, 0, 0),
+        1,
+    )
     if env._errors:
         e = env._errors[-1]
-        cv2.putText(img, f"err {e['translation_m']:.2f} m  {e['rotation_deg']:.2f} deg", (6, 34),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+        cv2.putText(
+            img,
+            f"err {e['translation_m']:.2f} m  {e['rotation_deg']:.2f} deg",
+            (6, 34),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            (0, 0, 0),
+            1,
+        )
     return np.ascontiguousarray(np.concatenate([column, img], axis=1))

@@ -53,8 +53,10 @@ def _rollout(env, seed: int, steps: int):
     rewards, infos = [], []
     for _ in range(steps):
         g = u.problem().prior
-        est = g.gnss_world_T_vehicle if g.gnss_valid else (
-            g.previous_estimates[-1] if len(g.previous_estimates) else np.eye(4)
+        est = (
+            g.gnss_world_T_vehicle
+            if g.gnss_valid
+            else (g.previous_estimates[-1] if len(g.previous_estimates) else np.eye(4))
         )
         obs, r, term, trunc, info = env.step(u.encode_pose(est))
         out.append(obs)
@@ -75,8 +77,8 @@ def test_same_seed_same_episode_bit_for_bit(make_env):
     kw = dict(scenario="missing_gps", episode_frames=8, images=True)
     a = _rollout(make_env(**kw), 11, 7)
     b = _rollout(make_env(**kw), 11, 7)
-    for oa, ob in zip(a[0], b[0]):
-        for xa, xb in zip(_flatten(oa), _flatten(ob)):
+    for oa, ob in zip(a[0], b[0], strict=True):
+        for xa, xb in zip(_flatten(oa), _flatten(ob), strict=True):
             assert xa.dtype == xb.dtype and np.array_equal(xa, xb)
     assert a[1] == b[1]
     assert [i["errors"] for i in a[2]] == [i["errors"] for i in b[2]]
@@ -95,8 +97,13 @@ def test_observation_never_contains_ground_truth(make_env):
 
 def test_outage_frames_filled_inside_space_and_flagged(make_env):
     # GNSS lost from 0.3 s to 0.7 s: frames 3, 4, 5, 6 at 10 Hz
-    env = make_env(scenario="urban_grid", episode_frames=10, outages={"intervals_s": [[0.3, 0.7]]},
-                   stereo__mode="noise_model", divergence_m=1e6)
+    env = make_env(
+        scenario="urban_grid",
+        episode_frames=10,
+        outages={"intervals_s": [[0.3, 0.7]]},
+        stereo__mode="noise_model",
+        divergence_m=1e6,
+    )
     obs, info = env.reset(seed=5)
     assert info["gnss_valid"] and info["frame"] == 0
     flags = []
@@ -112,8 +119,9 @@ def test_outage_frames_filled_inside_space_and_flagged(make_env):
 
 
 def test_info_errors_and_reward(make_env):
-    env = make_env(scenario="urban_grid", episode_frames=4, stereo__mode="noise_model",
-                   divergence_m=1e6)
+    env = make_env(
+        scenario="urban_grid", episode_frames=4, stereo__mode="noise_model", divergence_m=1e6
+    )
     env.reset(seed=1)
     u = env.unwrapped
     truth = u.source.true_trajectory()
@@ -128,11 +136,14 @@ def test_info_errors_and_reward(make_env):
 
 
 def test_divergence_terminates(make_env):
-    env = make_env(scenario="urban_grid", episode_frames=4, stereo__mode="noise_model",
-                   divergence_m=3.0)
+    env = make_env(
+        scenario="urban_grid", episode_frames=4, stereo__mode="noise_model", divergence_m=3.0
+    )
     env.reset(seed=1)
     truth = env.unwrapped.source.true_trajectory()
-    _, _, term, trunc, _ = env.step(env.unwrapped.encode_pose(perturb(truth[0], [4, 0, 0, 0, 0, 0])))
+    _, _, term, trunc, _ = env.step(
+        env.unwrapped.encode_pose(perturb(truth[0], [4, 0, 0, 0, 0, 0]))
+    )
     assert term and not trunc
 
 

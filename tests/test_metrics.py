@@ -109,11 +109,13 @@ def test_feature_space_distance_direct() -> None:
 def test_batch_matches_one_by_one() -> None:
     rng = np.random.default_rng(0)
     n = 200
-    v_true = np.column_stack([
-        rng.uniform(-100, 100, (n, 3)),
-        rng.uniform(-0.1, 0.1, (n, 2)),
-        rng.uniform(-math.pi, math.pi, n),
-    ])
+    v_true = np.column_stack(
+        [
+            rng.uniform(-100, 100, (n, 3)),
+            rng.uniform(-0.1, 0.1, (n, 2)),
+            rng.uniform(-math.pi, math.pi, n),
+        ]
+    )
     truth = xyzrpy_to_matrix(v_true)
     delta = np.column_stack([rng.normal(0, 1.0, (n, 3)), rng.normal(0, 0.05, (n, 3))])
     est = np.stack([perturb(truth[k], delta[k]) for k in range(n)])
@@ -123,17 +125,17 @@ def test_batch_matches_one_by_one() -> None:
         one = step_errors(est[k], truth[k])
         assert batch.at(k) == one
         # independent reference for the frame
-        rot_ref = np.degrees(
-            Rotation.from_matrix(truth[k, :3, :3].T @ est[k, :3, :3]).magnitude()
-        )
+        rot_ref = np.degrees(Rotation.from_matrix(truth[k, :3, :3].T @ est[k, :3, :3]).magnitude())
         assert one.rotation_deg == pytest.approx(rot_ref, rel=1e-9, abs=1e-9)
-        assert one.feature_space <= np.linalg.norm(
-            matrix_to_feature7(est[k]) - matrix_to_feature7(truth[k])
-        ) + 1e-12
+        assert (
+            one.feature_space
+            <= np.linalg.norm(matrix_to_feature7(est[k]) - matrix_to_feature7(truth[k])) + 1e-12
+        )
         np.testing.assert_allclose(
             [batch.translation_m[k], batch.rotation_deg[k], batch.feature_space[k]],
             [one.translation_m, one.rotation_deg, one.feature_space],
-            rtol=1e-12, atol=1e-12,
+            rtol=1e-12,
+            atol=1e-12,
         )
     np.testing.assert_allclose(batch.translation_m, np.linalg.norm(delta[:, :3], axis=1))
     np.testing.assert_allclose(

@@ -91,7 +91,9 @@ def test_unknown_scenario_name_lists_shipped():
 
 
 def test_overrides_nested_and_flat_are_validated():
-    s = load_scenario("urban_grid", episode_frames=12, rig={"width": 320}, stereo__mode="noise_model")
+    s = load_scenario(
+        "urban_grid", episode_frames=12, rig={"width": 320}, stereo__mode="noise_model"
+    )
     assert (s.episode_frames, s.rig.width, s.stereo.mode) == (12, 320, "noise_model")
     assert s.rig.height == 0  # untouched keys keep the file's values
     with pytest.raises(ScenarioError, match=r"with overrides.*rig.widht"):

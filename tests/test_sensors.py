@@ -149,8 +149,13 @@ def test_gnss_does_not_mutate_inputs() -> None:
 
 def test_gnss_white_noise_statistics() -> None:
     n = 40000
-    cfg = GnssConfig(sigma_m=0.5, vertical_sigma_m=1.2, bias_sigma_m=0.0,
-                     attitude_sigma_deg=0.3, heading_sigma_deg=1.0)
+    cfg = GnssConfig(
+        sigma_m=0.5,
+        vertical_sigma_m=1.2,
+        bias_sigma_m=0.0,
+        attitude_sigma_deg=0.3,
+        heading_sigma_deg=1.0,
+    )
     traj = line_traj(n)
     g = simulate_gnss(traj, cfg, no_outage(n), np.ones(n), np.random.default_rng(1))
     truth = matrix_to_xyzrpy(traj.world_T_vehicle)
@@ -186,11 +191,15 @@ def test_gnss_bias_starts_stationary() -> None:
     # Over many seeds, the frame-0 bias has the stationary std.
     cfg = GnssConfig(sigma_m=0.0, vertical_sigma_m=0.0, bias_sigma_m=1.5)
     traj = line_traj(2)
-    b0 = np.array([
-        simulate_gnss(traj, cfg, no_outage(2), np.ones(2), np.random.default_rng(s))
-        .world_p_antenna[0] - traj.world_T_vehicle[0, :3, 3]
-        for s in range(1000)
-    ])
+    b0 = np.array(
+        [
+            simulate_gnss(
+                traj, cfg, no_outage(2), np.ones(2), np.random.default_rng(s)
+            ).world_p_antenna[0]
+            - traj.world_T_vehicle[0, :3, 3]
+            for s in range(1000)
+        ]
+    )
     np.testing.assert_allclose(b0.std(axis=0), 1.5, rtol=0.1)
 
 
@@ -200,8 +209,7 @@ def test_gnss_canyon_increases_error() -> None:
     traj = line_traj(n)
 
     def rms(openness: float) -> float:
-        g = simulate_gnss(traj, cfg, no_outage(n), np.full(n, openness),
-                          np.random.default_rng(11))
+        g = simulate_gnss(traj, cfg, no_outage(n), np.full(n, openness), np.random.default_rng(11))
         e = g.world_p_antenna[:, :2] - traj.world_T_vehicle[:, :2, 3]
         return float(np.sqrt(np.mean(e**2)))
 
@@ -220,7 +228,8 @@ def test_gnss_outage_fill_and_valid_frames_unaffected() -> None:
     sky = np.linspace(0.2, 1.0, n)
     cfg = GnssConfig()
     out = outage_mask(
-        traj.t_s, traj.world_T_vehicle[:, :2, 3],
+        traj.t_s,
+        traj.world_T_vehicle[:, :2, 3],
         OutageConfig(periodic_on_frames=5, periodic_off_frames=5, intervals_s=((20.0, 25.0),)),
         {},
     )
@@ -266,9 +275,7 @@ def test_gnss_valid_again_only_after_new_fix() -> None:
     out[3] = True  # frame 3 is out; next epoch at 4 (rate 2.5 Hz -> every 4 frames)
     out[4] = True  # ... which is also out, so the next fix is frame 8
     g = simulate_gnss(traj, GnssConfig(rate_hz=2.5), out, np.ones(n), np.random.default_rng(0))
-    np.testing.assert_array_equal(
-        g.valid, [1, 1, 1, 0, 0, 0, 0, 0, 1, 1, 1, 1]
-    )
+    np.testing.assert_array_equal(g.valid, [1, 1, 1, 0, 0, 0, 0, 0, 1, 1, 1, 1])
 
 
 def test_gnss_non_integer_rate_ratio() -> None:
@@ -311,8 +318,13 @@ def test_gnss_bad_inputs() -> None:
     W = traj.world_T_vehicle.copy()
     W[4, 0, 3] = np.nan
     with pytest.raises(ValueError, match=r"world_T_vehicle\[4\]"):
-        simulate_gnss(Trajectory(traj.t_s, W, traj.speed_mps, traj.yaw_rate_rps),
-                      GnssConfig(), no_outage(10), np.ones(10), rng)
+        simulate_gnss(
+            Trajectory(traj.t_s, W, traj.speed_mps, traj.yaw_rate_rps),
+            GnssConfig(),
+            no_outage(10),
+            np.ones(10),
+            rng,
+        )
 
 
 # ------------------------------------------------------------------ odometry
@@ -321,8 +333,9 @@ def test_gnss_bad_inputs() -> None:
 def test_odometry_bias_and_noise() -> None:
     n = 20000
     traj = circle_traj(n, speed=8.0)
-    cfg = OdometryConfig(speed_sigma_mps=0.05, speed_scale_bias=0.02,
-                         yaw_rate_sigma_dps=0.2, yaw_rate_bias_dps=0.5)
+    cfg = OdometryConfig(
+        speed_sigma_mps=0.05, speed_scale_bias=0.02, yaw_rate_sigma_dps=0.2, yaw_rate_bias_dps=0.5
+    )
     od = simulate_odometry(traj, cfg, np.random.default_rng(9))
     assert isinstance(od, Odometry) and len(od) == n
     dv = od.speed_mps - traj.speed_mps
@@ -345,8 +358,9 @@ def test_odometry_deterministic() -> None:
 
 def test_odometry_noise_free_is_exact() -> None:
     traj = line_traj(20)
-    cfg = OdometryConfig(speed_sigma_mps=0.0, speed_scale_bias=0.0,
-                         yaw_rate_sigma_dps=0.0, yaw_rate_bias_dps=0.0)
+    cfg = OdometryConfig(
+        speed_sigma_mps=0.0, speed_scale_bias=0.0, yaw_rate_sigma_dps=0.0, yaw_rate_bias_dps=0.0
+    )
     od = simulate_odometry(traj, cfg, np.random.default_rng(0))
     assert np.array_equal(od.speed_mps, traj.speed_mps)
     assert np.array_equal(od.yaw_rate_rps, traj.yaw_rate_rps)

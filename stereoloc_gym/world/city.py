@@ -69,9 +69,9 @@ def boxes_to_soup(lo: F64, hi: F64, bottom: bool = False) -> tuple[F64, F64]:
     return t.reshape(-1, 3, 3), n.reshape(-1, 3).copy()
 
 
-def template_soup(template: trimesh.Trimesh, offsets: F64, scales: F64 | None = None) -> tuple[
-    F64, F64
-]:
+def template_soup(
+    template: trimesh.Trimesh, offsets: F64, scales: F64 | None = None
+) -> tuple[F64, F64]:
     """Copies of a template mesh, scaled per axis then translated.
 
     Args:
@@ -175,9 +175,9 @@ class Soup:
         return trimesh.Trimesh(v, f, vertex_colors=c, process=False)
 
 
-def noisy_colours(rng: np.random.Generator, n_tris: int, rgb: F64, sigma: float) -> NDArray[
-    np.uint8
-]:
+def noisy_colours(
+    rng: np.random.Generator, n_tris: int, rgb: F64, sigma: float
+) -> NDArray[np.uint8]:
     """``(n_tris, 3, 4)`` RGBA vertex colours: ``rgb`` (``(3,)`` or ``(n_tris, 3)``) + noise."""
     base = np.broadcast_to(np.asarray(rgb, dtype=np.float64), (n_tris, 3))
     c = base[:, None, :] + rng.normal(0.0, sigma, (n_tris, 3, 1))
@@ -259,8 +259,9 @@ def _curb_segments(streets: Streets) -> list[tuple[F64, F64, F64, float, int]]:
     return out
 
 
-def _local_box(o: F64, t: F64, n: F64, u: tuple[float, float], w: tuple[float, float],
-               z: tuple[float, float]) -> tuple[list[float], list[float]]:
+def _local_box(
+    o: F64, t: F64, n: F64, u: tuple[float, float], w: tuple[float, float], z: tuple[float, float]
+) -> tuple[list[float], list[float]]:
     """World AABB of a box given in frontage coordinates (u along, w inward)."""
     c0 = o + t * u[0] + n * w[0]
     c1 = o + t * u[1] + n * w[1]
@@ -270,7 +271,13 @@ def _local_box(o: F64, t: F64, n: F64, u: tuple[float, float], w: tuple[float, f
 
 
 def _building_boxes(
-    rng: np.random.Generator, cfg: CityConfig, o: F64, t: F64, n: F64, u0: float, u1: float,
+    rng: np.random.Generator,
+    cfg: CityConfig,
+    o: F64,
+    t: F64,
+    n: F64,
+    u0: float,
+    u1: float,
     depth: float,
 ) -> list[tuple[list[float], list[float], int]]:
     """Boxes ``(lo, hi, building index)`` of the buildings along one frontage.
@@ -285,8 +292,9 @@ def _building_boxes(
     boxes: list[tuple[list[float], list[float], int]] = []
     for i in range(nb):
 
-        def add(u: tuple[float, float], w: tuple[float, float], z: tuple[float, float],
-                i: int = i) -> None:
+        def add(
+            u: tuple[float, float], w: tuple[float, float], z: tuple[float, float], i: int = i
+        ) -> None:
             boxes.append((*_local_box(o, t, n, u, w, z), i))
 
         ua, ub = float(edges[i]), float(edges[i + 1])
@@ -306,8 +314,9 @@ def _building_boxes(
         mid = ua + width / 2
         door_w = min(rng.uniform(1.4, 2.4), 0.4 * width)
         door_half = (ua, mid) if rng.random() < 0.5 else (mid, ub)
-        dc = rng.uniform(door_half[0] + door_w / 2, max(door_half[1] - door_w / 2,
-                                                        door_half[0] + door_w / 2))
+        dc = rng.uniform(
+            door_half[0] + door_w / 2, max(door_half[1] - door_w / 2, door_half[0] + door_w / 2)
+        )
         cuts = [(dc - door_w / 2, dc + door_w / 2, 2.6)]  # (start, end, z where it resumes)
         if rng.random() < 0.6 and width > 8.0:
             other = (mid, ub) if door_half[0] == ua else (ua, mid)
@@ -349,8 +358,13 @@ def _seed_rng(seed: int, cfg: CityConfig) -> np.random.Generator:
 
 
 def _openness_fn(
-    boxes_lo: F64, boxes_hi: F64, bounds: F64, zones: dict[str, F64], res_m: float = 4.0,
-    n_az: int = 24, max_dist_m: float = 120.0,
+    boxes_lo: F64,
+    boxes_hi: F64,
+    bounds: F64,
+    zones: dict[str, F64],
+    res_m: float = 4.0,
+    n_az: int = 24,
+    max_dist_m: float = 120.0,
 ) -> Callable[[F64], F64]:
     """Precompute a sky-openness grid from building boxes; return its bilinear lookup."""
     hres = 1.0
@@ -378,8 +392,10 @@ def _openness_fn(
         jy = np.clip(np.rint((qy - y0) / hres).astype(int), 0, nyh - 1)
         hz = hmap[jy, jx] - OPENNESS_EYE_M
         elev[..., k] = np.max(np.arctan2(np.maximum(hz, 0.0), dists), axis=-1)
-    here = hmap[np.clip(np.rint((py - y0) / hres).astype(int), 0, nyh - 1),
-                np.clip(np.rint((px - x0) / hres).astype(int), 0, nxh - 1)]
+    here = hmap[
+        np.clip(np.rint((py - y0) / hres).astype(int), 0, nyh - 1),
+        np.clip(np.rint((px - x0) / hres).astype(int), 0, nxh - 1),
+    ]
     grid = 1.0 - elev.mean(axis=-1) / (np.pi / 2)
     grid[here > 0] = 0.0  # inside a building
     polys = [np.asarray(p) for p in zones.values()]
@@ -390,8 +406,12 @@ def _openness_fn(
         fy = np.clip((q[:, 1] - gy[0]) / res_m, 0, len(gy) - 1.000001)
         i, j = fx.astype(int), fy.astype(int)
         ax, ay = fx - i, fy - j
-        v = (grid[j, i] * (1 - ax) * (1 - ay) + grid[j, i + 1] * ax * (1 - ay)
-             + grid[j + 1, i] * (1 - ax) * ay + grid[j + 1, i + 1] * ax * ay)
+        v = (
+            grid[j, i] * (1 - ax) * (1 - ay)
+            + grid[j, i + 1] * ax * (1 - ay)
+            + grid[j + 1, i] * (1 - ax) * ay
+            + grid[j + 1, i + 1] * ax * ay
+        )
         for p in polys:
             v = np.where(_in_rect(q, p), 0.0, v)
         return np.clip(v, 0.0, 1.0)
@@ -431,8 +451,9 @@ def generate_city(cfg: CityConfig, seed: int) -> World:
     depth = float(min(18.0, (bs - 2 * sw) / 2 - 1.0))
     margin = sw + depth + 8.0
     xmax, ymax = cfg.blocks_x * pitch, cfg.blocks_y * pitch
-    bounds = np.array([[-half - margin, -half - margin], [xmax + half + margin,
-                                                          ymax + half + margin]])
+    bounds = np.array(
+        [[-half - margin, -half - margin], [xmax + half + margin, ymax + half + margin]]
+    )
     zh = SIDEWALK_HEIGHT_M
 
     # tunnel along the middle horizontal street
@@ -443,8 +464,14 @@ def generate_city(cfg: CityConfig, seed: int) -> World:
         length = min(cfg.tunnel_length_m, xmax)
         tx0 = xmax / 2 - length / 2
         tunnel = (tx0, tx0 + length, ty)
-        zones["tunnel"] = np.array([[tx0, ty - half], [tx0 + length, ty - half],
-                                    [tx0 + length, ty + half], [tx0, ty + half]])
+        zones["tunnel"] = np.array(
+            [
+                [tx0, ty - half],
+                [tx0 + length, ty - half],
+                [tx0 + length, ty + half],
+                [tx0, ty + half],
+            ]
+        )
 
     def in_tunnel_street(p: F64, along: F64) -> bool:
         if tunnel is None or abs(along[0]) < 0.5:
@@ -455,10 +482,20 @@ def generate_city(cfg: CityConfig, seed: int) -> World:
     road = Soup()
     rl = np.array([[-half, j * pitch - half, 0.0] for j in range(cfg.blocks_y + 1)])
     rh = np.array([[xmax + half, j * pitch + half, 0.0] for j in range(cfg.blocks_y + 1)])
-    vl_a = np.array([[i * pitch - half, j * pitch + half, 0.0] for i in range(cfg.blocks_x + 1)
-                     for j in range(cfg.blocks_y)])
-    vh_a = np.array([[i * pitch + half, (j + 1) * pitch - half, 0.0]
-                     for i in range(cfg.blocks_x + 1) for j in range(cfg.blocks_y)])
+    vl_a = np.array(
+        [
+            [i * pitch - half, j * pitch + half, 0.0]
+            for i in range(cfg.blocks_x + 1)
+            for j in range(cfg.blocks_y)
+        ]
+    )
+    vh_a = np.array(
+        [
+            [i * pitch + half, (j + 1) * pitch - half, 0.0]
+            for i in range(cfg.blocks_x + 1)
+            for j in range(cfg.blocks_y)
+        ]
+    )
     lo_r, hi_r = np.concatenate([rl, vl_a]), np.concatenate([rh, vh_a])
     quads = np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], dtype=np.float64)
     rt = np.zeros((len(lo_r), 2, 3, 3))
@@ -475,8 +512,12 @@ def generate_city(cfg: CityConfig, seed: int) -> World:
     # outer band (left, right, bottom, top)
     b0, b1 = bounds
     blo += [[b0[0], b0[1], 0], [xmax + half, b0[1], 0], [-half, b0[1], 0], [-half, ymax + half, 0]]
-    bhi += [[-half, b1[1], zh], [b1[0], b1[1], zh], [xmax + half, -half, zh],
-            [xmax + half, b1[1], zh]]
+    bhi += [
+        [-half, b1[1], zh],
+        [b1[0], b1[1], zh],
+        [xmax + half, -half, zh],
+        [xmax + half, b1[1], zh],
+    ]
     t_, n_ = boxes_to_soup(np.array(blo), np.array(bhi))
     side.add(t_, planar_uv(t_, n_, tex.SIDEWALK_TILE_M))
 

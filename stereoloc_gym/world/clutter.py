@@ -67,8 +67,9 @@ class _PathFrame:
         """World ``(xy (N, 2), heading (N,))`` at arc length ``s`` and left offset ``q``."""
         s = np.asarray(s, dtype=np.float64)
         h = self.heading(s)
-        base = np.stack([np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])],
-                        -1)
+        base = np.stack(
+            [np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])], -1
+        )
         lo, hi = s < 0, s > self.s[-1]
         base[lo] = self.xy[0] + s[lo, None] * np.stack([np.cos(h[lo]), np.sin(h[lo])], -1)
         ext = s[hi] - self.s[-1]
@@ -140,10 +141,12 @@ def _car_mesh(rng: np.random.Generator, atlas: tex.Image) -> trimesh.Trimesh:
 def _pedestrian_mesh(rng: np.random.Generator) -> trimesh.Trimesh:
     dx, wy, hz = PEDESTRIAN_SIZE_M
     hz = hz * rng.uniform(0.92, 1.08)
-    lo = np.array([[-dx / 2, -wy / 2 + 0.05, 0.0], [-dx / 2, -wy / 2, 0.45 * hz],
-                   [-0.11, -0.1, 0.87 * hz]])
-    hi = np.array([[dx / 2 - 0.05, wy / 2 - 0.05, 0.47 * hz], [dx / 2, wy / 2, 0.86 * hz],
-                   [0.11, 0.1, hz]])
+    lo = np.array(
+        [[-dx / 2, -wy / 2 + 0.05, 0.0], [-dx / 2, -wy / 2, 0.45 * hz], [-0.11, -0.1, 0.87 * hz]]
+    )
+    hi = np.array(
+        [[dx / 2 - 0.05, wy / 2 - 0.05, 0.47 * hz], [dx / 2, wy / 2, 0.86 * hz], [0.11, 0.1, hz]]
+    )
     tris, _ = city.boxes_to_soup(lo, hi, bottom=True)
     per = len(tris) // 3
     legs = rng.uniform(20, 90, 3) if rng.random() < 0.6 else rng.uniform(60, 140, 3)

@@ -105,8 +105,7 @@ def _street_range_lookup(
     return near
 
 
-def sample_point_map(world: World, cfg: MapConfig, rng: np.random.Generator
-                     ) -> NDArray[np.float32]:
+def sample_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> NDArray[np.float32]:
     """A point-cloud map of the static mesh, like a mobile-mapping survey.
 
     Each triangle gets a Poisson number of uniformly placed points with mean
@@ -137,8 +136,11 @@ def sample_point_map(world: World, cfg: MapConfig, rng: np.random.Generator
         r1 = np.sqrt(rng.random(len(sel)))
         r2 = rng.random(len(sel))
         t = tris[sel]
-        p = (t[:, 0] * (1 - r1)[:, None] + t[:, 1] * (r1 * (1 - r2))[:, None]
-             + t[:, 2] * (r1 * r2)[:, None])
+        p = (
+            t[:, 0] * (1 - r1)[:, None]
+            + t[:, 1] * (r1 * (1 - r2))[:, None]
+            + t[:, 2] * (r1 * r2)[:, None]
+        )
         if near is not None:
             p = p[near(p[:, :2])]
         p = p + rng.normal(0.0, cfg.noise_m, p.shape)

@@ -16,12 +16,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.geometry import xyzrpy_to_matrix
+from stereoloc_gym.rig import ANTENNA_HEIGHT_M
 from stereoloc_gym.scenario import RouteConfig
 from stereoloc_gym.world.types import Streets, Trajectory, World
 
 F64 = NDArray[np.float64]
 
-ANTENNA_HEIGHT_M = 1.7
 #: Body roll (deg) per m/s^2 of lateral acceleration (leaning out of the turn).
 ROLL_PER_LAT_ACCEL_DEG = 0.4
 #: Body pitch (deg) per m/s^2 of longitudinal acceleration (nose down when braking).
@@ -58,9 +58,7 @@ def _arc(c: F64, r: float, a0: float, sweep: float) -> tuple[F64, F64, F64]:
     return xy, a + sgn * np.pi / 2, np.full(n, sgn / r)
 
 
-def _fillet_path(
-    pts: F64, radii: F64
-) -> tuple[F64, F64, F64]:
+def _fillet_path(pts: F64, radii: F64) -> tuple[F64, F64, F64]:
     """Polyline with circular fillets at its interior vertices.
 
     Args:
@@ -97,8 +95,9 @@ def _fillet_path(
     return np.concatenate(out_xy), np.concatenate(out_h), np.concatenate(out_k)
 
 
-def _plan_nodes(streets: Streets, length_m: float, cfg: RouteConfig, rng: np.random.Generator
-                ) -> tuple[list[int], float]:
+def _plan_nodes(
+    streets: Streets, length_m: float, cfg: RouteConfig, rng: np.random.Generator
+) -> tuple[list[int], float]:
     """Random walk over the graph; returns node ids and the start fraction on edge 0."""
     nodes = streets.nodes_xy
     adj: dict[int, list[int]] = {i: [] for i in range(len(nodes))}
@@ -134,16 +133,18 @@ def _cross_dot(a: F64, b: F64) -> tuple[float, float]:
     return float(a[0] * b[1] - a[1] * b[0]), float(a @ b)
 
 
-def _lane_path(streets: Streets, path: list[int], frac: float, cfg: RouteConfig
-               ) -> tuple[F64, F64, F64]:
+def _lane_path(
+    streets: Streets, path: list[int], frac: float, cfg: RouteConfig
+) -> tuple[F64, F64, F64]:
     """Dense right-lane path along a node sequence, with corner arcs."""
     nodes = streets.nodes_xy
     o = cfg.lane_offset_m
     half = streets.width_m / 2
     # lane vertices: offset-line intersections at the interior nodes
-    dirs = [(nodes[path[i + 1]] - nodes[path[i]]) / np.linalg.norm(nodes[path[i + 1]] -
-                                                                    nodes[path[i]])
-            for i in range(len(path) - 1)]
+    dirs = [
+        (nodes[path[i + 1]] - nodes[path[i]]) / np.linalg.norm(nodes[path[i + 1]] - nodes[path[i]])
+        for i in range(len(path) - 1)
+    ]
     right = [np.array([d[1], -d[0]]) for d in dirs]
     start = nodes[path[0]] + frac * (nodes[path[1]] - nodes[path[0]]) + o * right[0]
     pts: list[F64] = [start]
@@ -192,8 +193,7 @@ def _waypoint_path(cfg: RouteConfig) -> tuple[F64, F64, F64]:
     wp = np.asarray(cfg.waypoints_xy, dtype=np.float64).reshape(-1, 2)
     if len(wp) < 2:
         raise ValueError(
-            f"route.waypoints_xy needs at least 2 points for a world without streets, "
-            f"got {len(wp)}"
+            f"route.waypoints_xy needs at least 2 points for a world without streets, got {len(wp)}"
         )
     keep = np.concatenate([[True], np.linalg.norm(np.diff(wp, axis=0), axis=1) > 1e-6])
     wp = wp[keep]
@@ -206,8 +206,9 @@ def _speed_profile(kappa: F64, cfg: RouteConfig) -> F64:
     """Speed at each dense path sample: curvature limits + accel-limited passes."""
     vmax = np.full(len(kappa), cfg.cruise_speed_mps)
     curved = np.abs(kappa) > 1e-9
-    vturn = np.minimum(cfg.turn_speed_mps, np.sqrt(MAX_LAT_ACCEL_MPS2 / np.maximum(
-        np.abs(kappa), 1e-9)))
+    vturn = np.minimum(
+        cfg.turn_speed_mps, np.sqrt(MAX_LAT_ACCEL_MPS2 / np.maximum(np.abs(kappa), 1e-9))
+    )
     vmax[curved] = np.minimum(vmax[curved], vturn[curved])
     a2 = 2.0 * cfg.max_accel_mps2 * _DS
     v = vmax.copy()
@@ -224,8 +225,9 @@ def _sinusoids(rng: np.random.Generator, t: F64, amplitude: float) -> F64:
     phase = rng.uniform(0, 2 * np.pi, n)
     w = rng.uniform(0.5, 1.0, n)
     w = w / w.sum()
-    return amplitude * np.sum(w[:, None] * np.sin(2 * np.pi * freq[:, None] * t + phase[:, None]),
-                              axis=0)
+    return amplitude * np.sum(
+        w[:, None] * np.sin(2 * np.pi * freq[:, None] * t + phase[:, None]), axis=0
+    )
 
 
 def generate_route(
@@ -283,10 +285,10 @@ def generate_route(
     kk = np.interp(sk, s, kappa)
     yaw_rate = kk * vk
     acc = np.interp(sk, s, np.gradient(0.5 * v**2, s) if len(s) > 1 else np.zeros_like(s))
-    roll = np.radians(_sinusoids(rng, t, cfg.roll_amplitude_deg)
-                      + ROLL_PER_LAT_ACCEL_DEG * vk * yaw_rate)
-    pitch = np.radians(_sinusoids(rng, t, cfg.pitch_amplitude_deg)
-                       - PITCH_PER_LONG_ACCEL_DEG * acc)
+    roll = np.radians(
+        _sinusoids(rng, t, cfg.roll_amplitude_deg) + ROLL_PER_LAT_ACCEL_DEG * vk * yaw_rate
+    )
+    pitch = np.radians(_sinusoids(rng, t, cfg.pitch_amplitude_deg) - PITCH_PER_LONG_ACCEL_DEG * acc)
     z = np.full(num_frames, cfg.ground_z_m + ANTENNA_HEIGHT_M)
     poses = xyzrpy_to_matrix(np.stack([px, py, z, roll, pitch, yaw], axis=1))
     return Trajectory(t_s=t, world_T_vehicle=poses, speed_mps=vk, yaw_rate_rps=yaw_rate)

@@ -345,9 +345,18 @@ def car_paint_atlas(rng: np.random.Generator, size: int = 512) -> Image:
     out = np.zeros((size, size, 3))
     palette = np.array(
         [
-            [200, 30, 30], [30, 60, 170], [230, 230, 230], [30, 30, 35],
-            [150, 150, 155], [20, 110, 60], [235, 190, 40], [120, 20, 30],
-            [90, 140, 200], [200, 110, 30], [70, 70, 80], [180, 170, 140],
+            [200, 30, 30],
+            [30, 60, 170],
+            [230, 230, 230],
+            [30, 30, 35],
+            [150, 150, 155],
+            [20, 110, 60],
+            [235, 190, 40],
+            [120, 20, 30],
+            [90, 140, 200],
+            [200, 110, 30],
+            [70, 70, 80],
+            [180, 170, 140],
         ],
         dtype=np.float64,
     )
@@ -356,9 +365,9 @@ def car_paint_atlas(rng: np.random.Generator, size: int = 512) -> Image:
         out[r * c : (r + 1) * c, col * c : (col + 1) * c] = palette[i] + lum[:, :, None]
     for r, col in GLASS_CELLS:
         lum = 25.0 * fractal_noise(rng, (c, c), beta=1.5) + 8.0 * rng.standard_normal((c, c))
-        out[r * c : (r + 1) * c, col * c : (col + 1) * c] = np.array([45, 55, 65.0]) + lum[
-            :, :, None
-        ]
+        out[r * c : (r + 1) * c, col * c : (col + 1) * c] = (
+            np.array([45, 55, 65.0]) + lum[:, :, None]
+        )
     for r, col in TYRE_CELLS:
         lum = 8.0 * rng.standard_normal((c, c))
         out[r * c : (r + 1) * c, col * c : (col + 1) * c] = 28.0 + lum[:, :, None]

@@ -27,16 +27,11 @@ def _local_task(fn, seed: int, budget: int = 250, **kw) -> FrameTask:
 
 
 def _local_median(name: str, fn, budget: int = 250) -> float:
-    return float(
-        np.median(
-            [
-                checked_solve(
-                    make_optimizer(name, np.random.default_rng(s)), _local_task(fn, s, budget)
-                ).cost
-                for s in SEEDS_TARGET
-            ]
-        )
-    )
+    costs = []
+    for s in SEEDS_TARGET:
+        opt = make_optimizer(name, np.random.default_rng(s))
+        costs.append(checked_solve(opt, _local_task(fn, s, budget)).cost)
+    return float(np.median(costs))
 
 
 @pytest.mark.parametrize(("name", "target"), [("mpml", 0.15), ("spsl", 0.05)])

@@ -41,8 +41,14 @@ def test_deterministic_and_seed_dependent(small):
 
 def test_all_static_labels_present(city, small):
     labels = {p.label for p in city.parts}
-    expected = {Label.ROAD, Label.SIDEWALK, Label.BUILDING, Label.POLE, Label.TREE,
-                Label.PARKED_CAR}
+    expected = {
+        Label.ROAD,
+        Label.SIDEWALK,
+        Label.BUILDING,
+        Label.POLE,
+        Label.TREE,
+        Label.PARKED_CAR,
+    }
     assert expected <= labels
     assert Label.STRUCTURE not in labels
     assert Label.STRUCTURE in {p.label for p in small.parts}
@@ -108,8 +114,17 @@ def test_sky_openness(city, small):
 
 
 @pytest.mark.parametrize(
-    "make", [tex.brick_facade, tex.plaster_facade, tex.asphalt, tex.sidewalk, tex.concrete,
-             tex.foliage, tex.bark, tex.car_paint_atlas],
+    "make",
+    [
+        tex.brick_facade,
+        tex.plaster_facade,
+        tex.asphalt,
+        tex.sidewalk,
+        tex.concrete,
+        tex.foliage,
+        tex.bark,
+        tex.car_paint_atlas,
+    ],
 )
 def test_textures_have_local_detail(make):
     img = make(np.random.default_rng(0))
@@ -164,7 +179,8 @@ def test_point_map(small):
     d = np.linalg.norm(ap - u[..., None] * ab, axis=-1).min(axis=1)
     assert d.max() <= cfg.max_range_m + 1.0
     # density: about points_per_m2 on the in-range part of the road surface
-    full = sample_point_map(small, MapConfig(points_per_m2=2.0, max_range_m=1e4),
-                            np.random.default_rng(1))
+    full = sample_point_map(
+        small, MapConfig(points_per_m2=2.0, max_range_m=1e4), np.random.default_rng(1)
+    )
     area = small.static_mesh().area
     assert abs(len(full) / area - 2.0) < 0.1

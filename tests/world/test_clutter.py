@@ -17,10 +17,13 @@ CFG = ClutterConfig(moving_cars=8, pedestrians=10, max_distance_m=60.0)
 @pytest.fixture(scope="module")
 def scene():
     world = generate_city(CityConfig(), 0)
-    trajs = [generate_route(world, RouteConfig(), 10.0, 600, np.random.default_rng(s))
-             for s in range(3)]
-    clutter = [generate_clutter(world, tr, CFG, np.random.default_rng(10 + i))
-               for i, tr in enumerate(trajs)]
+    trajs = [
+        generate_route(world, RouteConfig(), 10.0, 600, np.random.default_rng(s)) for s in range(3)
+    ]
+    clutter = [
+        generate_clutter(world, tr, CFG, np.random.default_rng(10 + i))
+        for i, tr in enumerate(trajs)
+    ]
     return world, trajs, clutter
 
 
@@ -64,8 +67,10 @@ def test_deterministic(scene):
     for a, b in zip(clutter[0], again, strict=True):
         assert np.array_equal(a.world_T_actor, b.world_T_actor)
         assert np.array_equal(a.mesh.vertices, b.mesh.vertices)
-    assert not all(np.array_equal(a.world_T_actor, b.world_T_actor)
-                   for a, b in zip(clutter[0], other, strict=True))
+    assert not all(
+        np.array_equal(a.world_T_actor, b.world_T_actor)
+        for a, b in zip(clutter[0], other, strict=True)
+    )
 
 
 def test_near_the_ego_most_of_the_time(scene):
