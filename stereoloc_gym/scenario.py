@@ -86,6 +86,13 @@ class RouteConfig:
     The route is drawn per episode from ``seed`` and the episode seed. Worlds loaded
     from a mesh file have no street graph: they need ``waypoints_xy`` (metres, world
     frame), which the route then follows at ``ground_z_m``.
+
+    ``through_zone`` names a world zone (e.g. ``"tunnel"``) that the route must drive
+    through: it then starts ``lead_in_m`` metres (along the street) before the zone's
+    entrance, in the right-hand lane of the street the zone covers, heading into the
+    zone, drives straight through the whole zone and its street, and only then goes
+    on with the usual random walk. Which end it enters from is drawn per episode.
+    Empty (the default): the start is a random point of a random street.
     """
 
     seed: int = 0
@@ -99,6 +106,8 @@ class RouteConfig:
     roll_amplitude_deg: float = 0.4
     waypoints_xy: tuple[tuple[float, float], ...] = ()
     ground_z_m: float = 0.0
+    through_zone: str = ""
+    lead_in_m: float = 40.0
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,9 @@
 """Vehicle routes: a lane path over the street graph and a speed profile, sampled.
 
 The route drives in the right-hand lane (``lane_offset_m`` right of the street
-centreline), takes random turns at intersections (never U-turns unless a street
-dead-ends), rounds corners with circular arcs that stay inside the carriageway,
+centreline), optionally first crosses a named world zone straight through
+(``RouteConfig.through_zone``), takes random turns at intersections (never U-turns
+unless a street dead-ends), rounds corners with circular arcs that stay inside the carriageway,
 cruises at ``cruise_speed_mps``, slows to ``turn_speed_mps`` on arcs and keeps
 ``|accel| <= max_accel_mps2``. The vehicle frame origin is the GNSS antenna at
 ``ground_z_m + ANTENNA_HEIGHT_M``. Pitch and roll are small smooth random motions
@@ -95,21 +96,45 @@ def _fillet_path(pts: F64, radii: F64) -> tuple[F64, F64, F64]:
     return np.concatenate(out_xy), np.concatenate(out_h), np.concatenate(out_k)
 
 
+def _adjacency(streets: Streets) -> dict[int, list[int]]:
+    adj: dict[int, list[int]] = {i: [] for i in range(len(streets.nodes_xy))}
+    for a, b in streets.edges:
+        adj[int(a)].append(int(b))
+        adj[int(b)].append(int(a))
+    return adj
+
+
+def _is_straight(d_in: F64, d_out: F64, tol_rad: float) -> bool:
+    return abs(np.arctan2(*_cross_dot(d_in, d_out))) < tol_rad
+
+
 def _plan_nodes(
     streets: Streets, length_m: float, cfg: RouteConfig, rng: np.random.Generator
 ) -> tuple[list[int], float]:
     """Random walk over the graph; returns node ids and the start fraction on edge 0."""
     nodes = streets.nodes_xy
-    adj: dict[int, list[int]] = {i: [] for i in range(len(nodes))}
-    for a, b in streets.edges:
-        adj[int(a)].append(int(b))
-        adj[int(b)].append(int(a))
+    adj = _adjacency(streets)
     a, b = (int(v) for v in streets.edges[int(rng.integers(len(streets.edges)))])
     if rng.random() < 0.5:
         a, b = b, a
     frac = float(rng.uniform(0.1, 0.6))
     path = [a, b]
     total = (1 - frac) * float(np.linalg.norm(nodes[b] - nodes[a]))
+    _walk(streets, adj, path, total, length_m, cfg, rng)
+    return path, frac
+
+
+def _walk(
+    streets: Streets,
+    adj: dict[int, list[int]],
+    path: list[int],
+    total: float,
+    length_m: float,
+    cfg: RouteConfig,
+    rng: np.random.Generator,
+) -> None:
+    """Extend ``path`` (in place) by random turns until it is ``length_m`` long."""
+    nodes = streets.nodes_xy
     while total < length_m:
         prev, here = path[-2], path[-1]
         d_in = nodes[here] - nodes[prev]
@@ -126,6 +151,99 @@ def _plan_nodes(
                 nxt = straight[int(rng.integers(len(straight)))]
         total += float(np.linalg.norm(nodes[nxt] - nodes[here]))
         path.append(nxt)
+
+
+def _zone_street(streets: Streets, zone: F64) -> list[int]:
+    """The straight chain of nodes of the street a zone covers, ordered along it.
+
+    The zone's long bounding-box axis gives the street direction; the chain is the
+    longest run of collinear edges (within 1 degree) that starts from an edge along
+    that axis whose centreline lies inside the zone's band and overlaps the zone.
+
+    Raises:
+        ValueError: no street runs through the zone.
+    """
+    nodes = streets.nodes_xy
+    lo, hi = zone.min(axis=0), zone.max(axis=0)
+    ax = int(np.argmax(hi - lo))
+    oth = 1 - ax
+    best: tuple[float, int, int] | None = None
+    for a, b in streets.edges:
+        pa, pb = nodes[a], nodes[b]
+        d = pb - pa
+        if abs(d[oth]) > 1e-6 * max(abs(d[ax]), 1.0) or abs(d[ax]) < 1e-9:
+            continue
+        if not lo[oth] - 1e-6 <= pa[oth] <= hi[oth] + 1e-6:
+            continue
+        overlap = min(hi[ax], max(pa[ax], pb[ax])) - max(lo[ax], min(pa[ax], pb[ax]))
+        if overlap > 0 and (best is None or overlap > best[0]):
+            best = (overlap, int(a), int(b))
+    if best is None:
+        raise ValueError("route.through_zone: no street runs through the zone")
+    _, a, b = best
+    if nodes[b][ax] < nodes[a][ax]:
+        a, b = b, a
+    adj = _adjacency(streets)
+    tol = np.radians(1.0)
+
+    def extend(chain: list[int]) -> list[int]:
+        while True:
+            d = nodes[chain[-1]] - nodes[chain[-2]]
+            nxt = [
+                n
+                for n in adj[chain[-1]]
+                if n not in chain and _is_straight(d, nodes[n] - nodes[chain[-1]], tol)
+            ]
+            if not nxt:
+                return chain
+            chain.append(nxt[0])
+
+    fwd = extend([a, b])
+    back = extend([b, a])
+    return back[::-1][:-2] + fwd
+
+
+def _plan_through_zone(
+    world: World, length_m: float, cfg: RouteConfig, rng: np.random.Generator
+) -> tuple[list[int], float]:
+    """A node path that starts ``cfg.lead_in_m`` before a zone and drives straight through.
+
+    Returns:
+        Node ids and the start fraction on edge 0 (as :func:`_plan_nodes`).
+
+    Raises:
+        ValueError: unknown zone (names ``route.through_zone`` and lists the zones),
+            or no street runs through it.
+    """
+    assert world.streets is not None
+    streets = world.streets
+    if cfg.through_zone not in world.zones:
+        known = ", ".join(sorted(world.zones)) or "none"
+        raise ValueError(
+            f"route.through_zone: the world has no zone {cfg.through_zone!r}; zones: {known}"
+        )
+    zone = np.asarray(world.zones[cfg.through_zone], dtype=np.float64)
+    chain = _zone_street(streets, zone)
+    nodes = streets.nodes_xy
+    seg = np.linalg.norm(np.diff(nodes[chain], axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    d = (nodes[chain[-1]] - nodes[chain[0]]) / cum[-1]
+    along = (zone - nodes[chain[0]]) @ d
+    s_in, s_out = float(np.clip(along.min(), 0, cum[-1])), float(np.clip(along.max(), 0, cum[-1]))
+    if rng.random() < 0.5:  # enter from the other end
+        chain = chain[::-1]
+        cum = cum[-1] - cum[::-1]
+        s_in, s_out = float(cum[-1] - s_out), float(cum[-1] - s_in)
+    s0 = max(0.0, s_in - cfg.lead_in_m)
+    k = int(np.clip(np.searchsorted(cum, s0, side="right") - 1, 0, len(chain) - 2))
+    frac = float((s0 - cum[k]) / (cum[k + 1] - cum[k]))
+    # go on straight until the first corner arc cannot reach back into the zone
+    clear = s_out + streets.width_m / 2 + MAX_TURN_RADIUS_M
+    beyond = np.flatnonzero(cum >= clear)
+    j = int(beyond[0]) if len(beyond) else len(chain) - 1
+    path = chain[k : max(j, k + 1) + 1]
+    total = float(cum[k + len(path) - 1] - s0)
+    _walk(streets, _adjacency(streets), path, total, length_m, cfg, rng)
     return path, frac
 
 
@@ -238,13 +356,15 @@ def generate_route(
     With a street graph the route is a random drive of at least ``cfg.length_m``
     (longer when ``num_frames`` need it) in the right lane; without one it follows
     ``cfg.waypoints_xy`` and, at the last waypoint, brakes to a stop and waits.
+    With ``cfg.through_zone`` the drive starts ``cfg.lead_in_m`` before that zone,
+    crosses it straight (entering from a random end) and then walks on at random.
 
     Args:
         world: the world (uses ``world.streets``).
         cfg: route parameters.
         rate_hz: sample rate; frame ``k`` is at ``t = k / rate_hz`` seconds.
         num_frames: number of samples ``T``.
-        rng: source of randomness (turns, start, pitch/roll wobble).
+        rng: source of randomness (turns, start, zone entry end, pitch/roll wobble).
 
     Returns:
         The :class:`Trajectory`: ``(T,)`` times, ``(T, 4, 4)`` world_T_vehicle poses
@@ -252,17 +372,27 @@ def generate_route(
         ``(T,)`` forward speed m/s and yaw rate rad/s.
 
     Raises:
-        ValueError: no streets and fewer than 2 ``route.waypoints_xy``.
+        ValueError: no streets and fewer than 2 ``route.waypoints_xy``; an unknown
+            ``route.through_zone`` (the message lists the world's zones), one that no
+            street runs through, or one set for a world without streets.
     """
     if num_frames < 1 or rate_hz <= 0:
         raise ValueError("generate_route needs num_frames >= 1 and rate_hz > 0")
     t = np.arange(num_frames) / rate_hz
     need = cfg.cruise_speed_mps * float(t[-1]) + 50.0
-    if world.streets is not None:
+    if world.streets is not None and cfg.through_zone:
+        path, frac = _plan_through_zone(world, max(cfg.length_m, need), cfg, rng)
+        xy, heading, kappa = _lane_path(world.streets, path, frac, cfg)
+        stop_at_end = False
+    elif world.streets is not None:
         path, frac = _plan_nodes(world.streets, max(cfg.length_m, need), cfg, rng)
         xy, heading, kappa = _lane_path(world.streets, path, frac, cfg)
         stop_at_end = False
     else:
+        if cfg.through_zone:
+            raise ValueError(
+                "route.through_zone needs a world with a street graph (a procedural city)"
+            )
         xy, heading, kappa = _waypoint_path(cfg)
         stop_at_end = True
     heading = np.unwrap(heading)

@@ -145,3 +145,91 @@ def test_waypoints_for_mesh_worlds():
     np.testing.assert_allclose(p[-1, :2], [100.0, 80.0], atol=0.05)
     assert tr.speed_mps[-1] == 0.0
     assert np.abs(np.diff(tr.speed_mps) * RATE).max() <= cfg.max_accel_mps2 * 1.05
+
+
+# ------------------------------------------------------------------ through a zone
+
+
+@pytest.fixture(scope="module")
+def tunnel_scenario():
+    from stereoloc_gym.scenario import load_scenario
+
+    s = load_scenario("tunnel")
+    return s, generate_city(s.world.city, s.world.seed)
+
+
+def _in_zone(poly: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    return np.all((xy >= lo) & (xy <= hi), axis=1)
+
+
+def test_tunnel_scenario_drives_through_the_tunnel(tunnel_scenario):
+    from stereoloc_gym.sensors import outage_mask
+
+    s, world = tunnel_scenario
+    assert s.route.through_zone == "tunnel" and s.outages.intervals_s == ()
+    zone = world.zones["tunnel"]
+    starts = set()
+    for seed in range(4):
+        tr = generate_route(
+            world, s.route, s.rate_hz, s.episode_frames, np.random.default_rng(seed)
+        )
+        xy = tr.world_T_vehicle[:, :2, 3]
+        inside = _in_zone(zone, xy)
+        idx = np.flatnonzero(inside)
+        assert len(idx) and np.all(np.diff(idx) == 1)  # one contiguous pass
+        assert abs(tr.t_s[idx[0]] - 5.0) <= 1.0
+        assert abs(len(idx) / s.rate_hz - 60.0) <= 3.0
+        assert idx[-1] < len(tr) - 1  # the episode ends after leaving the tunnel
+        # straight from the start until past the exit, in the right-hand lane
+        assert np.abs(tr.yaw_rate_rps[: idx[-1] + 1]).max() < 1e-9
+        mask = outage_mask(tr.t_s, xy, s.outages, world.zones)
+        assert np.array_equal(mask, inside)
+        starts.add(tuple(np.round(xy[0])))
+    assert len(starts) == 2  # both tunnel ends get used
+
+
+def test_through_zone_lane_and_heading(tunnel_scenario):
+    _, world = tunnel_scenario
+    zone = world.zones["tunnel"]
+    cy = zone[:, 1].mean()
+    cfg = RouteConfig(through_zone="tunnel", lead_in_m=30.0, cruise_speed_mps=10.0)
+    for seed in range(4):
+        tr = generate_route(world, cfg, RATE, 900, np.random.default_rng(seed))
+        xy = tr.world_T_vehicle[:, :2, 3]
+        yaw = matrix_to_xyzrpy(tr.world_T_vehicle[:1])[0, 5]
+        fwd = np.array([np.cos(yaw), np.sin(yaw)])
+        right = np.array([fwd[1], -fwd[0]])
+        # right-hand lane of the zone's street, heading along it into the zone
+        assert abs(abs(fwd[0]) - 1.0) < 1e-9
+        assert (zone.mean(axis=0) - xy[0]) @ fwd > 0
+        np.testing.assert_allclose((xy[0] - [xy[0, 0], cy]) @ right, cfg.lane_offset_m)
+        idx = np.flatnonzero(_in_zone(zone, xy))
+        assert abs(tr.t_s[idx[0]] - 3.0) <= 0.15
+        # then the usual random walk: stays on the streets and keeps driving
+        assert route_length_m(tr) > 700.0
+        turns = np.abs(tr.yaw_rate_rps) > 0.1
+        assert turns.any() and np.flatnonzero(turns)[0] > idx[-1]
+        d = _street_distance(world, xy)
+        assert d.max() <= world.streets.width_m / 2 - 0.9
+
+
+def test_through_zone_is_deterministic(tunnel_scenario):
+    s, world = tunnel_scenario
+    a = generate_route(world, s.route, RATE, 200, np.random.default_rng(5))
+    b = generate_route(world, s.route, RATE, 200, np.random.default_rng(5))
+    assert np.array_equal(a.world_T_vehicle, b.world_T_vehicle)
+
+
+def test_through_zone_errors(world, tunnel_scenario):
+    with pytest.raises(ValueError, match=r"route\.through_zone.*'bridge'.*zones: none"):
+        generate_route(
+            world, RouteConfig(through_zone="bridge"), RATE, 10, np.random.default_rng(0)
+        )
+    _, tw = tunnel_scenario
+    with pytest.raises(ValueError, match=r"route\.through_zone.*'bridge'.*tunnel"):
+        generate_route(tw, RouteConfig(through_zone="bridge"), RATE, 10, np.random.default_rng(0))
+    mesh_world = World(parts=(), streets=None, zones=tw.zones)
+    cfg = RouteConfig(through_zone="tunnel", waypoints_xy=((0.0, 0.0), (10.0, 0.0)))
+    with pytest.raises(ValueError, match=r"route\.through_zone.*street graph"):
+        generate_route(mesh_world, cfg, RATE, 10, np.random.default_rng(0))
