@@ -6,6 +6,7 @@ import gymnasium as gym
 
 ENV_IDS = {
     "StereoLoc-v0": "stereoloc_gym.env:StereoLocEnv",
+    "StereoLocTrack-v0": "stereoloc_gym.track_env:StereoLocTrackEnv",
 }
 
 

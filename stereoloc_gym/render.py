@@ -245,12 +245,25 @@ class MapModel:
 class MapRenderer:
     """Virtual depth (and image) of the prior map at arbitrary camera poses.
 
+    The cost renders depth only, hundreds of times per frame, at the small cost grid,
+    where Mesa's rasteriser spends its time on vertices rather than pixels. So the
+    depth path draws a *local submap*: the map's triangles (or points) within
+    ``cull_radius_m`` of the candidates, merged into one untextured primitive (one
+    draw call), rebuilt only when the candidates move more than ``cull_cell_m``. The
+    radius defaults to 1.5 x the rig's ``max_depth_m``: geometry beyond it has a
+    disparity below 2/3 of the nearest valid observation's, so culling it changes
+    no residual of a pixel whose map surface lies within the stereo range.
+    :meth:`view` draws the full textured map in its own GL context, so the two
+    paths never evict each other's GPU buffers.
+
     Args:
         map_model: the map.
         rig: the full-resolution rig; :meth:`depth` renders at ``rig.scaled(factor)``.
         factor: resolution divisor of the virtual depth (the cost's grid).
         point_size_px: splat size for point maps.
         backend: ``"pyrender"``.
+        cull_radius_m: radius of the local submap (default ``1.5 * rig.max_depth_m``).
+        cull_cell_m: how far the candidates may move before the submap is rebuilt.
     """
 
     def __init__(
@@ -260,42 +273,76 @@ class MapRenderer:
         factor: int = 1,
         point_size_px: float = 3.0,
         backend: str = "pyrender",
+        cull_radius_m: float | None = None,
+        cull_cell_m: float = 10.0,
     ) -> None:
         check_backend(backend)
         self.map = map_model
         self.rig = rig
         self.factor = factor
         self.small_rig = rig.scaled(factor)
-        self._scene = pyrender.Scene(ambient_light=np.full(3, 0.45), bg_color=[0.62, 0.74, 0.9, 1])
+        self.point_size_px = point_size_px
+        self.cull_radius_m = 1.5 * rig.max_depth_m if cull_radius_m is None else cull_radius_m
+        self.cull_cell_m = cull_cell_m
+        self._zfar = rig.max_depth_m * 4.0
         if map_model.kind == "mesh":
             if map_model.parts:
-                for i, part in enumerate(map_model.parts):
-                    self._scene.add(pyrender.Mesh.from_trimesh(part.mesh), name=f"s{i:05d}")
+                geoms = [p.mesh for p in map_model.parts]
             elif map_model.mesh is not None:
-                self._scene.add(pyrender.Mesh.from_trimesh(map_model.mesh))
+                geoms = [map_model.mesh]
             else:
                 raise ValueError("mesh map has neither parts nor a mesh")
+            verts, faces, off = [], [], 0
+            for g in geoms:
+                verts.append(np.asarray(g.vertices, np.float64))
+                faces.append(np.asarray(g.faces, np.int64) + off)
+                off += len(g.vertices)
+            self._verts = np.concatenate(verts)
+            self._faces = np.concatenate(faces)
+            tri = self._verts[self._faces][:, :, :2]
+            self._centres = tri.mean(axis=1)
+            self._radii = np.linalg.norm(tri - self._centres[:, None], axis=2).max(axis=1)
         elif map_model.kind == "points":
             if map_model.points_m is None or len(map_model.points_m) == 0:
                 raise ValueError("point map has no points")
-            pts = np.asarray(map_model.points_m, dtype=np.float32)
-            self._scene.add(pyrender.Mesh.from_points(pts, colors=np.full((len(pts), 3), 0.7)))
+            self._points = np.asarray(map_model.points_m, dtype=np.float32)
+            self._centres = self._points[:, :2].astype(np.float64)
+            self._radii = np.zeros(len(self._points))
         else:
             raise ValueError(f"unknown map kind {map_model.kind!r}; expected 'mesh' or 'points'")
-        self._scene.add(pyrender.DirectionalLight(intensity=3.0), pose=_sun_pose())
-        zfar = rig.max_depth_m * 4.0
-        self._cam_small = _camera(self.small_rig, zfar)
-        self._cam_full = _camera(rig, zfar)
-        self._cam = self._scene.add(self._cam_small, pose=np.eye(4))
-        self._renderer = _OffscreenRenderer(
+        self._depth_scene = pyrender.Scene()
+        self._depth_cam = self._depth_scene.add(_camera(self.small_rig, self._zfar), pose=np.eye(4))
+        self._local_node: pyrender.Node | None = None
+        self._local_centre: NDArray[np.float64] | None = None
+        self._local_margin = 0.0
+        self._renderer: _OffscreenRenderer | None = _OffscreenRenderer(
             self.small_rig.width, self.small_rig.height, point_size=point_size_px
         )
+        self._view: tuple[pyrender.Scene, pyrender.Node, _OffscreenRenderer] | None = None
 
-    def _use(self, cam: pyrender.IntrinsicsCamera, r: StereoRig) -> None:
-        if self._cam.camera is not cam:
-            self._cam.camera = cam
-        if (self._renderer.viewport_width, self._renderer.viewport_height) != (r.width, r.height):
-            self._renderer.viewport_width, self._renderer.viewport_height = r.width, r.height
+    def _update_submap(self, cams_xy: NDArray[np.float64]) -> None:
+        """Make the local submap cover every camera of the batch ``(N, 2)``."""
+        if self._local_centre is not None:
+            if np.linalg.norm(cams_xy - self._local_centre, axis=1).max() <= self._local_margin:
+                return
+        centre = cams_xy.mean(axis=0)
+        margin = max(self.cull_cell_m, float(np.linalg.norm(cams_xy - centre, axis=1).max()))
+        reach = self.cull_radius_m + margin
+        near = np.linalg.norm(self._centres - centre, axis=1) - self._radii < reach
+        if self._local_node is not None:
+            self._depth_scene.remove_node(self._local_node)
+            self._local_node = None
+        if near.any():
+            if self.map.kind == "mesh":
+                local = trimesh.Trimesh(self._verts, self._faces[near], process=False)
+                local.remove_unreferenced_vertices()
+                mesh = pyrender.Mesh.from_trimesh(local, smooth=False)
+            else:
+                pts = self._points[near]
+                mesh = pyrender.Mesh.from_points(pts, colors=np.full((len(pts), 3), 0.7))
+            self._local_node = self._depth_scene.add(mesh, name="d00000")
+        self._local_centre = centre
+        self._local_margin = margin
 
     def depth(self, world_T_camera: NDArray[np.float64]) -> NDArray[np.float32]:
         """Virtual depth at the cost grid for a batch of OpenCV camera poses.
@@ -306,34 +353,68 @@ class MapRenderer:
         Returns:
             ``(N, h, w) float32`` z-depth in metres, 0 where the map has nothing.
         """
+        if self._renderer is None:
+            raise RuntimeError("MapRenderer used after close()")
         poses = np.asarray(world_T_camera, dtype=np.float64).reshape(-1, 4, 4)
-        self._use(self._cam_small, self.small_rig)
-        out = np.empty((len(poses), self.small_rig.height, self.small_rig.width), np.float32)
+        out = np.zeros((len(poses), self.small_rig.height, self.small_rig.width), np.float32)
+        if len(poses) == 0:
+            return out
+        self._update_submap(poses[:, :2, 3])
         gl = opengl_T_opencv()
+        scene, cam = self._depth_scene, self._depth_cam
         for i, T in enumerate(poses):
-            self._scene.set_pose(self._cam, T @ gl)
-            out[i] = self._renderer.render(self._scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
+            if self._local_node is None:
+                break
+            scene.set_pose(cam, T @ gl)
+            out[i] = self._renderer.render(scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
         return out
+
+    def _view_context(self) -> tuple[pyrender.Scene, pyrender.Node, _OffscreenRenderer]:
+        if self._view is None:
+            scene = pyrender.Scene(ambient_light=np.full(3, 0.45), bg_color=[0.62, 0.74, 0.9, 1])
+            if self.map.kind == "mesh":
+                geoms = [p.mesh for p in self.map.parts] or [self.map.mesh]
+                for i, g in enumerate(geoms):
+                    scene.add(pyrender.Mesh.from_trimesh(g), name=f"s{i:05d}")
+            else:
+                pts = self._points
+                scene.add(
+                    pyrender.Mesh.from_points(pts, colors=np.full((len(pts), 3), 0.7)),
+                    name="s00000",
+                )
+            scene.add(pyrender.DirectionalLight(intensity=3.0), pose=_sun_pose())
+            cam = scene.add(_camera(self.rig, self._zfar), pose=np.eye(4))
+            r = _OffscreenRenderer(self.rig.width, self.rig.height, point_size=self.point_size_px)
+            self._view = (scene, cam, r)
+        return self._view
 
     def view(
         self, world_T_camera: NDArray[np.float64], *, full_resolution: bool = True
     ) -> CameraView:
-        """Virtual colour image and depth of the map at one OpenCV camera pose."""
-        r, cam = (
-            (self.rig, self._cam_full) if full_resolution else (self.small_rig, self._cam_small)
-        )
-        self._use(cam, r)
-        self._scene.set_pose(self._cam, np.asarray(world_T_camera) @ opengl_T_opencv())
-        rgb, depth = self._renderer.render(self._scene)
+        """Virtual colour image and depth of the whole map at one OpenCV camera pose.
+
+        Args:
+            world_T_camera: ``(4, 4)`` pose.
+            full_resolution: rig resolution (True) or the cost grid (False).
+        """
+        scene, cam, r = self._view_context()
+        rig = self.rig if full_resolution else self.small_rig
+        cam.camera = _camera(rig, self._zfar)
+        r.viewport_width, r.viewport_height = rig.width, rig.height
+        scene.set_pose(cam, np.asarray(world_T_camera) @ opengl_T_opencv())
+        rgb, depth = r.render(scene)
         return CameraView(
             color=np.ascontiguousarray(rgb[..., :3]), depth_m=depth.astype(np.float32)
         )
 
     def close(self) -> None:
-        """Release the OpenGL context."""
+        """Release the OpenGL contexts."""
         if self._renderer is not None:
             self._renderer.delete()
             self._renderer = None
+        if self._view is not None:
+            self._view[2].delete()
+            self._view = None
 
 
 def dynamic_label_mask(labels: NDArray[np.uint8]) -> NDArray[np.bool_]:

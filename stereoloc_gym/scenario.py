@@ -66,17 +66,27 @@ class MapConfig:
     """The prior map handed to trackers.
 
     Attributes:
-        kind: ``"mesh"`` (the static mesh itself) or ``"points"`` (a point cloud
-            sampled from it like a mobile-mapping survey).
-        points_per_m2: survey density for ``"points"``.
+        kind: ``"mesh"`` (the static mesh itself) or ``"points"`` (a point cloud of
+            the surfaces seen by a simulated mobile-mapping survey of every street,
+            see :mod:`stereoloc_gym.world.survey`; needs a street graph).
+        points_per_m2: survey density on visible surfaces for ``"points"`` (the
+            union of the survey's scans is thinned on a voxel grid of edge
+            ``1 / sqrt(points_per_m2)`` metres).
         noise_m: isotropic survey noise (1-sigma, metres) for ``"points"``.
-        max_range_m: survey range from the streets for ``"points"``.
+        max_range_m: survey sensor range (3D distance, metres) for ``"points"``.
+        survey_step_m: distance between survey stops along each street, metres.
+        survey_height_m: survey sensor height above the ground, metres.
+        survey_up_deg: how far above the horizon the survey sensor sees, degrees
+            (like a 360-degree lidar's upper field of view; it sees as far below).
     """
 
     kind: Literal["mesh", "points"] = "mesh"
     points_per_m2: float = 20.0
     noise_m: float = 0.02
     max_range_m: float = 40.0
+    survey_step_m: float = 4.0
+    survey_height_m: float = 2.3
+    survey_up_deg: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -241,6 +251,59 @@ class CostConfig:
 
 
 @dataclass(frozen=True)
+class TrackerConfig:
+    """The tracking loop of ``StereoLocTrack-v0`` and ``stereoloc episode`` (see
+    :mod:`stereoloc_gym.tracking`).
+
+    The per-frame search box is derived from the largest plausible motion between two
+    frames (``dt = 1 / rate_hz``): translation half-widths ``max_speed_mps * dt``
+    forward and ``max(lateral_fraction * forward, min_lateral_m)`` laterally and
+    vertically; rotation half-widths ``max_yaw_rate_dps * dt`` in yaw and
+    ``max_roll_pitch_deg`` in roll and pitch. The task's box is these half-widths times
+    the optimizer's ``box_scale`` (and the Track env's action scale).
+
+    Optimizer parameters are not part of the schema (TOML tables of arbitrary keys do
+    not fit it): pass them at call time, ``gymnasium.make(...,
+    optimizer_params={"inertia": 0.2})``.
+
+    Attributes:
+        optimizer: registry name of the optimizer (``optimizers.available()``).
+        budget: cost evaluations per tracked frame.
+        bootstrap_frames: ``b``, frames of GNSS-INS fed to the Kalman filter before
+            the tracker is (re)initialised from it.
+        reinit_on_gnss_return: re-bootstrap for ``b`` frames each time GNSS returns
+            after an outage (the paper's protocol); False tracks with depth only after
+            the first bootstrap.
+        max_speed_mps, max_yaw_rate_dps: the largest motion the box must contain.
+        lateral_fraction, min_lateral_m: lateral/vertical half-width, as a fraction of
+            the forward one, and its floor in metres.
+        max_roll_pitch_deg: roll and pitch half-width, degrees.
+        motion_sigma_fraction: process-noise 1-sigma handed to particle filters, as a
+            fraction of the nominal half-widths.
+        kalman_accel_sigma_mps2: white-acceleration 1-sigma of the Kalman filter.
+        kalman_yaw_accel_sigma_dps2: white yaw-acceleration 1-sigma, deg/s^2.
+        kalman_heading_sigma_deg: 1-sigma assumed for the INS heading reading.
+        kalman_use_odometry: also feed wheel speed and yaw rate (with a zero-lateral-
+            velocity constraint) to the Kalman filter.
+    """
+
+    optimizer: str = "mpml"
+    budget: int = 250
+    bootstrap_frames: int = 5
+    reinit_on_gnss_return: bool = True
+    max_speed_mps: float = 20.0
+    max_yaw_rate_dps: float = 30.0
+    lateral_fraction: float = 0.3
+    min_lateral_m: float = 0.3
+    max_roll_pitch_deg: float = 1.0
+    motion_sigma_fraction: float = 0.1
+    kalman_accel_sigma_mps2: float = 1.0
+    kalman_yaw_accel_sigma_dps2: float = 20.0
+    kalman_heading_sigma_deg: float = 1.0
+    kalman_use_odometry: bool = True
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One scenario: what a world, a trajectory, a rig and sensors are made from."""
 
@@ -259,6 +322,7 @@ class Scenario:
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
     cost: CostConfig = field(default_factory=CostConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
     source_file: str = ""
 
 
@@ -438,6 +502,8 @@ def validate(s: Scenario) -> None:
             mesh = Path(s.source_file).parent / mesh
         if not mesh.is_file():
             fail("world.mesh_file", f"file {str(mesh)!r} does not exist")
+        if len(s.route.waypoints_xy) < 2:
+            fail("route.waypoints_xy", "a mesh world has no street graph: give >= 2 waypoints")
     lo, hi = s.world.city.building_height_m
     if not 0 < lo <= hi:
         fail("world.city.building_height_m", "expected 0 < min <= max")
