@@ -401,19 +401,24 @@ class PruneResult:
         ground: valid pixels on the fitted ground surface.
         obstacle: valid pixels standing more than ``curb_height_m`` above the ground
             (buildings, poles, trees, vehicles, people alike).
-        clutter: pixels removed as vehicle/pedestrian-like blobs (``valid & ~keep``).
+        clutter: pixels removed as vehicle/pedestrian-like objects (``valid & ~keep``).
         height_m: ``(H, W) float32`` height above the fitted ground, metres; ``NaN``
             where the disparity is invalid.
-        ground_slope: ``a`` of the fitted ground line ``d(v) = a * (v - v0)``,
-            pixels of disparity per row.
-        horizon_row: ``v0``, the row where the ground disparity reaches 0.
-        camera_height_m: camera height implied by the line,
-            ``fx * B / (a * sqrt(fy^2 + (cy - v0)^2))``.
-        pitch_rad: camera pitch (down positive) implied by the line,
-            ``atan((cy - v0) / fy)``.
+        ground_slope: ``a`` of the fitted ground plane
+            ``d(u, v) = a * (v - v0) + b * (u - cx)``, pixels of disparity per row.
+        horizon_row: ``v0``, the row where the ground disparity reaches 0 in column
+            ``cx``.
+        camera_height_m: camera height implied by the plane,
+            ``fx * B / |(b fx, a fy, a (cy - v0))|``.
+        pitch_rad: camera pitch (down positive) implied by the plane,
+            ``atan2(a (cy - v0), |(b fx, a fy)|)`` (``atan((cy - v0) / fy)`` when
+            ``b = 0``).
         fit_ok: ``False`` when too few ground pixels supported a fit and the prior
-            line (flat road, ``camera_height_m``, ``pitch_prior_rad``) was used.
-        n_ground_support: disparity pixels supporting the final fit.
+            plane (flat road, ``camera_height_m``, ``pitch_prior_rad``, no roll) was
+            used.
+        n_ground_support: ground-candidate pixels supporting the final fit.
+        ground_slope_u: ``b`` of the fitted plane, pixels of disparity per column
+            (camera roll relative to the road; 0 for the prior).
     """
 
     keep: BoolArray
@@ -427,6 +432,11 @@ class PruneResult:
     pitch_rad: float
     fit_ok: bool
     n_ground_support: int
+    ground_slope_u: float = 0.0
+
+
+#: Half-step, rows, of the vertical disparity difference that picks ground candidates.
+_GRAD_STEP = 2
 
 
 def _vdisparity(disp: F32, valid: BoolArray, n_bins: int) -> NDArray[np.int64]:
@@ -441,32 +451,47 @@ def _fit_ground(
     disp: F32,
     valid: BoolArray,
     *,
+    cx: float,
     a_prior: float,
     v0_prior: float,
     a_range: float,
     v0_range_px: float,
     search_tol_px: float,
     min_support_px: int,
-) -> tuple[float, float, bool, int]:
-    """Fit ``d = a (v - v0)`` to the ground in the v-disparity domain.
+) -> tuple[float, float, float, bool, int]:
+    """Fit the ground plane ``d = a (v - v0) + b (u - cx)``; returns ``(a, b, v0, ok, n)``.
 
+    Only **ground candidates** vote: valid pixels whose vertical disparity difference
+    ``d(v + k) - d(v - k)`` (``k = _GRAD_STEP``) is road-like, i.e. within
+    ``[0.6 (1 - a_range), 1.5 (1 + a_range)] * 2 k a_prior``. Fronto-parallel
+    surfaces (cars, people, facades, poles) have a difference near 0 and are left out,
+    so dense clutter cannot pull the line (in plain v-disparity their constant-``d``
+    columns flatten the least-squares slope, i.e. inflate the camera height).
     A coarse Hough-style search over ``(a, v0)`` around the prior scores each line by
-    the v-disparity counts within ``search_tol_px`` of it (rows below the line's
-    horizon only); the best line is then refined by two rounds of least squares on
-    the individual pixels within a shrinking band.
+    the candidates' v-disparity counts within ``search_tol_px`` of it (rows below the
+    line's horizon only); the best line is refined by three rounds of least squares on
+    the candidates within a shrinking band, the last two fitting the roll term ``b``.
     """
-    h = disp.shape[0]
-    a_grid = a_prior * np.linspace(1.0 - a_range, 1.0 + a_range, 13)
+    h, w = disp.shape
+    k = _GRAD_STEP
+    a_grid = a_prior * np.linspace(1.0 - a_range, 1.0 + a_range, 25)
     v0_grid = v0_prior + np.linspace(-v0_range_px, v0_range_px, 33)
-    r0 = int(np.clip(np.floor(v0_grid[0]) + 1, 0, h))  # no ground above this row
-    if r0 >= h:
-        return a_prior, v0_prior, False, 0
-    sub_valid = valid[r0:]
-    if not sub_valid.any():
-        return a_prior, v0_prior, False, 0
-    sub = disp[r0:]
-    n_bins = int(np.nanmax(sub[sub_valid])) + 2
-    hist = _vdisparity(sub, sub_valid, n_bins)
+    r0 = int(np.clip(np.floor(v0_grid[0]) + 1, k, h - k))  # no ground above this row
+    if h <= 2 * k:
+        return a_prior, 0.0, v0_prior, False, 0
+    grad = np.full_like(disp, np.nan)
+    grad[k:-k] = disp[2 * k :] - disp[: -2 * k]
+    g_lo = np.float32(2 * k * a_prior * (1.0 - a_range) * 0.6)
+    g_hi = np.float32(2 * k * a_prior * (1.0 + a_range) * 1.5)
+    with np.errstate(invalid="ignore"):
+        cand = valid & (grad >= g_lo) & (grad <= g_hi)
+    cand[:r0] = False
+    cand[h - k :] = False
+    sub, sub_c = disp[r0:], cand[r0:]
+    if np.count_nonzero(sub_c) < min_support_px:
+        return a_prior, 0.0, v0_prior, False, int(np.count_nonzero(sub_c))
+    n_bins = int(np.max(sub[sub_c])) + 2
+    hist = _vdisparity(sub, sub_c, n_bins)
     hh = h - r0
     # cumulative counts along disparity: band sums in O(1) per (row, line)
     cum = np.zeros((hh, n_bins + 1), np.int64)
@@ -482,30 +507,25 @@ def _fit_ground(
     band = flat[base + hi] - flat[base + lo]
     score = np.where(pred > 1.0, band, 0).sum(axis=2)
     ia, iv = np.unravel_index(int(np.argmax(score)), score.shape)
-    a, v0 = float(a_grid[ia]), float(v0_grid[iv])
+    a, b, v0 = float(a_grid[ia]), 0.0, float(v0_grid[iv])
 
-    # refine on every other row of pixels: plenty of support, half the cost
-    idx = np.flatnonzero(sub_valid[::2])
-    w = disp.shape[1]
-    vv = (idx // w).astype(np.float64) * 2.0 + r0
-    dd = sub[::2].ravel()[idx].astype(np.float64)
+    idx = np.flatnonzero(sub_c)
+    vv = (idx // w).astype(np.float64) + r0
+    uu = (idx % w).astype(np.float64) - cx
+    dd = sub.ravel()[idx].astype(np.float64)
     n = 0
-    for tol in (search_tol_px, 0.5 * search_tol_px):
-        sel = (np.abs(dd - a * (vv - v0)) <= tol) & (vv > v0 + 1.0)
+    for it, tol in enumerate((search_tol_px, 0.5 * search_tol_px, 0.3 * search_tol_px)):
+        sel = (np.abs(dd - a * (vv - v0) - b * uu) <= tol) & (vv > v0 + 1.0)
         n = int(np.count_nonzero(sel))
         if n < min_support_px:
-            return a_prior, v0_prior, False, 2 * n
-        x, y = vv[sel], dd[sel]
-        xm, ym = x.mean(), y.mean()
-        sxx = float(np.dot(x - xm, x - xm))
-        if sxx <= 0:
-            return a_prior, v0_prior, False, n
-        a_new = float(np.dot(x - xm, y - ym)) / sxx
-        b_new = ym - a_new * xm
-        if not a_new > 0:
-            return a_prior, v0_prior, False, n
-        a, v0 = float(a_new), float(-b_new / a_new)
-    return a, v0, True, 2 * n
+            return a_prior, 0.0, v0_prior, False, n
+        cols = [vv[sel], np.ones(n)] + ([uu[sel]] if it > 0 else [])
+        coef = np.linalg.lstsq(np.stack(cols, axis=1), dd[sel], rcond=None)[0]
+        if not coef[0] > 0:
+            return a_prior, 0.0, v0_prior, False, n
+        a, v0 = float(coef[0]), float(-coef[1] / coef[0])
+        b = float(coef[2]) if it > 0 else 0.0
+    return a, b, v0, True, n
 
 
 def vdisparity_prune(
@@ -516,6 +536,7 @@ def vdisparity_prune(
     camera_height_m: float,
     *,
     fy: float | None = None,
+    cx: float | None = None,
     pitch_prior_rad: float = 0.0,
     max_pitch_rad: float = np.radians(4.0),
     height_range: float = 0.3,
@@ -523,52 +544,61 @@ def vdisparity_prune(
     ground_tol_m: float = 0.1,
     curb_height_m: float = 0.3,
     clutter_max_height_m: float = 2.5,
-    clutter_max_extent_m: float = 6.0,
+    clutter_max_extent_m: float | None = None,
     jump_rel: float = 0.08,
     jump_min_px: float = 1.0,
+    max_gap_px: int = 32,
     min_ground_support_px: int = 200,
 ) -> PruneResult:
-    """Prune dynamic clutter from a disparity map with Labayrade's v-disparity.
+    """Prune dynamic clutter from a disparity map: v-disparity ground + column runs.
 
     As in the paper, the road and curbs and the static structure are kept and
     vehicles and pedestrians are dropped from the depth cost. Steps:
 
-    1. **Ground line.** For a flat road seen by a camera at height ``h`` pitched down
-       by ``theta`` the ground disparity is linear in the row:
+    1. **Ground plane.** For a flat road seen by a camera at height ``h`` pitched
+       down by ``theta`` the ground disparity is linear in the row,
        ``d(v) = a * (v - v0)`` with ``a = (fx / fy) * B * cos(theta) / h`` and horizon
        ``v0 = cy - fy * tan(theta)`` (from ``n . X = h`` with the plane normal
-       ``n = (0, cos(theta), sin(theta))`` in the camera frame and ``d = fx B / Z``).
-       The line is found in the v-disparity histogram (rows x integer disparities) by
-       a Hough-style search in ``a`` within ``+-height_range`` of the prior and in
-       ``v0`` within ``+-max_pitch_rad`` of ``pitch_prior_rad``, scoring the counts
-       within ``ground_tol_px`` of each line (plus one pixel of search slack), then
-       refined by least squares on the supporting pixels. Too little support
-       (``< min_ground_support_px``) falls back to the prior line (``fit_ok=False``).
-    2. **Height.** With the fitted line the height above the ground plane of a
-       pixel with disparity ``d`` in row ``v`` is ``h_fit * (d - d_g(v)) / d``, where
-       ``h_fit = fx B / (a sqrt(fy^2 + (cy - v0)^2))`` is the camera height implied
-       by the line.
-    3. **Classes.** ``ground``: within ``ground_tol_px`` of the line or within
-       ``ground_tol_m`` of the plane. Pixels below ``curb_height_m`` (curbs, kerbs,
-       low steps) are kept as road furniture. ``obstacle``: higher than
-       ``curb_height_m``.
-    4. **Clutter blobs.** Obstacle pixels are cut at disparity discontinuities
-       (a spread within the 4-neighbourhood above ``max(jump_min_px, jump_rel * d)``,
-       invalid neighbours counting as ``d = 0``) and grouped
-       into 8-connected components (``cv2.connectedComponentsWithStats``). v-disparity
-       alone cannot tell a car from a facade; their geometry can: cars and people are
-       compact and low, buildings are tall or wide. A blob is **clutter** when its
-       top is below ``clutter_max_height_m``, its horizontal footprint (diagonal of
-       its X and Z extents in the camera frame) is below ``clutter_max_extent_m``
-       and it does not touch the top image border (a blob cut by the border is at
-       least that tall, so it is kept). Tall thin poles, trees and facades are kept;
-       so are big low objects such as long walls or hedges wider than the limit.
-       A clutter blob also takes the low (below ``curb_height_m``) non-ground pixels
-       beneath it in its columns and disparity range (the bottom of a car's body).
-       Parked cars therefore go too, even when the map holds them.
+       ``n = (0, cos(theta), sin(theta))`` in the camera frame and ``d = fx B / Z``);
+       a small roll adds ``b * (u - cx)``. Only ground candidates vote: pixels whose
+       vertical disparity difference over ``2 * _GRAD_STEP`` rows is road-like (see
+       :func:`_fit_ground`), which leaves out the fronto-parallel faces of cars,
+       people and buildings. The line is found in the candidates' v-disparity
+       histogram (rows x integer disparities) by a Hough-style search in ``a`` within
+       ``+-height_range`` of the prior and in ``v0`` within ``+-max_pitch_rad`` of
+       ``pitch_prior_rad``, scoring the counts within ``ground_tol_px`` of each line
+       (plus one pixel of search slack), then refined by least squares on the
+       supporting candidates (the last two rounds with the roll term). Too little
+       support (``< min_ground_support_px``) falls back to the prior plane
+       (``fit_ok=False``).
+    2. **Height.** With the fitted plane ``d_g(u, v)`` the height above the ground of
+       a pixel with disparity ``d`` is ``h_fit * (d - d_g) / d``, where
+       ``h_fit = fx B / |(b fx, a fy, a (cy - v0))|`` is the camera height implied by
+       the plane.
+    3. **Classes.** ``ground``: within ``ground_tol_px`` of the plane or within
+       ``ground_tol_m`` of it in height. ``obstacle``: higher than ``curb_height_m``.
+       Non-ground pixels above the plane but lower than that are "low" (curbs,
+       sidewalks, car sills, wheels, feet).
+    4. **Column runs (stixel-like).** In every image column the valid non-ground
+       pixels above the plane (obstacle and low) are split into vertical runs: two
+       consecutive valid pixels of the column belong to the same run when both are
+       such pixels, at most ``max_gap_px`` invalid rows lie between them and their
+       disparities differ by at most ``max(jump_min_px, jump_rel * d)`` (a ground or
+       below-ground pixel, a longer hole or a depth jump ends the run). A run is
+       **clutter** when its top (highest point above the ground) is at least
+       ``curb_height_m`` but below ``clutter_max_height_m`` and its top pixel is not
+       in the top image row (a run cut by the border may be taller). Cars and
+       people are such short runs standing on the road or sidewalk, even in crowds
+       and rows and at the image border, while facades, poles and tree trunks (which
+       continue into their crowns) reach higher. A clutter run loses its obstacle
+       pixels and its low pixels within ``max(jump_min_px, jump_rel * d_max)`` of the
+       disparity range of its obstacle pixels (the bottom of a car or of the legs,
+       not the sidewalk in front). Parked cars go too, even when the map holds them;
+       so do static objects lower than ``clutter_max_height_m`` (low walls, hedges).
 
-    The cost is a few milliseconds at 640x192 (vectorised numpy, OpenCV and
-    sorted ``ufunc.reduceat`` reductions).
+    The cost is a few milliseconds at 640x192 (vectorised numpy: a cumulative
+    v-disparity for the search, a column-major pass with ``ufunc.reduceat`` over the
+    runs).
 
     Args:
         disparity_px: ``(H, W)`` disparity in pixels, ``NaN`` (or ``<= 0``) invalid.
@@ -577,17 +607,22 @@ def vdisparity_prune(
         baseline_m: baseline in metres.
         camera_height_m: prior camera height above the road, metres.
         fy: focal length in pixels (y); defaults to ``fx``.
+        cx: principal point column in pixels; defaults to the image centre
+            ``(W - 1) / 2``. Only the roll term's reference column.
         pitch_prior_rad: prior pitch of the camera, down positive, radians.
         max_pitch_rad: half-width of the pitch search, radians.
         height_range: relative half-width of the search in ``a`` (camera height,
             load and road-slope uncertainty).
         ground_tol_px: ground band half-width in disparity pixels.
         ground_tol_m: ground band half-width in metres of height.
-        curb_height_m: pixels lower than this above the road are kept as curbs.
-        clutter_max_height_m: blobs whose top is lower are clutter candidates.
-        clutter_max_extent_m: blobs whose footprint is smaller are clutter candidates.
-        jump_rel: relative disparity jump that separates blobs.
-        jump_min_px: smallest disparity jump that separates blobs, pixels.
+        curb_height_m: pixels lower than this above the road are kept as curbs unless
+            they belong to a clutter run.
+        clutter_max_height_m: runs whose top is lower are clutter.
+        clutter_max_extent_m: ignored; accepted for compatibility with the former
+            blob test (the column runs need no footprint limit).
+        jump_rel: relative disparity jump that ends a run.
+        jump_min_px: smallest disparity jump that ends a run, pixels.
+        max_gap_px: longest hole (invalid rows) a run bridges.
         min_ground_support_px: pixels needed to trust the ground fit.
 
     Returns:
@@ -596,6 +631,7 @@ def vdisparity_prune(
     Raises:
         ValueError: on a non-2-D disparity or a non-physical rig/prior.
     """
+    del clutter_max_extent_m  # compatibility only
     _check_rig(fx, baseline_m)
     fy_ = float(fx if fy is None else fy)
     if not fy_ > 0:
@@ -612,14 +648,16 @@ def vdisparity_prune(
         valid = np.isfinite(disp) & (disp > 0)
     disp[~valid] = np.nan
     h_img, w_img = disp.shape
+    cx_ = (w_img - 1) / 2.0 if cx is None else float(cx)
 
-    # 1. ground line
+    # 1. ground plane
     a_prior = (fx / fy_) * baseline_m * np.cos(pitch_prior_rad) / camera_height_m
     v0_prior = cy - fy_ * np.tan(pitch_prior_rad)
     v0_range = fy_ * (np.tan(abs(pitch_prior_rad) + max_pitch_rad) - np.tan(abs(pitch_prior_rad)))
-    a, v0, fit_ok, n_sup = _fit_ground(
+    a, b, v0, fit_ok, n_sup = _fit_ground(
         disp,
         valid,
+        cx=cx_,
         a_prior=float(a_prior),
         v0_prior=float(v0_prior),
         a_range=height_range,
@@ -627,12 +665,14 @@ def vdisparity_prune(
         search_tol_px=ground_tol_px + 1.0,
         min_support_px=min_ground_support_px,
     )
-    cam_h = float(fx * baseline_m / (a * np.hypot(fy_, cy - v0)))
-    pitch = float(np.arctan2(cy - v0, fy_))
+    d_c = a * (cy - v0)  # ground disparity at the principal point
+    cam_h = float(fx * baseline_m / np.sqrt((b * fx) ** 2 + (a * fy_) ** 2 + d_c**2))
+    pitch = float(np.arctan2(d_c, np.hypot(b * fx, a * fy_)))
 
     # 2. height above the fitted plane
     rows = np.arange(h_img, dtype=np.float32)[:, None]
-    d_ground = np.float32(a) * (rows - np.float32(v0))  # (H, 1)
+    cols = np.arange(w_img, dtype=np.float32)[None, :]
+    d_ground = np.float32(a) * (rows - np.float32(v0)) + np.float32(b) * (cols - np.float32(cx_))
     diff = disp - d_ground  # NaN where invalid
     height = np.float32(cam_h) * diff / disp
 
@@ -641,67 +681,42 @@ def vdisparity_prune(
         ground = valid & ((np.abs(diff) <= ground_tol_px) | (np.abs(height) <= ground_tol_m))
         above = valid & ~ground & (height > 0)
         obstacle = above & (height >= curb_height_m)
-        low = above & ~obstacle
 
-    # 4. blobs: cut obstacle pixels at disparity discontinuities
-    # (invalid pixels count as disparity 0, so blobs are also cut at holes)
-    dz = np.where(valid, disp, np.float32(0))
-    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-    d_max = cv2.dilate(dz, cross, borderType=cv2.BORDER_REPLICATE)
-    d_min = cv2.erode(dz, cross, borderType=cv2.BORDER_REPLICATE)
-    edge = (d_max - d_min) > np.maximum(np.float32(jump_min_px), np.float32(jump_rel) * d_max)
-    core = obstacle & ~edge
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(
-        core.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
-    )
+    # 4. vertical runs, column-major over the valid pixels (index u * H + v)
     clutter = np.zeros_like(valid)
-    if n_lab > 1:
-        pix = np.flatnonzero(core).astype(np.int32)
-        lab = labels.ravel().take(pix)
-        order = np.argsort(lab, kind="stable")  # radix sort of small ints
-        pix = pix[order]
-        counts = np.bincount(lab, minlength=n_lab)[1:]
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-
-        def blob_max(values: NDArray[np.floating]) -> NDArray[np.floating]:
-            return np.maximum.reduceat(values, starts)
-
-        def blob_min(values: NDArray[np.floating]) -> NDArray[np.floating]:
-            return np.minimum.reduceat(values, starts)
-
-        dc = disp.ravel().take(pix)
-        zc = np.float32(fx * baseline_m) / dc
-        # X up to the constant cx: only extents are used
-        xc = (pix % w_img).astype(np.float32) * zc / np.float32(fx)
-        top = blob_max(height.ravel().take(pix))
-        extent = np.hypot(blob_max(xc) - blob_min(xc), blob_max(zc) - blob_min(zc))
-        touches_top = stats[1:, cv2.CC_STAT_TOP] == 0
-        is_clutter = (top < clutter_max_height_m) & (extent < clutter_max_extent_m) & ~touches_top
-        bad = np.zeros(n_lab, bool)
-        bad[1:] = is_clutter
-        clutter = bad.take(labels)
-        if is_clutter.any():
-            # the blob's own rim (pixels cut by the jump test)
-            rim = cv2.dilate(clutter.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
-            clutter |= rim & obstacle & edge
-            # the low body below each clutter blob (car sills, wheels, feet)
-            d_lo = blob_min(dc)
-            d_hi = blob_max(dc)
-            rim_src = edge & above
-            for j in np.flatnonzero(is_clutter):
-                x0, y0, bw, bh = (int(s) for s in stats[j + 1, :4])
-                zb = float(fx * baseline_m / max(float(d_hi[j]), 1e-3))
-                y1 = min(h_img, y0 + bh + int(np.ceil(curb_height_m * fy_ / zb)) + 2)
-                band = max(jump_min_px, jump_rel * float(d_hi[j]))
-                win = (slice(y0, y1), slice(x0, x0 + bw))
-                sub_d = disp[win]
-                with np.errstate(invalid="ignore"):
-                    take = (
-                        (low[win] | rim_src[win])
-                        & (sub_d >= d_lo[j] - band)
-                        & (sub_d <= d_hi[j] + band)
-                    )
-                clutter[win] |= take
+    pix = np.flatnonzero(valid.T)
+    memb = above.T.ravel().take(pix)
+    if memb.any():
+        col, row = np.divmod(pix, h_img)
+        dv = disp.T.ravel().take(pix)
+        dmax = np.maximum(dv[1:], dv[:-1])
+        link = np.zeros(pix.size, bool)
+        link[1:] = (
+            memb[1:]
+            & memb[:-1]
+            & (col[1:] == col[:-1])
+            & (row[1:] - row[:-1] <= max_gap_px + 1)
+            & (np.abs(dv[1:] - dv[:-1]) <= np.maximum(np.float32(jump_min_px), jump_rel * dmax))
+        )
+        mi = np.flatnonzero(memb)
+        start = ~link.take(mi)  # first member of each run
+        run = np.cumsum(start) - 1
+        starts = np.flatnonzero(start)
+        dm = dv.take(mi)
+        obs = obstacle.T.ravel().take(pix.take(mi))
+        top = np.maximum.reduceat(height.T.ravel().take(pix.take(mi)), starts)
+        top_row = np.minimum.reduceat(row.take(mi), starts)
+        d_obs = np.where(obs, dm, np.float32(np.nan))
+        with np.errstate(invalid="ignore"):
+            d_lo = np.fmin.reduceat(d_obs, starts)  # NaN for runs without obstacle
+            d_hi = np.fmax.reduceat(d_obs, starts)
+            is_clutter = (top >= curb_height_m) & (top < clutter_max_height_m) & (top_row > 0)
+            band = np.maximum(np.float32(jump_min_px), np.float32(jump_rel) * d_hi)
+            lo_r, hi_r = (d_lo - band).take(run), (d_hi + band).take(run)
+            take = is_clutter.take(run) & (obs | ((dm >= lo_r) & (dm <= hi_r)))
+        flat_t = np.zeros(w_img * h_img, bool)
+        flat_t[pix.take(mi[take])] = True
+        clutter = np.ascontiguousarray(flat_t.reshape(w_img, h_img).T)
     keep = valid & ~clutter
     for arr in (keep, ground, obstacle, clutter, height):
         arr.setflags(write=False)
@@ -717,4 +732,5 @@ def vdisparity_prune(
         pitch_rad=pitch,
         fit_ok=bool(fit_ok),
         n_ground_support=int(n_sup),
+        ground_slope_u=float(b),
     )

@@ -317,16 +317,17 @@ def test_prune_sgbm_street(street_scene: Rendered) -> None:
     pr = vdisparity_prune(res.disparity_px, FX, CY, B, CAM_H)
     np.testing.assert_array_equal(res.disparity_px, disp_before)
     assert pr.fit_ok
-    assert pr.camera_height_m == pytest.approx(CAM_H, abs=0.1)
-    assert abs(pr.pitch_rad) < np.radians(0.5)
+    # the fit uses road-like pixels only: no bias from the car, pole and wall
+    assert pr.camera_height_m == pytest.approx(CAM_H, abs=0.03)
+    assert abs(pr.pitch_rad) < np.radians(0.25)
     assert not (pr.keep & ~res.valid).any()
     np.testing.assert_array_equal(pr.clutter, res.valid & ~pr.keep)
 
     kept = _prune_rates(pr, res, sc.seg)
     car = res.valid & (sc.seg == CAR)
     assert car.sum() > 1000
-    assert 1.0 - kept[CAR] > 0.8, kept
-    assert 1.0 - kept[PED] > 0.8, kept
+    assert 1.0 - kept[CAR] > 0.85, kept
+    assert 1.0 - kept[PED] > 0.85, kept
     static = res.valid & ((sc.seg == ROAD) | (sc.seg == WALL))
     assert pr.keep[static].mean() > 0.9, kept
     assert kept[POLE] > 0.8, kept
@@ -348,16 +349,44 @@ def test_prune_noise_model_pitched_camera() -> None:
     pr = vdisparity_prune(res.disparity_px, FX, CY, B, 1.6, fy=FY)
     assert pr.fit_ok
     assert pr.pitch_rad == pytest.approx(pitch, abs=np.radians(0.3))
-    assert pr.camera_height_m == pytest.approx(1.5, abs=0.08)
+    assert pr.camera_height_m == pytest.approx(1.5, abs=0.04)
     assert pr.horizon_row == pytest.approx(CY - FY * np.tan(pitch), abs=2.0)
     kept = _prune_rates(pr, res, sc.seg)
     assert 1.0 - kept[CAR] > 0.8, kept
     assert kept[ROAD] > 0.9 and kept[WALL] > 0.9, kept
 
 
+def test_prune_crowd_and_car_row_wider_than_a_blob() -> None:
+    """A row of 12 people side by side (7 m wide) and a row of three cars bumper to
+    bumper from the left image border (14 m long): each column's run stands on the
+    ground and ends below ``clutter_max_height_m``, so all go, however wide the group
+    (the former blob test kept both: footprint over 6 m). Wall and pole stay."""
+    objs = {
+        ROAD: _road(),
+        WALL: _quad([25.0, -15.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 14.0], 50),
+        POLE: _box((9.0, -2.0), (0.25, 0.25, 7.0), 70),
+    }
+    for i in range(12):
+        objs[100 + i] = _box((12.0, -3.0 - 0.6 * i), (0.5, 0.6, 1.8), 100 + 7 * i)
+    for i in range(3):
+        objs[200 + i] = _box((4.0 + 5.0 * i, 3.2), (4.6, 1.8, 1.5), 200 + 7 * i)
+    sc = _render(objs, _world_T_cvcam())
+    res = SgbmMatcher(CFG, FX, B, MAX_DEPTH).match(sc.left, sc.right)
+    pr = vdisparity_prune(res.disparity_px, FX, CY, B, CAM_H)
+    assert pr.camera_height_m == pytest.approx(CAM_H, abs=0.03)
+    assert abs(pr.pitch_rad) < np.radians(0.25)
+    people = res.valid & (sc.seg >= 100) & (sc.seg < 200)
+    cars = res.valid & (sc.seg >= 200)
+    assert people.sum() > 5000 and cars.sum() > 5000
+    assert 1.0 - pr.keep[people].mean() > 0.85
+    assert 1.0 - pr.keep[cars].mean() > 0.85
+    kept = _prune_rates(pr, res, sc.seg)
+    assert kept[WALL] > 0.97 and kept[ROAD] > 0.95 and kept[POLE] > 0.9, kept
+
+
 def test_prune_keeps_close_building_and_falls_back_without_ground() -> None:
-    # a facade parallel to the street 5 m to the right: low in X extent, long in Z,
-    # cut by the top border -> kept
+    # a facade parallel to the street 5 m to the right: its columns reach far higher
+    # than a car (and the top border), noise-model holes inside are bridged -> kept
     objs = {
         ROAD: _road(),
         WALL: _quad([2.0, -5.0, 0.0], [40.0, 0.0, 0.0], [0.0, 0.0, 12.0], 90),
