@@ -22,8 +22,16 @@ city. Invalid pixels are handled explicitly:
 * virtual depth, point map: a pixel without a splat is *unknown* (the survey has a
   hole there), not sky: it scores ``tau / 2`` so that holes neither attract nor
   repel the search.
+* virtual depth beyond ``VIRTUAL_RANGE_FACTOR`` times the rig's ``max_depth_m``
+  counts as sky: the map is used out to 1.1 x the stereo range, which both virtual
+  depth backends (the pyrender reference and the ray caster) see identically.
 * no valid observation cell at all: :class:`CostError`, since every candidate
   would tie.
+
+**Sampled cells.** The cost is evaluated at the used cells of the grid, subsampled
+to at most ``cfg.sample_cells`` by a fixed stride in raster order (no randomness):
+the reference backend renders the whole grid and reads those cells, the fast
+backend casts one ray per sampled cell. Both compute the same cost.
 """
 
 from __future__ import annotations
@@ -34,6 +42,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.scenario import CostConfig
+
+#: Virtual depth beyond this multiple of the rig's ``max_depth_m`` counts as sky.
+VIRTUAL_RANGE_FACTOR = 1.1
 
 
 class CostError(ValueError):
@@ -47,11 +58,16 @@ class ObservedGrid:
     Attributes:
         disparity_px: ``(h, w) float32`` median full-resolution disparity per cell;
             NaN where the cell is unused.
-        used: ``(h, w) bool`` cells entering the cost.
+        used: ``(h, w) bool`` cells with a valid, unpruned observation.
+        cells: ``(M, 2) int64`` ``(row, col)`` of the cells the cost evaluates (the
+            used cells, stride-subsampled to at most ``sample_cells``).
+        cell_disparity_px: ``(M,) float32`` observed disparity at ``cells``.
     """
 
     disparity_px: NDArray[np.float32]
     used: NDArray[np.bool_]
+    cells: NDArray[np.int64]
+    cell_disparity_px: NDArray[np.float32]
 
 
 def pool_observation(
@@ -59,6 +75,10 @@ def pool_observation(
     keep: NDArray[np.bool_],
     factor: int,
     grid_hw: tuple[int, int],
+    *,
+    fx: float,
+    baseline_m: float,
+    cfg: CostConfig,
 ) -> ObservedGrid:
     """Pool a full-resolution disparity map onto the ``(h, w)`` cost grid.
 
@@ -67,6 +87,8 @@ def pool_observation(
         keep: ``(H, W)`` pixels allowed in the cost (valid and not pruned).
         factor: cell size in full-resolution pixels.
         grid_hw: ``(h, w)`` of the cost grid; ``h * factor <= H``.
+        fx, baseline_m: full-resolution focal length (px) and baseline (m).
+        cfg: minimum depth and the number of cells to sample.
 
     Returns:
         The pooled grid (the inputs are not modified).
@@ -80,7 +102,17 @@ def pool_observation(
     med = np.full((h, w), np.nan, np.float32)
     if used.any():
         med[used] = np.nanmedian(d[used], axis=1)
-    return ObservedGrid(disparity_px=med, used=used)
+    used &= med < fx * baseline_m / cfg.min_depth_m
+    cells = np.argwhere(used)
+    if cfg.sample_cells and len(cells) > cfg.sample_cells:
+        idx = np.floor(np.arange(cfg.sample_cells) * (len(cells) / cfg.sample_cells)).astype(int)
+        cells = cells[idx]
+    return ObservedGrid(
+        disparity_px=med,
+        used=used,
+        cells=cells.astype(np.int64),
+        cell_disparity_px=med[cells[:, 0], cells[:, 1]].astype(np.float32),
+    )
 
 
 def depth_cost(
@@ -89,30 +121,35 @@ def depth_cost(
     *,
     fx: float,
     baseline_m: float,
+    max_depth_m: float,
     cfg: CostConfig,
     map_kind: str = "mesh",
 ) -> NDArray[np.float64]:
-    """Cost of a batch of virtual depth maps against one observation.
+    """Cost of a batch of virtual depths against one observation.
 
     Args:
         observed: the pooled observation.
-        virtual_depth_m: ``(N, h, w)`` virtual z-depth, 0 where the map is empty.
+        virtual_depth_m: ``(N, M)`` virtual z-depth at ``observed.cells``, 0 where the
+            map is empty.
         fx: full-resolution focal length, pixels.
         baseline_m: stereo baseline, metres.
-        cfg: truncation, minimum depth, comparison.
+        max_depth_m: the rig's stereo range; virtual depth beyond
+            ``VIRTUAL_RANGE_FACTOR * max_depth_m`` counts as sky.
+        cfg: truncation and comparison.
         map_kind: ``"mesh"`` or ``"points"`` (how empty virtual pixels count).
 
     Returns:
         ``(N,) float64`` cost, lower is better; in pixels (``"disparity"``) or
         metres (``"depth"``).
     """
-    fb = fx * baseline_m
-    used = observed.used & (observed.disparity_px < fb / cfg.min_depth_m)
-    if not used.any():
+    if len(observed.cells) == 0:
         raise CostError("the observation has no valid stereo depth in the cost grid")
-    z = np.asarray(virtual_depth_m, dtype=np.float32)[:, used]
-    d_obs = observed.disparity_px[used][None, :]
-    empty = z <= 0.0
+    z = np.asarray(virtual_depth_m, dtype=np.float32)
+    if z.ndim != 2 or z.shape[1] != len(observed.cells):
+        raise ValueError(f"virtual depth must be (N, {len(observed.cells)}), got {z.shape}")
+    fb = fx * baseline_m
+    d_obs = observed.cell_disparity_px[None, :]
+    empty = (z <= 0.0) | (z > VIRTUAL_RANGE_FACTOR * max_depth_m)
     if cfg.comparison == "disparity":
         tau = cfg.truncation_px
         d_virt = np.where(empty, 0.0, fb / np.where(empty, 1.0, z))
@@ -124,5 +161,5 @@ def depth_cost(
     else:
         raise ValueError(f"unknown cost comparison {cfg.comparison!r}")
     if map_kind == "points":
-        r = np.where(empty, 0.5 * tau, r)
+        r = np.where(z <= 0.0, 0.5 * tau, r)
     return r.mean(axis=1, dtype=np.float64)

@@ -29,11 +29,13 @@ from stereoloc_gym.cost import pool_observation
 from stereoloc_gym.geometry import matrix_to_xyzrpy, xyzrpy_to_matrix
 from stereoloc_gym.metrics import step_errors
 from stereoloc_gym.problem import LocalizationProblem, Prior
-from stereoloc_gym.render import MapRenderer, check_backend
+from stereoloc_gym.render import MapRenderer
 from stereoloc_gym.scenario import Scenario, load_scenario
 from stereoloc_gym.source import EpisodeSource, SensorFrame, SyntheticSource
 from stereoloc_gym.stereo_pipeline import ProcessedStereo, StereoPipeline
 
+#: Virtual depth backends of the cost.
+COST_BACKENDS = ("pyrender", "fast")
 _POS_MARGIN_M = 200.0
 _BIG = 1.0e6
 
@@ -51,7 +53,10 @@ class StereoLocEnv(gym.Env):
 
     Args:
         scenario: a shipped scenario name or a path to a scenario TOML file.
-        backend: rendering backend for the cameras and the map (``"pyrender"``).
+        backend: virtual depth backend of the cost: ``"pyrender"`` (the reference,
+            rasterising the cost grid) or ``"fast"`` (Embree ray casting at the sampled
+            cells); ``None`` takes the scenario's ``cost.backend``. The cameras are
+            always rendered with pyrender.
         render_mode: ``None`` or ``"rgb_array"``.
         images: include the left and right images in the observation.
         source: an :class:`~stereoloc_gym.source.EpisodeSource` to replay instead of
@@ -81,7 +86,7 @@ class StereoLocEnv(gym.Env):
     def __init__(
         self,
         scenario: str | Scenario = "urban_grid",
-        backend: str = "pyrender",
+        backend: str | None = None,
         render_mode: str | None = None,
         images: bool = False,
         source: EpisodeSource | None = None,
@@ -92,7 +97,8 @@ class StereoLocEnv(gym.Env):
                 f"render_mode {render_mode!r} not supported; use one of "
                 f"{self.metadata['render_modes']} or None"
             )
-        self.backend = check_backend(backend)
+        if backend is not None and backend not in COST_BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; available: {', '.join(COST_BACKENDS)}")
         if isinstance(scenario, Scenario):
             if overrides:
                 raise ValueError("overrides need a scenario name or path, not a Scenario object")
@@ -100,8 +106,10 @@ class StereoLocEnv(gym.Env):
         else:
             self.scenario = load_scenario(scenario, **overrides)
         self.render_mode = render_mode
+        self.cost_backend = backend or self.scenario.cost.backend
+        self.backend = self.cost_backend
         self.images = images
-        self.source: EpisodeSource = source or SyntheticSource(self.scenario, backend)
+        self.source: EpisodeSource = source or SyntheticSource(self.scenario)
         rig = self.source.rig
         self.rig = rig
         self.pipeline = StereoPipeline(self.scenario.stereo, rig)
@@ -141,6 +149,9 @@ class StereoLocEnv(gym.Env):
         self._errors: list[dict[str, float]] = []
         self._problem: LocalizationProblem | None = None
         self._topdown = None
+        self._caster = None
+        if self.cost_backend == "fast":
+            _ = self.ray_caster  # fail at make() time if the map cannot be ray cast
 
     # ------------------------------------------------------------------ encoding
     def encode_pose(self, world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -248,7 +259,7 @@ class StereoLocEnv(gym.Env):
         """The renderer of the prior map (virtual depth at the cost grid)."""
         if self._map_renderer is None:
             self._map_renderer = MapRenderer(
-                self.source.map_model, self.rig, self.scenario.cost.downsample, backend=self.backend
+                self.source.map_model, self.rig, self.scenario.cost.downsample
             )
         return self._map_renderer
 
@@ -265,7 +276,15 @@ class StereoLocEnv(gym.Env):
         f, st = self._frame, self._stereo
         mr = self.map_renderer
         grid = (mr.small_rig.height, mr.small_rig.width)
-        observed = pool_observation(st.disparity_px, st.keep, mr.factor, grid)
+        observed = pool_observation(
+            st.disparity_px,
+            st.keep,
+            mr.factor,
+            grid,
+            fx=self.rig.fx,
+            baseline_m=self.rig.baseline_m,
+            cfg=self.scenario.cost,
+        )
         prev = np.array(self._estimates[-2:]).reshape(-1, 4, 4)
         dt = 1.0 / self.source.rate_hz
         prior = Prior(
@@ -288,8 +307,19 @@ class StereoLocEnv(gym.Env):
             cost_config=self.scenario.cost,
             renderer=mr,
             max_evaluations=max_evaluations,
+            backend=self.cost_backend,
+            caster_factory=lambda: self.ray_caster,
         )
         return self._problem
+
+    @property
+    def ray_caster(self):
+        """The fast backend's ray caster (built once, on first use)."""
+        if self._caster is None:
+            from stereoloc_gym.raycast import RayCaster
+
+            self._caster = RayCaster(self.source.map_model, self.map_renderer.small_rig)
+        return self._caster
 
     # ------------------------------------------------------------------ render
     def render(self) -> NDArray[np.uint8] | None:

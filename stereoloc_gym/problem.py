@@ -9,7 +9,9 @@ truth is never reachable from it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -89,6 +91,9 @@ class LocalizationProblem:
         depth_m: ``(H, W) float32`` observed stereo depth, 0 where invalid.
         mask: ``(H, W) bool`` pixels the cost uses (valid and kept by pruning).
         max_evaluations: budget of cost evaluations for this frame, or ``None``.
+        backend: virtual depth backend of :meth:`cost`: ``"pyrender"`` (reference)
+            or ``"fast"`` (ray casting at the sampled cells).
+        caster_factory: builds (once) the ray caster serving ``"fast"``.
     """
 
     prior: Prior
@@ -99,6 +104,8 @@ class LocalizationProblem:
     cost_config: CostConfig
     renderer: MapRenderer = field(repr=False)
     max_evaluations: int | None = None
+    backend: str = "pyrender"
+    caster_factory: Callable[[], Any] | None = field(default=None, repr=False)
     _evaluations: int = 0
 
     @property
@@ -134,15 +141,36 @@ class LocalizationProblem:
                 f"budget of {self.max_evaluations}"
             )
         self._evaluations += n
-        virtual = self.renderer.depth(T @ self.rig.vehicle_T_camera)
+        virtual = self.virtual_depth_at_cells(T)
         return depth_cost(
             self.observed,
             virtual,
             fx=self.rig.fx,
             baseline_m=self.rig.baseline_m,
+            max_depth_m=self.rig.max_depth_m,
             cfg=self.cost_config,
             map_kind=self.renderer.map.kind,
         )
+
+    def virtual_depth_at_cells(
+        self, world_T_vehicle: NDArray[np.float64], backend: str | None = None
+    ) -> NDArray[np.float32]:
+        """``(N, M)`` virtual depth at the cost's sampled cells (not counted as evaluations).
+
+        Args:
+            world_T_vehicle: ``(N, 4, 4)`` vehicle poses.
+            backend: ``"pyrender"`` or ``"fast"``; default: the problem's backend.
+        """
+        T = _check_poses(world_T_vehicle)
+        cams = T @ self.rig.vehicle_T_camera
+        which = backend or self.backend
+        if which == "fast":
+            if self.caster_factory is None:
+                raise ValueError("backend 'fast' requested but the problem has no ray caster")
+            return self.caster_factory().depth_at_cells(cams, self.observed.cells)
+        if which != "pyrender":
+            raise ValueError(f"unknown cost backend {which!r}; expected 'pyrender' or 'fast'")
+        return self.renderer.depth_at_cells(cams, self.observed.cells)
 
     def render_virtual(
         self, world_T_vehicle: NDArray[np.float64], *, full_resolution: bool = True

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyrender
+import pyrender.renderer as _pyrender_renderer
 import trimesh
 from numpy.typing import NDArray
 
@@ -34,6 +35,24 @@ from stereoloc_gym.rig import StereoRig
 from stereoloc_gym.world.types import Actor, Label, MeshPart
 
 BACKENDS = ("pyrender",)
+
+# pyrender always renders into a 4x multisampled framebuffer and blits its depth with
+# GL_NEAREST, i.e. it returns the depth of ONE sample, which Mesa places at (-1/8, +3/8)
+# px from the pixel centre (another driver may choose another place). Depth for the
+# cost must be sampled at the pixel centre, where a ray through the pixel goes, so a
+# renderer built with ``multisample=False`` gets single-sample buffers. The hook below
+# is inert unless such a renderer is configuring its framebuffer.
+_SINGLE_SAMPLE = [False]
+_pyrender_storage_ms = _pyrender_renderer.glRenderbufferStorageMultisample
+
+
+def _storage_multisample(target, samples, internalformat, width, height):  # noqa: ANN001
+    return _pyrender_storage_ms(
+        target, 0 if _SINGLE_SAMPLE[0] else samples, internalformat, width, height
+    )
+
+
+_pyrender_renderer.glRenderbufferStorageMultisample = _storage_multisample
 _ZNEAR_M = 0.2
 
 
@@ -54,9 +73,20 @@ class _OffscreenRenderer(pyrender.OffscreenRenderer):
     renderer destroys its own context only.
     """
 
-    def __init__(self, width: int, height: int, point_size: float = 1.0) -> None:
+    def __init__(
+        self, width: int, height: int, point_size: float = 1.0, multisample: bool = True
+    ) -> None:
         super().__init__(width, height, point_size=point_size)
         self._renderer._sorted_mesh_nodes = self._sorted_mesh_nodes
+        self.multisample = multisample
+
+    def render(self, scene, flags=0, seg_node_map=None):  # noqa: ANN001, ANN201
+        """pyrender's render; single-sample buffers when ``multisample`` is False."""
+        _SINGLE_SAMPLE[0] = not self.multisample
+        try:
+            return super().render(scene, flags=flags, seg_node_map=seg_node_map)
+        finally:
+            _SINGLE_SAMPLE[0] = False
 
     def _sorted_mesh_nodes(self, scene: pyrender.Scene) -> list[pyrender.Node]:
         """pyrender's order (opaque far-to-near, then transparent) with ties broken by
@@ -152,6 +182,9 @@ class WorldRenderer:
         actors: dynamic objects with their per-frame poses.
         rig: the stereo rig (resolution and intrinsics).
         backend: ``"pyrender"`` (the only one so far).
+        multisample: anti-aliased colour (4x MSAA). The depth of a multisampled render
+            is that of one sample, off the pixel centre (see ``_SINGLE_SAMPLE``); with
+            ``multisample=False`` depth is exact at pixel centres and colour aliased.
     """
 
     def __init__(
@@ -160,6 +193,7 @@ class WorldRenderer:
         actors: Sequence[Actor],
         rig: StereoRig,
         backend: str = "pyrender",
+        multisample: bool = True,
     ) -> None:
         check_backend(backend)
         self.rig = rig
@@ -172,7 +206,7 @@ class WorldRenderer:
         self.set_actors(actors)
         self._scene.add(pyrender.DirectionalLight(intensity=3.0), pose=_sun_pose())
         self._cam = self._scene.add(_camera(rig, rig.max_depth_m * 4.0), pose=np.eye(4))
-        self._renderer = _OffscreenRenderer(rig.width, rig.height)
+        self._renderer = _OffscreenRenderer(rig.width, rig.height, multisample=multisample)
         self._frame = -1
 
     def set_actors(self, actors: Sequence[Actor]) -> None:
@@ -316,7 +350,7 @@ class MapRenderer:
         self._local_centre: NDArray[np.float64] | None = None
         self._local_margin = 0.0
         self._renderer: _OffscreenRenderer | None = _OffscreenRenderer(
-            self.small_rig.width, self.small_rig.height, point_size=point_size_px
+            self.small_rig.width, self.small_rig.height, point_size=point_size_px, multisample=False
         )
         self._view: tuple[pyrender.Scene, pyrender.Node, _OffscreenRenderer] | None = None
 
@@ -368,6 +402,18 @@ class MapRenderer:
             scene.set_pose(cam, T @ gl)
             out[i] = self._renderer.render(scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
         return out
+
+    def depth_at_cells(
+        self, world_T_camera: NDArray[np.float64], cells: NDArray[np.int64]
+    ) -> NDArray[np.float32]:
+        """Virtual z-depth at ``(M, 2)`` ``(row, col)`` cells of the cost grid.
+
+        The reference path: renders the whole grid per pose (:meth:`depth`) and reads
+        the cells. Returns ``(N, M) float32``, 0 where the map has nothing.
+        """
+        full = self.depth(world_T_camera)
+        c = np.asarray(cells, dtype=np.int64)
+        return full[:, c[:, 0], c[:, 1]]
 
     def _view_context(self) -> tuple[pyrender.Scene, pyrender.Node, _OffscreenRenderer]:
         if self._view is None:

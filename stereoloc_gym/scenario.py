@@ -86,7 +86,7 @@ class MapConfig:
     max_range_m: float = 40.0
     survey_step_m: float = 4.0
     survey_height_m: float = 2.3
-    survey_up_deg: float = 30.0
+    survey_up_deg: float = 25.0
 
 
 @dataclass(frozen=True)
@@ -241,6 +241,10 @@ class CostConfig:
             ``"depth"`` (residuals in metres, truncated at ``truncation_m``), kept to
             measure one against the other.
         truncation_m: truncation of the ``"depth"`` comparison.
+        sample_cells: the cost is evaluated at most at this many used cells of the
+            grid (stride-subsampled in raster order); 0 uses every used cell.
+        backend: virtual depth backend: ``"pyrender"`` (the reference: renders the
+            grid) or ``"fast"`` (Embree ray casting at the sampled cells only).
     """
 
     downsample: int = 4
@@ -248,6 +252,8 @@ class CostConfig:
     min_depth_m: float = 1.0
     comparison: Literal["disparity", "depth"] = "disparity"
     truncation_m: float = 2.0
+    sample_cells: int = 1024
+    backend: Literal["pyrender", "fast"] = "pyrender"
 
 
 @dataclass(frozen=True)
@@ -515,6 +521,8 @@ def validate(s: Scenario) -> None:
         fail("stereo.dropout", "must be in [0, 1)")
     if s.cost.downsample < 1:
         fail("cost.downsample", "must be >= 1")
+    if s.cost.sample_cells < 0:
+        fail("cost.sample_cells", "must be >= 0 (0 = every used cell)")
     for i, (t0, t1) in enumerate(s.outages.intervals_s):
         if t1 <= t0:
             fail(f"outages.intervals_s[{i}]", f"end {t1} must be after start {t0}")

@@ -179,7 +179,12 @@ class SyntheticSource:
         )
         self.odometry = sensors.simulate_odometry(traj, s.odometry, r_odo)
         if self._renderer is None:
-            self._renderer = WorldRenderer(self.world.parts, self.actors, self.rig, self._backend)
+            # the noise model perturbs the rendered depth: it must be exact at pixel
+            # centres, so that mode renders single-sampled (aliased colour)
+            msaa = self.scenario.stereo.mode == "sgbm"
+            self._renderer = WorldRenderer(
+                self.world.parts, self.actors, self.rig, self._backend, multisample=msaa
+            )
         else:
             self._renderer.set_actors(self.actors)
         self._stereo_noise_seeds = self._r_stereo.integers(0, 2**63 - 1, size=len(traj))

@@ -44,7 +44,7 @@ def test_point_lands_on_its_opencv_pixel_with_its_depth():
 
 def test_map_depth_matches_world_depth_on_static_scene():
     rig, world_T_cam, _, parts = _scene()
-    wr = WorldRenderer(parts, [], rig)
+    wr = WorldRenderer(parts, [], rig, multisample=False)
     mr = MapRenderer(MapModel("mesh", parts=tuple(parts)), rig, factor=1)
     try:
         a = wr.render(world_T_cam, color=False).depth_m
@@ -53,6 +53,26 @@ def test_map_depth_matches_world_depth_on_static_scene():
         wr.close()
         mr.close()
     assert np.allclose(a, b, atol=1e-3)
+
+
+def test_single_sample_depth_is_exact_at_pixel_centres():
+    """A flat ground 1.595 m below the camera: z = fy * h / (v - cy) at every row."""
+    rig = StereoRig.from_config(RigConfig())
+    T = rig.vehicle_T_camera.copy()
+    T[:3, 3] = 0.0
+    ground = trimesh.creation.box([200, 200, 0.01])
+    ground.apply_translation([0, 0, -1.6])
+    model = MapModel("mesh", parts=(MeshPart("g", Label.ROAD, ground),))
+    for factor in (1, 4):
+        mr = MapRenderer(model, rig, factor=factor)
+        try:
+            d = mr.depth(T[None])[0]
+        finally:
+            mr.close()
+        r = mr.small_rig
+        rows = np.arange(r.height - 10, r.height)
+        z = d[rows, r.width // 2]
+        assert np.allclose(z, r.fy * 1.595 / (rows - r.cy), rtol=2e-4)
 
 
 def test_local_submap_equals_full_map_within_range():
