@@ -8,7 +8,9 @@ wide and seeing ``survey_up_deg`` above and as far (at least ``SURVEY_DOWN_DEG``
 below the horizon, like a 360-degree lidar, rendered with
 :class:`~stereoloc_gym.render.MapRenderer` from the mesh
 map. Every depth pixel within ``max_range_m`` (3D range from the sensor) is
-back-projected to a world point. The union of all scans holds only surfaces that
+back-projected to a world point (through the position inside the pixel where the
+renderer really samples depth, see :func:`depth_sample_offset_px`). The union of
+all scans holds only surfaces that
 a street survey can see: no roofs, no faces hidden behind facades.
 
 The union is thinned on a voxel grid of edge ``1 / sqrt(points_per_m2)`` metres
@@ -32,7 +34,7 @@ from numpy.typing import NDArray
 from stereoloc_gym.render import MapModel, MapRenderer
 from stereoloc_gym.rig import StereoRig
 from stereoloc_gym.scenario import MapConfig
-from stereoloc_gym.world.types import MeshPart, World
+from stereoloc_gym.world.types import Label, MeshPart, World
 
 F64 = NDArray[np.float64]
 
@@ -45,7 +47,7 @@ SURVEY_WIDTH_PX = 192
 SURVEY_DOWN_DEG = 30.0
 
 
-def survey_rig(max_range_m: float, up_deg: float = 30.0) -> StereoRig:
+def survey_rig(max_range_m: float, up_deg: float = 25.0) -> StereoRig:
     """The pinhole model of one survey camera (level, 90 degrees wide).
 
     Args:
@@ -77,6 +79,45 @@ def survey_rig(max_range_m: float, up_deg: float = 30.0) -> StereoRig:
         vehicle_T_camera=np.eye(4),
         max_depth_m=max_range_m,
     )
+
+
+def depth_sample_offset_px(rig: StereoRig) -> tuple[float, float]:
+    """Where inside a pixel the renderer's depth is actually sampled.
+
+    The renderer draws into a multisampled buffer and resolves depth by taking one
+    of the samples, which is not at the pixel centre (implementation-dependent,
+    a few tenths of a pixel). That shifts every back-projected point by a fraction
+    of a pixel footprint (centimetres at tens of metres), so it is measured: two
+    tilted planes at known poses are rendered and each pixel's depth is inverted
+    for the image coordinate it was sampled at.
+
+    Args:
+        rig: the camera whose renderer is measured (its size and intrinsics).
+
+    Returns:
+        ``(du, dv)``: the offset from the OpenCV pixel centre ``(u, v)`` to the
+        sample position, pixels (``u`` right, ``v`` down).
+    """
+    c, k, big = 10.0, 0.3, 40.0
+    g = np.array([-big, big])
+    gx, gy = np.meshgrid(g, g)
+    xy = np.stack([gx.ravel(), gy.ravel()], 1)  # 4 corners
+    faces = np.array([[0, 1, 3], [0, 3, 2], [0, 3, 1], [0, 2, 3]])  # both windings
+    out = []
+    for axis in (0, 1):  # plane z = c + k * x, then z = c + k * y (camera frame)
+        verts = np.concatenate([xy, (c + k * xy[:, axis])[:, None]], 1)
+        part = MeshPart("plane", Label.NONE, trimesh.Trimesh(verts, faces, process=False))
+        renderer = MapRenderer(MapModel(kind="mesh", parts=(part,)), rig)
+        try:
+            z = renderer.depth(np.eye(4)[None])[0].astype(np.float64)
+        finally:
+            renderer.close()
+        v, u = np.mgrid[0 : rig.height, 0 : rig.width]
+        ok = z > 0
+        f, centre, pix = (rig.fx, rig.cx, u) if axis == 0 else (rig.fy, rig.cy, v)
+        sampled = centre + f * (1.0 - c / z[ok]) / k
+        out.append(float(np.median(sampled - pix[ok])))
+    return out[0], out[1]
 
 
 def survey_camera_poses(position_m: F64) -> F64:
@@ -209,7 +250,9 @@ def survey_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> 
             raise ValueError(f"map.{key} must be > 0, got {getattr(cfg, key)}")
     voxel = 1.0 / float(np.sqrt(cfg.points_per_m2))
     rig = survey_rig(cfg.max_range_m, cfg.survey_up_deg)
+    du, dv = depth_sample_offset_px(rig)
     v, u = np.mgrid[0 : rig.height, 0 : rig.width].astype(np.float64)
+    u, v = u + du, v + dv
     rays = np.stack([(u - rig.cx) / rig.fx, (v - rig.cy) / rig.fy, np.ones_like(u)], axis=-1)
     rot = survey_camera_poses(np.zeros(3))[:, :3, :3]
     rays_w = np.einsum("nij,hwj->nhwi", rot, rays).astype(np.float32)
@@ -222,7 +265,8 @@ def survey_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> 
         parts = _crop_parts(world.parts, st.nodes_xy[a], st.nodes_xy[b], cfg.max_range_m)
         if not parts:
             continue
-        renderer = MapRenderer(MapModel(kind="mesh", parts=parts), rig)
+        # one submap per street: the parts are already cropped to the street's reach
+        renderer = MapRenderer(MapModel(kind="mesh", parts=parts), rig, cull_cell_m=1e6)
         try:
             pts = []
             for pos in stops:

@@ -178,9 +178,6 @@ def test_point_map(small):
     u = np.clip((ap * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
     d = np.linalg.norm(ap - u[..., None] * ab, axis=-1).min(axis=1)
     assert d.max() <= cfg.max_range_m + 1.0
-    # density: about points_per_m2 on the in-range part of the road surface
-    full = sample_point_map(
-        small, MapConfig(points_per_m2=2.0, max_range_m=1e4), np.random.default_rng(1)
-    )
-    area = small.static_mesh().area
-    assert abs(len(full) / area - 2.0) < 0.1
+    # the density on visible surfaces is checked in test_survey.py: a street survey
+    # sees far less than the whole mesh area (roofs, hidden faces)
+    assert len(p) < 2.0 * small.static_mesh().area
