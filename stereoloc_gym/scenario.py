@@ -177,16 +177,32 @@ class StereoConfig:
 
 @dataclass(frozen=True)
 class GnssConfig:
-    """GNSS-INS receiver model (metres, degrees, seconds)."""
+    """GNSS-INS receiver model (metres, degrees, seconds).
+
+    The defaults are a good dual-antenna GNSS-INS of a test vehicle in a mid-rise
+    street (the seed paper bootstraps its tracker from such a unit): 0.15 m white
+    noise and a 0.3 m slowly drifting bias in open sky, both scaled by
+    ``1 + canyon_gain * (1 - sky_openness)`` where buildings block the sky
+    (about 1.5x in ``urban_grid``). ``urban_canyon`` degrades it to a consumer-grade
+    receiver.
+
+    Attributes:
+        rate_hz: fix rate; between fixes the reading holds the last fix.
+        sigma_m, vertical_sigma_m: white noise 1-sigma, horizontal / vertical.
+        bias_sigma_m, bias_tau_s: stationary 1-sigma and time constant of the
+            first-order Gauss-Markov bias (per axis).
+        canyon_gain: growth of noise and bias with the blocked share of the sky.
+        attitude_sigma_deg, heading_sigma_deg: INS roll/pitch and yaw noise.
+    """
 
     rate_hz: float = 10.0
-    sigma_m: float = 0.5
-    vertical_sigma_m: float = 1.0
-    bias_sigma_m: float = 1.0
+    sigma_m: float = 0.15
+    vertical_sigma_m: float = 0.3
+    bias_sigma_m: float = 0.3
     bias_tau_s: float = 60.0
-    canyon_gain: float = 4.0
-    attitude_sigma_deg: float = 0.3
-    heading_sigma_deg: float = 1.0
+    canyon_gain: float = 1.0
+    attitude_sigma_deg: float = 0.2
+    heading_sigma_deg: float = 0.5
 
 
 @dataclass(frozen=True)

@@ -61,7 +61,7 @@ from stereoloc_gym.geometry import (
     wrap_angle,
     xyzrpy_to_matrix,
 )
-from stereoloc_gym.metrics import EpisodeSummary, step_errors_batch, summarize
+from stereoloc_gym.metrics import EpisodeSummary, StepErrorsBatch, summarize
 from stereoloc_gym.problem import LocalizationProblem, Prior
 from stereoloc_gym.scenario import TrackerConfig
 
@@ -664,10 +664,16 @@ def run_episode(
             e = info["errors"]
             records.append(
                 StepRecord(
-                    frame=int(info["frame"]), t_s=float(info["t_s"]), mode=ts.mode,
-                    gnss_valid=bool(info["gnss_valid"]), translation_m=e["translation_m"],
-                    rotation_deg=e["rotation_deg"], feature_space=e["feature_space"],
-                    evaluations=ts.evaluations, search_ms=ts.search_ms, cost=ts.cost,
+                    frame=int(info["frame"]),
+                    t_s=float(info["t_s"]),
+                    mode=ts.mode,
+                    gnss_valid=bool(info["gnss_valid"]),
+                    translation_m=e["translation_m"],
+                    rotation_deg=e["rotation_deg"],
+                    feature_space=e["feature_space"],
+                    evaluations=ts.evaluations,
+                    search_ms=ts.search_ms,
+                    cost=ts.cost,
                     reinitialized=ts.reinitialized,
                 )  # fmt: skip
             )
@@ -693,8 +699,7 @@ def summarize_records(
     divergence_m: float,
     terminated: bool,
 ) -> EpisodeResult:
-    """Build an :class:`EpisodeResult` from per-frame records (shared by the Track env)."""
-    from stereoloc_gym.metrics import StepErrorsBatch
+    """Build an :class:`EpisodeResult` from per-frame records."""
 
     def batch(rs: list[StepRecord]) -> StepErrorsBatch:
         return StepErrorsBatch(

@@ -1,0 +1,347 @@
+"""``stereoloc``: thin command-line parsers over the library.
+
+Commands::
+
+    stereoloc bench --suite NAME [--out DIR] [--workers N] [--executor local|ray]
+                    [--address A] [--retry-failed] [--no-progress] [--dry-run]
+                    [--leaderboard DIR]
+    stereoloc leaderboard RESULTS [--out DIR]
+    stereoloc episode --scenario S --optimizer O --seed K [--frames N] [--budget B]
+                      [--set KEY=VALUE ...] [--json] [--gif PATH]
+    stereoloc list [--json]
+
+Exit codes: 0 success; 1 the run finished but some cells failed, or it failed while
+running; 2 bad input (unknown suite, scenario or optimizer, malformed files or
+arguments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad input from the command line (exit code 2)."""
+
+
+def _err(msg: str) -> None:
+    print(f"stereoloc: error: {msg}", file=sys.stderr)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def parse_set(items: Sequence[str]) -> dict[str, Any]:
+    """``["stereo.mode=noise_model", "tracker.budget=50"]`` -> flat ``a__b`` overrides.
+
+    Values are TOML literals (``50``, ``false``, ``[[0.5, 10.0]]``, ``"text"``); anything
+    that does not parse as one is taken as a string.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE (e.g. stereo.mode=noise_model)")
+        try:
+            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()
+        out[key.replace(".", "__")] = value
+    return out
+
+
+def _format_value(v: Any) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+def _print_table(pairs: Sequence[tuple[str, Any]]) -> None:
+    width = max(len(k) for k, _ in pairs)
+    for k, v in pairs:
+        print(f"  {k:<{width}}  {_format_value(v)}")
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from stereoloc_gym import bench
+    from stereoloc_gym.results_io import OutputLockedError, ResultsFileError, read_results
+
+    try:
+        suite = bench.load_suite(args.suite)
+    except bench.SuiteError as exc:
+        raise UsageError(str(exc)) from None
+    for problem in bench.check_suite(suite):
+        print(f"stereoloc: warning: {problem} (its cells will be recorded as failed)",
+              file=sys.stderr)  # fmt: skip
+    out = Path(args.out) if args.out else bench.default_out_dir(suite)
+    if args.dry_run:
+        return _dry_run(suite, out)
+    try:
+        path = bench.run_suite(
+            suite,
+            out,
+            workers=args.workers,
+            executor=args.executor,
+            address=args.address,
+            progress=not args.no_progress,
+            retry_failed=args.retry_failed,
+        )
+    except (bench.BenchError, OutputLockedError, ResultsFileError) as exc:
+        raise UsageError(str(exc)) from None
+    st = bench.last_run
+    rows = read_results(path)
+    failed_total = sum(r["status"] == "failed" for r in rows)
+    print(
+        f"bench {suite.name}: {st.computed} cells computed ({st.failed} failed), "
+        f"{st.skipped} already done, {st.total} in the suite; "
+        f"{st.wall_time_s:.1f} s; results: {path}"
+    )
+    if args.leaderboard:
+        rc = _leaderboard(path, Path(args.leaderboard))
+        if rc:
+            return rc
+    if failed_total:
+        print(f"stereoloc: {failed_total} failed cell(s) in {path} (see their 'error')",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _dry_run(suite: Any, out: Path) -> int:
+    import warnings
+
+    from stereoloc_gym.results_io import ResultsFileError, read_results, results_path
+
+    rp = results_path(out)
+    done: dict[str, str] = {}
+    if rp.exists():
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                done = {r["cell_id"]: r["status"] for r in read_results(rp)}
+        except ResultsFileError as exc:
+            raise UsageError(str(exc)) from None
+    cells = suite.cells()
+    for c in cells:
+        print(f"{done.get(c.cell_id, 'todo'):<6}  {c.cell_id}")
+    todo = sum(c.cell_id not in done for c in cells)
+    print(f"{len(cells)} cells in suite {suite.name}: {todo} to run, {len(cells) - todo} done")
+    return EXIT_OK
+
+
+def _leaderboard(results: Path, out_dir: Path) -> int:
+    try:
+        from stereoloc_gym.leaderboard import build_leaderboard
+    except ImportError as exc:
+        _err(f"the leaderboard is not available ({exc})")
+        return EXIT_FAILED
+    page = build_leaderboard(results, out_dir)
+    print(f"leaderboard: {page if page is not None else out_dir}")
+    return EXIT_OK
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    from stereoloc_gym.results_io import RESULTS_FILE
+
+    results = Path(args.results)
+    if results.is_dir():
+        results = results / RESULTS_FILE
+    if not results.is_file():
+        raise UsageError(f"results file {str(results)!r} does not exist")
+    out = Path(args.out) if args.out else results.parent / "leaderboard"
+    return _leaderboard(results, out)
+
+
+def _frame_grabber(env: Any) -> Any:
+    """Wrap a StereoLoc-v0 env so that it renders an ``rgb_array`` frame after each step
+    (``.frames``); :func:`~stereoloc_gym.tracking.run_episode` drives it unchanged."""
+    import gymnasium as gym
+
+    class FrameGrabber(gym.Wrapper):
+        def __init__(self, inner: Any) -> None:
+            super().__init__(inner)
+            self.frames: list[Any] = []
+
+        def step(self, action: Any) -> Any:
+            out = self.env.step(action)
+            frame = self.env.render()
+            if frame is not None:
+                self.frames.append(frame)
+            return out
+
+    return FrameGrabber(env)
+
+
+def write_gif(path: str | Path, frames: Sequence[Any], fps: float = 10.0) -> Path:
+    """Write ``rgb_array`` frames as an animated GIF (Pillow)."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("no frames to write")
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(p, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return p
+
+
+def cmd_episode(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    import stereoloc_gym  # noqa: F401
+    from stereoloc_gym.bench import check_optimizer_name
+    from stereoloc_gym.scenario import ScenarioError, load_scenario
+    from stereoloc_gym.tracking import run_episode
+
+    overrides = parse_set(args.set or [])
+    if args.frames is not None:
+        overrides["episode_frames"] = args.frames
+    if args.budget is not None:
+        overrides["tracker__budget"] = args.budget
+    try:
+        load_scenario(args.scenario, **overrides)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        check_optimizer_name(args.optimizer)
+    except (KeyError, ValueError, ImportError) as exc:
+        raise UsageError(str(exc.args[0]) if exc.args else str(exc)) from None
+    render_mode = "rgb_array" if args.gif else None
+    env = gym.make("stereoloc_gym:StereoLoc-v0", scenario=args.scenario,
+                   render_mode=render_mode, **overrides)  # fmt: skip
+    grab = _frame_grabber(env) if args.gif else None
+    try:
+        result = run_episode(grab if grab is not None else env, optimizer=args.optimizer,
+                             seed=args.seed)  # fmt: skip
+    finally:
+        env.close()
+    d = result.to_json_dict()
+    d["diverged"] = bool(d.get("diverged"))
+    if args.gif:
+        assert grab is not None
+        gif = write_gif(args.gif, grab.frames, fps=env.unwrapped.scenario.rate_hz)
+        d["gif"] = str(gif)
+    if args.json:
+        from stereoloc_gym.results_io import dumps_line
+
+        sys.stdout.write(dumps_line(d))
+        return EXIT_OK
+    print(f"episode {d['scenario']} / {d['optimizer']} / seed {d['seed']}:")
+    keys = ("frames", "frames_tracked", "mean_translation_m", "rmse_translation_m",
+            "median_translation_m", "max_translation_m", "mean_rotation_deg",
+            "rmse_rotation_deg", "mean_translation_m_outage", "mean_translation_m_tracked",
+            "share_under_0_5m", "diverged", "divergence_frame", "ms_per_frame",
+            "evaluations_per_frame")  # fmt: skip
+    _print_table([(k, d.get(k)) for k in keys])
+    if args.gif:
+        print(f"gif: {d['gif']}")
+    return EXIT_OK
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    import optimizers
+    from stereoloc_gym.bench import suite_names
+    from stereoloc_gym.scenario import scenario_names
+
+    names = {
+        "scenarios": scenario_names(),
+        "suites": suite_names(),
+        "optimizers": optimizers.available(),
+        "optimizer_families": [f"{p}:<Name>" for p in optimizers.prefixes()],
+    }
+    if args.json:
+        print(json.dumps(names))
+        return EXIT_OK
+    for title, items in names.items():
+        print(f"{title.replace('_', ' ')}:")
+        for n in items:
+            print(f"  {n}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="stereoloc",
+        description="Stereo-camera vehicle localization benchmark (stereoloc-gym).",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    b = sub.add_parser("bench", help="run a benchmark suite (resumable)")
+    b.add_argument("--suite", required=True, help="shipped suite name or path to a .toml")
+    b.add_argument("--out", help="output directory (default runs/<suite>)")
+    b.add_argument("--workers", type=_positive_int, default=1, help="parallel cells")
+    b.add_argument("--executor", choices=("local", "ray"), default="local")
+    b.add_argument("--address", help="ray cluster address (with --executor ray)")
+    b.add_argument("--retry-failed", action="store_true", help="rerun failed cells")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b.add_argument("--dry-run", action="store_true", help="list the cells and their state")
+    b.add_argument("--leaderboard", metavar="DIR", help="build the leaderboard in DIR after")
+    b.set_defaults(func=cmd_bench)
+
+    lb = sub.add_parser("leaderboard", help="build the leaderboard page from results")
+    lb.add_argument("results", help="results.jsonl (or the directory holding it)")
+    lb.add_argument("--out", help="output directory (default: <results dir>/leaderboard)")
+    lb.set_defaults(func=cmd_leaderboard)
+
+    e = sub.add_parser("episode", help="run one tracked episode and print its metrics")
+    e.add_argument("--scenario", required=True)
+    e.add_argument("--optimizer", required=True)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--frames", type=_positive_int, help="episode_frames override")
+    e.add_argument("--budget", type=_positive_int, help="tracker.budget override")
+    e.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="scenario override, e.g. stereo.mode=noise_model (repeatable)")  # fmt: skip
+    e.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    e.add_argument("--gif", metavar="PATH", help="write the rendered frames as a GIF")
+    e.set_defaults(func=cmd_episode)
+
+    ls = sub.add_parser("list", help="list scenarios, suites and optimizers")
+    ls.add_argument("--json", action="store_true")
+    ls.set_defaults(func=cmd_list)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``stereoloc``; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except UsageError as exc:
+        _err(str(exc))
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

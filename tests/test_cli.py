@@ -1,0 +1,131 @@
+"""The ``stereoloc`` command line: list, episode --json, bad input, leaderboard hook."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from stereoloc_gym.cli import main, parse_set
+
+REPO = Path(__file__).resolve().parents[1]
+
+EPISODE = ["episode", "--scenario", "urban_grid", "--optimizer", "pso", "--seed", "3",
+           "--frames", "7", "--budget", "15", "--set", 'stereo.mode="noise_model"',
+           "--set", "tracker.bootstrap_frames=3", "--set", "outages.intervals_s=[[0.25, 99.0]]",
+           "--set", "world.city.blocks_x=2", "--set", "world.city.blocks_y=2",
+           "--set", "clutter.moving_cars=0", "--set", "clutter.pedestrians=0",
+           "--set", "divergence_m=1000.0"]  # fmt: skip
+
+
+def test_list_names_everything(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    names = ["urban_grid", "missing_gps", "tunnel", "urban_canyon", "dynamic_traffic"]
+    names += ["quick", "paper", "stress", "pso", "mpml", "spsl", "pf", "apf", "ga", "sa"]
+    for name in names:
+        assert f"  {name}\n" in out
+    assert main(["list", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    import optimizers
+
+    assert d["optimizers"] == optimizers.available()  # plugins included
+    assert {"quick", "paper", "stress"} <= set(d["suites"])
+
+
+def test_episode_json_is_one_object():
+    res = subprocess.run(
+        [sys.executable, "-m", "stereoloc_gym.cli", *EPISODE, "--json"],
+        cwd=REPO, capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.strip().splitlines()
+    assert len(lines) == 1
+    d = json.loads(lines[0])
+    for k in ("mean_translation_m", "rmse_translation_m", "mean_rotation_deg",
+              "ms_per_frame", "evaluations_per_frame", "diverged"):  # fmt: skip
+        assert k in d
+    assert isinstance(d["diverged"], bool)
+    assert d["frames"] == 7 and d["optimizer"] == "pso" and d["seed"] == 3
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["bench", "--suite", "no_such_suite"], "unknown suite 'no_such_suite'"),
+        (["episode", "--scenario", "nowhere", "--optimizer", "pso"], "unknown scenario"),
+        (["episode", "--scenario", "urban_grid", "--optimizer", "zzz"], "unknown optimizer 'zzz'"),
+        (
+            ["episode", "--scenario", "urban_grid", "--optimizer", "pso", "--set", "stereo.x=1"],
+            "stereo.x",
+        ),  # fmt: skip
+        (
+            ["episode", "--scenario", "urban_grid", "--optimizer", "pso", "--set", "oops"],
+            "KEY=VALUE",
+        ),  # fmt: skip
+        (["leaderboard", "/no/such/results.jsonl"], "does not exist"),
+    ],
+)
+def test_bad_input_exits_2(argv, needle, capsys):
+    assert main(argv) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_argparse_errors_exit_2(capsys):
+    with pytest.raises(SystemExit) as ei:
+        main(["bench", "--suite", "quick", "--workers", "0"])
+    assert ei.value.code == 2
+    with pytest.raises(SystemExit) as ei:
+        main(["bench", "--suite", "quick", "--executor", "dask"])
+    assert ei.value.code == 2
+
+
+def test_bad_suite_file_exits_2(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text('name = "s"\nseeds = [0]\noptimizers = ["pso"]\nbogus = 1\n'
+                 '[[groups]]\nscenario = "urban_grid"\n')  # fmt: skip
+    assert main(["bench", "--suite", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(p) in err and "'bogus'" in err
+
+
+def test_parse_set_values():
+    d = parse_set(["a.b=1", "c=false", "d=[[0.5, 2.0]]", 'e="x"', "f=plain"])
+    assert d == {"a__b": 1, "c": False, "d": [[0.5, 2.0]], "e": "x", "f": "plain"}
+
+
+def test_episode_gif(tmp_path, capsys):
+    gif = tmp_path / "ep.gif"
+    assert main([*EPISODE, "--gif", str(gif)]) == 0
+    out = capsys.readouterr().out
+    assert "mean_translation_m" in out and str(gif) in out
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames == 7
+
+
+def test_leaderboard_command(tmp_path, capsys):
+    """`stereoloc leaderboard` hands the results file to build_leaderboard."""
+    pytest.importorskip("stereoloc_gym.leaderboard")
+    import stereoloc_gym.leaderboard as lb
+
+    calls = []
+
+    def fake(results_path, out_dir):
+        calls.append((Path(results_path), Path(out_dir)))
+        return Path(out_dir) / "index.html"
+
+    results = tmp_path / "results.jsonl"
+    results.write_text("")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(lb, "build_leaderboard", fake)
+    try:
+        assert main(["leaderboard", str(tmp_path), "--out", str(tmp_path / "lb")]) == 0
+    finally:
+        mp.undo()
+    assert calls == [(results, tmp_path / "lb")]
+    assert str(tmp_path / "lb" / "index.html") in capsys.readouterr().out
