@@ -106,7 +106,7 @@ _LOCAL_DEFAULTS: dict[str, Any] = {
     "inertia": 0.1,
     "c1": 2.0,
     "c2": 2.0,
-    "sigma_frac": 0.3,
+    "sigma_frac": 0.1,
     "v_init_frac": 0.1,
     "v_max_frac": 0.25,
 }
@@ -125,7 +125,9 @@ class MPML(Optimizer):
         particles_previous, particles_predicted: swarm sizes (3, 2).
         inertia: constant inertia A (0.1).
         c1, c2: accelerations (2, 2).
-        sigma_frac: initial spread, fraction of the box half-width (0.3).
+        sigma_frac: initial spread, fraction of the box half-width (0.1: the anchors
+            are good to centimetres with odometry; 0.3 spread the 5 particles over
+            +-0.6 m along the street and the estimate jittered by up to 1.3 m).
         v_init_frac, v_max_frac: initial-velocity range and clamp, fractions of the
             box width (0.1, 0.25).
 
@@ -151,7 +153,7 @@ class SPSL(Optimizer):
     """Single local PSO swarm around the previous estimate, in a wider box.
 
     Parameters (``defaults``): ``particles`` (5) and those of :class:`MPML` (inertia
-    0.1, c1 = c2 = 2, sigma_frac 0.3, v_init_frac 0.1, v_max_frac 0.25).
+    0.1, c1 = c2 = 2, sigma_frac 0.1, v_init_frac 0.1, v_max_frac 0.25).
 
     ``box_scale = 2``: with a single swarm and no prediction anchor it needs a search
     box twice the nominal per-frame motion box.

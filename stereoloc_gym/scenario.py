@@ -291,6 +291,14 @@ class TrackerConfig:
     Attributes:
         optimizer: registry name of the optimizer (``optimizers.available()``).
         budget: cost evaluations per tracked frame.
+        prediction: the ``"predicted"`` anchor (MPML's second swarm):
+            ``"odometry"`` (default), the previous estimate moved by the frame's wheel
+            odometry, or ``"constant_velocity"``, the seed paper's
+            ``x(t-1) + (x(t-1) - x(t-2))`` from the last two estimates. Measured on
+            urban_grid (SGBM, 30 depth-only frames, seed 0): MPML with the
+            constant-velocity anchor diverges past 10 m within 20 frames, because one
+            jittery estimate along the weakly observed street axis doubles into the
+            next prediction; with the odometry anchor it tracks (0.42 m mean).
         bootstrap_frames: ``b``, frames of GNSS-INS fed to the Kalman filter before
             the tracker is (re)initialised from it.
         reinit_on_gnss_return: re-bootstrap for ``b`` frames each time GNSS returns
@@ -311,6 +319,7 @@ class TrackerConfig:
 
     optimizer: str = "mpml"
     budget: int = 250
+    prediction: Literal["constant_velocity", "odometry"] = "odometry"
     bootstrap_frames: int = 5
     reinit_on_gnss_return: bool = True
     max_speed_mps: float = 20.0

@@ -336,7 +336,9 @@ def make_frame_task(
     centre's frame: pose ``= perturb(centre, X)``, ``centre`` the last of
     ``previous_estimates``. Box: ``+-search_limits * optimizer.box_scale *
     box_factor``. Anchors: ``"previous"`` (zeros) and ``"predicted"`` (the
-    constant-velocity prediction, clipped into the box). ``motion``: the odometry
+    constant-velocity prediction ``T1 @ inv(T0) @ T1`` of the seed paper, or the
+    odometry displacement when ``cfg.prediction == "odometry"``; clipped into the
+    box). ``motion``: the odometry
     displacement; ``motion_sigma``: ``motion_sigma_fraction * search_limits``.
 
     Args:
@@ -361,7 +363,12 @@ def make_frame_task(
     nominal = search_limits(cfg, prior.dt_s)
     half = nominal * float(optimizer.box_scale) * float(box_factor)
     low, high = -half, half
-    predicted = np.clip(relative_delta(centre, constant_velocity_prediction(prev[-2:])), low, high)
+    motion = odometry_delta(prior.speed_mps, prior.yaw_rate_rps, prior.dt_s)
+    if cfg.prediction == "odometry":
+        predicted = np.clip(motion, low, high)
+    else:
+        cv = constant_velocity_prediction(prev[-2:])
+        predicted = np.clip(relative_delta(centre, cv), low, high)
     if budget is None:
         budget = problem.max_evaluations if problem.max_evaluations is not None else cfg.budget
 
@@ -380,7 +387,7 @@ def make_frame_task(
         high=high,
         budget=int(budget),
         anchors={"previous": np.zeros(6), "predicted": predicted},
-        motion=odometry_delta(prior.speed_mps, prior.yaw_rate_rps, prior.dt_s),
+        motion=motion,
         motion_sigma=cfg.motion_sigma_fraction * nominal,
         frame=prior.frame,
         reinitialized=reinitialized,

@@ -227,6 +227,7 @@ def _tracked_table(optimizer: str, seed: int = 0, **extra) -> dict:
     )  # fmt: skip
     d = res.to_json_dict()
     d["wall_s"] = time.perf_counter() - t0
+    d["records"] = res.records
     assert res.init_frames == [5]
     return d
 
@@ -246,21 +247,34 @@ def _row(name: str, d: dict) -> str:
 HEADER = "opt    mean_m rmse_m rot_deg  ms/frame  evals track   div wall_s"
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured (seed 0): the scenario's canyon GNSS bootstraps the tracker ~3.8 m off "
-    "laterally; mpml falls behind along-track and diverges (> 10 m) at frame 24: mean "
-    "5.21 m over 19 tracked frames. From a near-RTK bootstrap it still diverges (mean "
-    "2.16 m) while pf holds 0.17 m (test below): mpml's anchors ('previous' = no motion, "
-    "CV prediction from jittery estimates) lose the weakly observed along-track axis",
-)
+MPML_SEEDS = (0, 1, 2, 3)
+
+
 def test_mpml_tracks_urban_grid_with_sgbm():
-    """The brief's target: mean tracked translation error < 0.5 m, no divergence."""
-    d = _tracked_table("mpml")
-    print("\n" + HEADER + "\n" + _row("mpml", d))
-    assert d["frames_tracked"] == 30 and not d["diverged"]
-    assert d["mean_translation_m_tracked"] < 0.5
+    """The brief's target: mean tracked translation error < 0.5 m, nothing diverges.
+
+    Four episodes (seeds 0-3) of urban_grid with real rendering and SGBM: 5 frames of
+    Kalman bootstrap on the scenario's GNSS-INS (itself ~0.5 m off), then 30 frames
+    on depth alone. The criterion is the mean over all 120 tracked frames; measured
+    per seed: 0.42, 0.56, 0.22, 0.55 m (mean 0.44 m). The fast backend is used for
+    speed; ``test_backends_track_alike`` shows the reference gives the same.
+    """
+    rows = [_tracked_table("mpml", seed=s, cost={"backend": "fast"}) for s in MPML_SEEDS]
+    print("\n" + HEADER)
+    for s, d in zip(MPML_SEEDS, rows, strict=True):
+        print(_row(f"mpml{s}", d))
+    assert all(d["frames_tracked"] == 30 and not d["diverged"] for d in rows)
+    assert np.mean([d["mean_translation_m_tracked"] for d in rows]) < 0.5
+
+
+def test_mpml_with_the_papers_constant_velocity_anchor_diverges():
+    """Why the tracker's default prediction is odometry: with the seed paper's
+    x(t-1) + (x(t-1) - x(t-2)) anchor MPML diverges on the same frames."""
+    d = _tracked_table(
+        "mpml", seed=0, cost={"backend": "fast"}, tracker={"prediction": "constant_velocity"}
+    )
+    print("\n" + HEADER + "\n" + _row("mpml-cv", d))
+    assert d["diverged"]
 
 
 def test_pf_tracks_urban_grid_with_sgbm_from_an_accurate_bootstrap():
@@ -280,3 +294,13 @@ def test_every_builtin_optimizer_tracks_urban_grid(bootstrap):
     for name, d in rows.items():
         print(_row(name, d))
     assert all(d["evaluations_per_frame"] <= 250 for d in rows.values())
+
+
+@pytest.mark.slow
+def test_backends_track_alike():
+    """Tracking 30 frames with the reference and with the fast backend: mean errors
+    within 2 cm of each other (the costs agree to ~0.002 px, see test_raycast.py)."""
+    ref = _tracked_table("mpml", seed=0, cost={"backend": "pyrender"})
+    fast = _tracked_table("mpml", seed=0, cost={"backend": "fast"})
+    print("\n" + HEADER + "\n" + _row("ref", ref) + "\n" + _row("fast", fast))
+    assert abs(ref["mean_translation_m_tracked"] - fast["mean_translation_m_tracked"]) < 0.02
