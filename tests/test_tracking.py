@@ -150,7 +150,7 @@ class _FakeProblem:
 
 
 def test_frame_task_geometry():
-    cfg = TrackerConfig()
+    cfg = TrackerConfig(prediction="constant_velocity")
     lim = search_limits(cfg, 0.1)
     assert np.allclose(lim, [2.0, 0.6, 0.6, *np.radians([1.0, 1.0, 3.0])])
     T0 = xyzrpy_to_matrix([0.0, 0.0, 0.0, 0.0, 0.0, 0.3])
@@ -171,6 +171,9 @@ def test_frame_task_geometry():
     assert task.cost(task.anchors["predicted"][None])[0] == pytest.approx(0.0, abs=1e-9)
     far = make_frame_task(prob, opt, cfg, np.array([T0, perturb(T0, [9.0, 0, 0, 0, 0, 0])]))
     assert far.anchors["predicted"][0] == pytest.approx(far.high[0])  # clipped into the box
+    # the default anchor: the previous estimate moved by this frame's odometry
+    odo = make_frame_task(prob, opt, TrackerConfig(), np.array([T0, T1]), box_factor=0.5)
+    assert np.allclose(odo.anchors["predicted"], odo.motion)
 
 
 # --------------------------------------------------------------------------- episodes
