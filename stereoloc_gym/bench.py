@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib.resources
 import json
 import os
 import platform
@@ -66,6 +65,7 @@ from stereoloc_gym.results_io import (
     prepare_resume,
     results_path,
 )
+from stereoloc_gym.scenario import resolve_shipped_toml, shipped_names
 
 EXECUTORS = ("local", "ray")
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
@@ -232,32 +232,14 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _suites_root() -> Any:
-    return importlib.resources.files("stereoloc_gym.scenarios") / "suites"
-
-
 def suite_names() -> list[str]:
     """Names of the suites shipped with the package."""
-    root = _suites_root()
-    if not root.is_dir():
-        return []
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+    return shipped_names("suites")
 
 
 def resolve_suite_path(name_or_path: str | Path) -> Path:
     """A shipped suite name or a path, as an existing file path."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
-            raise SuiteError(f"suite file {str(p)!r} does not exist")
-        return p
-    res = _suites_root() / f"{name_or_path}.toml"
-    if not res.is_file():
-        raise SuiteError(
-            f"unknown suite {str(name_or_path)!r}; shipped: {', '.join(suite_names())} "
-            "(or pass a path to a .toml file)"
-        )
-    return Path(str(res))
+    return resolve_shipped_toml(name_or_path, subdir="suites", kind="suite", error=SuiteError)
 
 
 def _resolve_scenario_ref(scenario: str, suite_path: Path) -> str:

@@ -457,26 +457,51 @@ def _nest_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
     return nested
 
 
+def shipped_names(subdir: str = "") -> list[str]:
+    """Names of the TOML files shipped in ``stereoloc_gym.scenarios[/subdir]``."""
+    root = importlib.resources.files("stereoloc_gym.scenarios")
+    if subdir:
+        root = root / subdir
+    if not root.is_dir():
+        return []
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def resolve_shipped_toml(
+    name_or_path: str | Path,
+    *,
+    subdir: str = "",
+    kind: str = "scenario",
+    error: type[Exception] = ValueError,
+) -> Path:
+    """A shipped name (``"urban_grid"``) or a path, as an existing TOML file path.
+
+    Raises:
+        error: naming the missing file, or the unknown name and the shipped ones.
+    """
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise error(f"{kind} file {str(p)!r} does not exist")
+        return p
+    root = importlib.resources.files("stereoloc_gym.scenarios")
+    res = (root / subdir if subdir else root) / f"{name_or_path}.toml"
+    if not res.is_file():
+        raise error(
+            f"unknown {kind} {str(name_or_path)!r}; shipped: "
+            f"{', '.join(shipped_names(subdir))} (or pass a path to a .toml file)"
+        )
+    return Path(str(res))
+
+
 def scenario_names() -> list[str]:
     """Names of the scenarios shipped with the package."""
-    root = importlib.resources.files("stereoloc_gym.scenarios")
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+    return shipped_names()
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
     """Turn a shipped scenario name or a path into an existing file path."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
-            raise ScenarioError(f"scenario file {str(p)!r} does not exist")
-        return p
-    res = importlib.resources.files("stereoloc_gym.scenarios") / f"{name_or_path}.toml"
-    if not res.is_file():
-        raise ScenarioError(
-            f"unknown scenario {str(name_or_path)!r}; shipped: {', '.join(scenario_names())}"
-            " (or pass a path to a .toml file)"
-        )
-    return Path(str(res))
+    return resolve_shipped_toml(name_or_path, kind="scenario", error=ScenarioError)
 
 
 def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -112,7 +113,6 @@ def build_world(cfg: WorldConfig, mesh_path: str = "") -> World:
         from stereoloc_gym.world.city import generate_city
 
         return generate_city(cfg.city, cfg.seed)
-    from pathlib import Path
 
     from stereoloc_gym.world.mesh_io import load_mesh_world
 
@@ -200,7 +200,8 @@ class SyntheticSource:
         traj = self._require_episode()
         if not 0 <= k < len(traj):
             raise IndexError(f"frame {k} outside the episode of {len(traj)} frames")
-        assert self._renderer is not None
+        if self._renderer is None:
+            raise RuntimeError("SyntheticSource.frame() called after close()")
         self._renderer.set_frame(k)
         world_T_left = traj.world_T_vehicle[k] @ self.rig.vehicle_T_camera
         sgbm = self.scenario.stereo.mode == "sgbm"

@@ -156,9 +156,10 @@ def test_quick_suite_shape():
     assert builtin <= set(optimizers.available())
     assert {c.optimizer for c in cells} == builtin
     assert {c.scenario for c in cells} == {"urban_grid"}
-    assert len({c.seed for c in cells}) == 2
+    assert len({c.seed for c in cells}) == 3
     o = cells[0].overrides
     assert o["stereo"]["mode"] == "sgbm" and o["episode_frames"] <= 60
+    assert o["tracker"]["budget"] == 250  # the seed paper's per-frame budget
 
 
 def test_paper_suite_shape():

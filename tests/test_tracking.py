@@ -292,7 +292,8 @@ def test_pf_tracks_urban_grid_with_sgbm_from_an_accurate_bootstrap():
 @pytest.mark.parametrize("bootstrap", ["scenario_gnss", "rtk_gnss"])
 def test_every_builtin_optimizer_tracks_urban_grid(bootstrap):
     extra = RTK_GNSS if bootstrap == "rtk_gnss" else {}
-    rows = {name: _tracked_table(name, **extra) for name in BUILTINS}
+    # the fast backend: equal to the reference (test_raycast.py, test_backends_track_alike)
+    rows = {name: _tracked_table(name, cost={"backend": "fast"}, **extra) for name in BUILTINS}
     print(f"\nbootstrap: {bootstrap}\n" + HEADER)
     for name, d in rows.items():
         print(_row(name, d))
