@@ -6,6 +6,8 @@ run (``--benchmark-disable``) each benchmark body runs once as a smoke test.
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -39,14 +41,17 @@ def test_bench_env_step(benchmark, env):
     benchmark.pedantic(step, rounds=20, warmup_rounds=2)
 
 
-@pytest.mark.parametrize("batch", [1, 25])
-def test_bench_cost_evaluation(benchmark, env, batch):
-    """Cost of ``batch`` candidate poses (virtual depth at 1/4 resolution + residual)."""
+@pytest.mark.parametrize("backend", ["pyrender", "fast"])
+@pytest.mark.parametrize("batch", [1, 25, 250])
+def test_bench_cost_evaluation(benchmark, env, batch, backend):
+    """Cost of ``batch`` candidate poses at the sampled cells of the 1/4-resolution grid:
+    rasterised per candidate (pyrender, the reference) or ray cast (fast)."""
     u = env.unwrapped
-    p = u.problem()
+    p = dataclasses.replace(u.problem(), backend=backend)
     T = u.source.true_trajectory()[u._k]
     rng = np.random.default_rng(0)
     cands = perturb(T, rng.normal(0, 0.1, (batch, 6)))
     benchmark.extra_info["evaluations_per_call"] = batch
-    out = benchmark.pedantic(p.cost, args=(cands,), rounds=10, warmup_rounds=1)
+    rounds = 3 if batch == 250 else 10
+    out = benchmark.pedantic(p.cost, args=(cands,), rounds=rounds, warmup_rounds=1)
     assert out.shape == (batch,)
