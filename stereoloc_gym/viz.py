@@ -31,15 +31,23 @@ _LABEL_BGR = {
 
 
 def depth_to_color(
-    depth_m: NDArray[np.float32], max_depth_m: float, mask=None
+    depth_m: NDArray[np.float32], max_depth_m: float, mask: NDArray[np.bool_] | None = None
 ) -> NDArray[np.uint8]:
-    """Colour-map a depth image (near = warm); invalid pixels black, unmasked grey."""
-    d = np.clip(np.asarray(depth_m, np.float32) / max_depth_m, 0.0, 1.0)
-    inv = (np.sqrt(1.0 - d) * 255).astype(np.uint8)
-    rgb = cv2.applyColorMap(inv, cv2.COLORMAP_TURBO)[..., ::-1].copy()
-    rgb[depth_m <= 0] = 0
+    """Colour-map a depth image by inverse depth (near = warm, far = cool).
+
+    Inverse depth is what stereo measures, and it spreads a street's 2-80 m over the
+    whole colour map. Invalid pixels are black; valid pixels outside ``mask`` (pruned)
+    are greyed.
+    """
+    z = np.asarray(depth_m, np.float32)
+    near_m = 2.0
+    inv = np.where(z > 0, 1.0 / np.maximum(z, near_m), 0.0)
+    t = np.clip((inv - 1.0 / max_depth_m) / (1.0 / near_m - 1.0 / max_depth_m), 0.0, 1.0)
+    rgb = cv2.applyColorMap((np.sqrt(t) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+    rgb = rgb[..., ::-1].copy()
+    rgb[z <= 0] = 0
     if mask is not None:
-        drop = (depth_m > 0) & ~mask
+        drop = (z > 0) & ~mask
         rgb[drop] = (0.35 * rgb[drop] + 90).astype(np.uint8)
     return rgb
 
