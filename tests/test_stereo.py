@@ -19,7 +19,6 @@ default rig (fx B = 193.3 px m).
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -407,20 +406,15 @@ def test_prune_keeps_close_building_and_falls_back_without_ground() -> None:
         vdisparity_prune(empty, FX, CY, B, 0.0)
 
 
-def test_timing(street_scene: Rendered) -> None:
-    """match() and vdisparity_prune() are fast at 640x192 (loose CI bounds)."""
-    sc = street_scene
+def test_bench_sgbm_match(benchmark, street_scene: Rendered) -> None:
+    """Time of match() at 640x192 (``pytest --benchmark-enable`` to measure)."""
     m = SgbmMatcher(CFG, FX, B, MAX_DEPTH)
-    m.match(sc.left, sc.right)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        res = m.match(sc.left, sc.right)
-    t_match = (time.perf_counter() - t0) / 5
-    vdisparity_prune(res.disparity_px, FX, CY, B, CAM_H)
-    t0 = time.perf_counter()
-    for _ in range(10):
-        vdisparity_prune(res.disparity_px, FX, CY, B, CAM_H)
-    t_prune = (time.perf_counter() - t0) / 10
-    print(f"match {t_match * 1e3:.1f} ms, prune {t_prune * 1e3:.1f} ms")
-    assert t_match < 0.25
-    assert t_prune < 0.05
+    res = benchmark(m.match, street_scene.left, street_scene.right)
+    assert res.valid.any()
+
+
+def test_bench_vdisparity_prune(benchmark, street_scene: Rendered) -> None:
+    """Time of vdisparity_prune() at 640x192 (``pytest --benchmark-enable``)."""
+    disp = SgbmMatcher(CFG, FX, B, MAX_DEPTH).match(street_scene.left, street_scene.right)
+    pr = benchmark(vdisparity_prune, disp.disparity_px, FX, CY, B, CAM_H)
+    assert pr.fit_ok

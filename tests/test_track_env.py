@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
@@ -13,7 +10,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from optimizers import FrameResult, FrameTask, Optimizer, OptimizerError, refresh_plugins, register
+from optimizers import FrameResult, FrameTask, Optimizer, OptimizerError, register
 from optimizers import registry as reg
 from stereoloc_gym._registration import ENV_IDS
 from stereoloc_gym.tracking import run_episode
@@ -127,35 +124,14 @@ def test_unknown_optimizer_or_parameter_fails_at_make():
         gym.make(TRACK, optimizer="mpml", optimizer_params={"bogus": 1}, episode_frames=4, **FAST)
 
 
-def test_pip_installed_plugin_tracks(tmp_path, monkeypatch, make_env):
+def test_pip_installed_plugin_tracks(installed_plugin, make_env):
     """tests/optimizers/plugin_pkg pip-installed into a scratch --target, used by name."""
-    import importlib.util
-
-    import setuptools
-
-    major, minor = (int(p) for p in setuptools.__version__.split(".")[:2])
-    if (major, minor) < (70, 1) and importlib.util.find_spec("wheel") is None:
-        pytest.skip("building the plugin needs the 'wheel' package (or setuptools >= 70.1)")
-    src = tmp_path / "src"
-    shutil.copytree(PLUGIN_PKG, src)
-    target = tmp_path / "site"
-    cmd = [sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation",
-           "--no-index", "-q", "--target", str(target), str(src)]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    if proc.returncode != 0:
-        pytest.fail(f"pip install of the plugin failed:\n{proc.stdout}\n{proc.stderr}")
-    monkeypatch.syspath_prepend(str(target))
-    refresh_plugins()
-    try:
-        env = make_env(TRACK, scenario="urban_grid", optimizer="my_tracker", episode_frames=8,
-                       stereo__mode="noise_model", tracker__budget=10, **GNSS_OFF)  # fmt: skip
-        _, infos = _rollout(env, 0)
-        assert [i["mode"] for i in infos] == ["bootstrap"] * 5 + ["track"] * 3
-        assert all(i["evaluations"] == 10 for i in infos[5:])
-        assert all(np.isfinite(i["errors"]["translation_m"]) for i in infos)
-    finally:
-        refresh_plugins()
-        sys.modules.pop("my_tracker", None)
+    env = make_env(TRACK, scenario="urban_grid", optimizer="my_tracker", episode_frames=8,
+                   stereo__mode="noise_model", tracker__budget=10, **GNSS_OFF)  # fmt: skip
+    _, infos = _rollout(env, 0)
+    assert [i["mode"] for i in infos] == ["bootstrap"] * 5 + ["track"] * 3
+    assert all(i["evaluations"] == 10 for i in infos[5:])
+    assert all(np.isfinite(i["errors"]["translation_m"]) for i in infos)
 
 
 def test_render_delegates(make_env):

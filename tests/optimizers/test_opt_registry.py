@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import shutil
-import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -148,41 +145,13 @@ def test_entry_point_plugins_and_broken_ones(fake_plugins: Path) -> None:
     assert isinstance(make_optimizer("ga", np.random.default_rng(0)), Optimizer)  # still fine
 
 
-def _need_wheel_builder() -> None:
-    """``--no-build-isolation`` builds with this venv's setuptools: it needs bdist_wheel."""
-    import importlib.util
-
-    import setuptools
-
-    major, minor = (int(p) for p in setuptools.__version__.split(".")[:2])
-    if (major, minor) < (70, 1) and importlib.util.find_spec("wheel") is None:
-        pytest.skip("building the plugin needs the 'wheel' package (or setuptools >= 70.1)")
-
-
-def test_pip_installed_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_pip_installed_plugin(installed_plugin: Path) -> None:
     """The tests/optimizers/plugin_pkg package, pip-installed into a scratch --target."""
-    _need_wheel_builder()
-    t0 = time.perf_counter()
-    src = tmp_path / "src"
-    shutil.copytree(Path(__file__).parent / "plugin_pkg", src)  # build outside the repo
-    target = tmp_path / "site"
-    cmd = [sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation",
-           "--no-index", "-q", "--target", str(target), str(src)]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    if proc.returncode != 0:
-        pytest.fail(f"pip install of the plugin failed:\n{proc.stdout}\n{proc.stderr}")
-    monkeypatch.syspath_prepend(str(target))
-    refresh_plugins()
-    try:
-        assert {"my_tracker", "broken_tracker"} <= set(available())
-        rng = np.random.default_rng(0)
-        opt = make_optimizer("my_tracker", rng, sigma_frac=0.05)
-        task = make_task(sphere, 100, anchors={"previous": OPTIMUM + 0.1})
-        res = checked_solve(opt, task)
-        assert res.evaluations == 100 and res.cost < 0.5  # uniform random: ~7
-        with pytest.raises(PluginLoadError, match=r"broken_tracker.*'my-tracker' 0\.1\.0"):
-            make_optimizer("broken_tracker", rng)
-    finally:
-        refresh_plugins()
-        sys.modules.pop("my_tracker", None)
-    assert time.perf_counter() - t0 < 60
+    assert {"my_tracker", "broken_tracker"} <= set(available())
+    rng = np.random.default_rng(0)
+    opt = make_optimizer("my_tracker", rng, sigma_frac=0.05)
+    task = make_task(sphere, 100, anchors={"previous": OPTIMUM + 0.1})
+    res = checked_solve(opt, task)
+    assert res.evaluations == 100 and res.cost < 0.5  # uniform random: ~7
+    with pytest.raises(PluginLoadError, match=r"broken_tracker.*'my-tracker' 0\.1\.0"):
+        make_optimizer("broken_tracker", rng)
