@@ -86,3 +86,14 @@ def test_backend_is_selectable_per_call_and_validated():
         env.close()
     with pytest.raises(ValueError, match="backend"):
         gym.make("stereoloc_gym:StereoLoc-v0", backend="vulkan")
+
+
+def test_thread_count_does_not_change_results(frame):
+    u, problems = frame
+    p, T = problems[1]
+    cams = _candidates(T, 30, 3) @ u.rig.vehicle_T_camera
+    one = RayCaster(u.source.map_model, u.map_renderer.small_rig, threads=1)
+    two = RayCaster(u.source.map_model, u.map_renderer.small_rig, threads=2)
+    a = one.depth_at_cells(cams, p.observed.cells)
+    b = two.depth_at_cells(cams, p.observed.cells)
+    assert np.array_equal(a, b)
