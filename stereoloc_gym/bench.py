@@ -51,7 +51,6 @@ import platform
 import re
 import sys
 import time
-import tomllib
 import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -65,7 +64,7 @@ from stereoloc_gym.results_io import (
     prepare_resume,
     results_path,
 )
-from stereoloc_gym.scenario import resolve_shipped_toml, shipped_names
+from stereoloc_gym.scenario import read_toml, resolve_shipped_toml, shipped_names
 
 EXECUTORS = ("local", "ray")
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
@@ -258,11 +257,7 @@ def load_suite(name_or_path: str | Path) -> Suite:
         SuiteError: naming the file and the dotted key at fault.
     """
     path = resolve_suite_path(name_or_path)
-    try:
-        with open(path, "rb") as fh:
-            table = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise SuiteError(f"{path}: not valid TOML: {exc}") from None
+    table = read_toml(path, SuiteError)
     _check_keys(table, _TOP_KEYS, "", path)
     for req in ("name", "groups"):
         if req not in table:

@@ -73,10 +73,9 @@ def _check_poses(world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
         raise ValueError(f"cost() got non-finite poses at batch indices {np.flatnonzero(bad)[:10]}")
     R = T[:, :3, :3]
     err = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2))
-    if (err > 1e-6).any() or (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9).any():
-        i = int(
-            np.flatnonzero((err > 1e-6) | (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9))[0]
-        )
+    rigid = (err <= 1e-6) & (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) <= 1e-9)
+    if not rigid.all():
+        i = int(np.flatnonzero(~rigid)[0])
         raise ValueError(f"cost() got a non-rigid transform at batch index {i}")
     return T
 
@@ -141,7 +140,7 @@ class LocalizationProblem:
                 f"budget of {self.max_evaluations}"
             )
         self._evaluations += n
-        virtual = self.virtual_depth_at_cells(T)
+        virtual = self._virtual_at_cells(T, self.backend)
         return depth_cost(
             self.observed,
             virtual,
@@ -161,9 +160,11 @@ class LocalizationProblem:
             world_T_vehicle: ``(N, 4, 4)`` vehicle poses.
             backend: ``"pyrender"`` or ``"fast"``; default: the problem's backend.
         """
-        T = _check_poses(world_T_vehicle)
+        return self._virtual_at_cells(_check_poses(world_T_vehicle), backend or self.backend)
+
+    def _virtual_at_cells(self, T: NDArray[np.float64], which: str) -> NDArray[np.float32]:
+        """Virtual depth of already validated ``(N, 4, 4)`` poses (the cost's hot path)."""
         cams = T @ self.rig.vehicle_T_camera
-        which = backend or self.backend
         if which == "fast":
             if self.caster_factory is None:
                 raise ValueError("backend 'fast' requested but the problem has no ray caster")

@@ -494,6 +494,15 @@ def resolve_shipped_toml(
     return Path(str(res))
 
 
+def read_toml(path: Path, error: type[Exception] = ValueError) -> dict[str, Any]:
+    """Parse a TOML file; a syntax error raises ``error`` naming the file."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
+
+
 def scenario_names() -> list[str]:
     """Names of the scenarios shipped with the package."""
     return shipped_names()
@@ -519,11 +528,7 @@ def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
         ScenarioError: naming the file and the dotted key at fault.
     """
     path = resolve_scenario_path(name_or_path)
-    try:
-        with open(path, "rb") as fh:
-            table = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    table = read_toml(path, ScenarioError)
     try:
         base = _build(Scenario, table, "")
     except ScenarioError as exc:
