@@ -1,0 +1,108 @@
+"""A recorded drive, whatever its on-disk format: the one type every log reader returns.
+
+Readers (:mod:`stereoloc_gym.logs.kitti`, :mod:`stereoloc_gym.logs.native`) parse
+their layout, check it, and return a :class:`Recording`; the replay source turns a
+recording into the env's episode source. Images, depth maps and lidar scans stay on
+disk until a frame asks for them, so a long drive costs only its metadata in memory.
+
+Frames and conventions (see DESIGN.md):
+
+* world frame: local metric, x and y horizontal, z up, metres; a reader documents
+  where it puts the origin (and keeps the geodetic origin when the log has one);
+* vehicle frame: x forward, y left, z up, origin at the GNSS antenna (for KITTI, the
+  OXTS unit);
+* camera frame: OpenCV, the left rectified camera is the stereo frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stereoloc_gym.rig import StereoRig
+
+
+class RecordingError(ValueError):
+    """A recording is missing, malformed or inconsistent; the message names the file
+    and, where it applies, the frame or the line."""
+
+
+@dataclass(frozen=True)
+class RecordedGnss:
+    """GNSS-INS readings as logged, one per frame.
+
+    Fill rule as :class:`stereoloc_gym.source.GnssSample`: zeros where ``valid`` is
+    False, never NaN.
+
+    Attributes:
+        valid: ``(T,) bool`` a fix is available.
+        position_m: ``(T, 3) float64`` antenna position in the world frame.
+        rpy_rad: ``(T, 3) float64`` INS roll, pitch, yaw.
+        sigma_m: ``(T,) float64`` reported horizontal 1-sigma, metres.
+    """
+
+    valid: NDArray[np.bool_]
+    position_m: NDArray[np.float64]
+    rpy_rad: NDArray[np.float64]
+    sigma_m: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FrameFiles:
+    """Where one frame's sensor data lives (``None``: the log has none of it).
+
+    Attributes:
+        frame_id: the log's own name of the frame (``"000042"``), used in messages.
+        left, right: rectified images (PNG; grayscale or colour).
+        depth: stereo depth (``.npy`` float32 metres, or 16-bit PNG in millimetres).
+        lidar: a scan (KITTI ``.bin``: ``(N, 4) float32`` x, y, z, reflectance in the
+            lidar frame).
+    """
+
+    frame_id: str
+    left: Path | None = None
+    right: Path | None = None
+    depth: Path | None = None
+    lidar: Path | None = None
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One recorded drive.
+
+    Attributes:
+        name: a short name (``"kitti_odometry_06"``).
+        root: the directory it was read from.
+        format: ``"kitti_odometry"``, ``"kitti_raw"`` or ``"native"``.
+        rig: the rectified stereo rig, with the log's ``vehicle_T_camera``.
+        t_s: ``(T,) float64`` timestamps, seconds from the first frame, increasing.
+        world_T_vehicle: ``(T, 4, 4) float64`` ground-truth poses.
+        frames: ``T`` :class:`FrameFiles`.
+        gnss: the logged GNSS-INS readings, or ``None`` (then the replay simulates
+            them from the ground truth with the scenario's receiver model).
+        odometry: ``(T, 2) float64`` logged speed (m/s) and yaw rate (rad/s), or
+            ``None`` (then simulated from the ground truth).
+        vehicle_T_lidar: ``(4, 4)`` pose of the lidar in the vehicle frame, when the
+            log has scans.
+        geodetic_origin: ``(lat_deg, lon_deg, alt_m)`` of the world origin, when known.
+        notes: what the reader assumed or derived (shown in scenario descriptions).
+    """
+
+    name: str
+    root: Path
+    format: str
+    rig: StereoRig
+    t_s: NDArray[np.float64]
+    world_T_vehicle: NDArray[np.float64]
+    frames: tuple[FrameFiles, ...]
+    gnss: RecordedGnss | None = None
+    odometry: NDArray[np.float64] | None = None
+    vehicle_T_lidar: NDArray[np.float64] | None = None
+    geodetic_origin: tuple[float, float, float] | None = None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def __len__(self) -> int:
+        return len(self.frames)
