@@ -1,6 +1,25 @@
 """Recorded drives: readers of KITTI and of the project's own log format, and the
 episode source that replays them (see :mod:`stereoloc_gym.logs.recording`)."""
 
+from stereoloc_gym.logs.frames import load_depth, load_image, read_velodyne_bin
+from stereoloc_gym.logs.kitti import (
+    NOMINAL_VEHICLE_T_CAM0,
+    read_kitti_odometry,
+    read_kitti_poses,
+    read_kitti_timestamps,
+)
 from stereoloc_gym.logs.recording import FrameFiles, RecordedGnss, Recording, RecordingError
 
-__all__ = ["FrameFiles", "RecordedGnss", "Recording", "RecordingError"]
+__all__ = [
+    "NOMINAL_VEHICLE_T_CAM0",
+    "FrameFiles",
+    "RecordedGnss",
+    "Recording",
+    "RecordingError",
+    "load_depth",
+    "load_image",
+    "read_kitti_odometry",
+    "read_kitti_poses",
+    "read_kitti_timestamps",
+    "read_velodyne_bin",
+]

@@ -89,6 +89,8 @@ class Recording:
             log has scans.
         geodetic_origin: ``(lat_deg, lon_deg, alt_m)`` of the world origin, when known.
         notes: what the reader assumed or derived (shown in scenario descriptions).
+        start_time_ns: absolute time of ``t_s = 0``, nanoseconds since the Unix epoch
+            (UTC), when the log has absolute timestamps.
     """
 
     name: str
@@ -103,6 +105,59 @@ class Recording:
     vehicle_T_lidar: NDArray[np.float64] | None = None
     geodetic_origin: tuple[float, float, float] | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    start_time_ns: int | None = None
 
     def __len__(self) -> int:
         return len(self.frames)
+
+    def _file(self, k: int, kind: str) -> tuple[Path, FrameFiles]:
+        if not 0 <= k < len(self.frames):
+            raise IndexError(f"{self.name}: frame index {k} out of range 0..{len(self) - 1}")
+        f = self.frames[k]
+        path = getattr(f, kind)
+        if path is None:
+            raise RecordingError(
+                f"{self.name} ({self.root}): frame {f.frame_id} has no {kind} data in this log"
+            )
+        return path, f
+
+    def left_image(self, k: int) -> NDArray[np.uint8]:
+        """``(H, W, 3) uint8`` left image of frame ``k`` (grayscale replicated to RGB).
+
+        Raises:
+            RecordingError: the log has no left image for the frame, or the file is
+                missing, unreadable or not of the rig's size.
+        """
+        from stereoloc_gym.logs.frames import load_image
+
+        path, f = self._file(k, "left")
+        return load_image(path, (self.rig.height, self.rig.width), f.frame_id)
+
+    def right_image(self, k: int) -> NDArray[np.uint8]:
+        """``(H, W, 3) uint8`` right image of frame ``k``; see :meth:`left_image`."""
+        from stereoloc_gym.logs.frames import load_image
+
+        path, f = self._file(k, "right")
+        return load_image(path, (self.rig.height, self.rig.width), f.frame_id)
+
+    def depth_m(self, k: int) -> NDArray[np.float32]:
+        """``(H, W) float32`` logged stereo depth of frame ``k``, metres, 0 = invalid.
+
+        Raises:
+            RecordingError: the log has no depth for the frame, or the file is bad.
+        """
+        from stereoloc_gym.logs.frames import load_depth
+
+        path, f = self._file(k, "depth")
+        return load_depth(path, (self.rig.height, self.rig.width), f.frame_id)
+
+    def lidar_points(self, k: int) -> NDArray[np.float32]:
+        """``(N, 4) float32`` scan of frame ``k``: x, y, z (lidar frame, m), reflectance.
+
+        Raises:
+            RecordingError: the log has no scan for the frame, or the file is bad.
+        """
+        from stereoloc_gym.logs.frames import read_velodyne_bin
+
+        path, f = self._file(k, "lidar")
+        return read_velodyne_bin(path, f.frame_id)
