@@ -4,9 +4,12 @@ episode source that replays them (see :mod:`stereoloc_gym.logs.recording`)."""
 from stereoloc_gym.logs.frames import load_depth, load_image, read_velodyne_bin
 from stereoloc_gym.logs.kitti import (
     NOMINAL_VEHICLE_T_CAM0,
+    oxts_to_poses,
     read_kitti_odometry,
     read_kitti_poses,
+    read_kitti_raw,
     read_kitti_timestamps,
+    sensor_timestamps,
 )
 from stereoloc_gym.logs.recording import FrameFiles, RecordedGnss, Recording, RecordingError
 
@@ -18,8 +21,11 @@ __all__ = [
     "RecordingError",
     "load_depth",
     "load_image",
+    "oxts_to_poses",
     "read_kitti_odometry",
     "read_kitti_poses",
+    "read_kitti_raw",
     "read_kitti_timestamps",
     "read_velodyne_bin",
+    "sensor_timestamps",
 ]

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.logs.recording import RecordingError
+from stereoloc_gym.logs.recording import FrameFiles, RecordingError
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -39,6 +39,34 @@ def image_size(path: str | Path) -> tuple[int, int]:
     if img is None:
         raise RecordingError(f"{path}: not a readable image")
     return int(img.shape[1]), int(img.shape[0])
+
+
+def check_image_sizes(frames: list[FrameFiles] | tuple[FrameFiles, ...]) -> tuple[int, int]:
+    """The common size of all left and right images of ``frames`` (PNG headers only).
+
+    Returns:
+        ``(width, height)`` pixels of the first frame's left image (or right, when
+        there is no left image); ``(0, 0)`` when no frame has images.
+
+    Raises:
+        RecordingError: an image differs in size from the first one; the message names
+            the frame and both files.
+    """
+    first: Path | None = None
+    size = (0, 0)
+    for f in frames:
+        for p in (f.left, f.right):
+            if p is None:
+                continue
+            s = image_size(p)
+            if first is None:
+                first, size = p, s
+            elif s != size:
+                raise RecordingError(
+                    f"frame {f.frame_id}: image size mismatch: {p} is {s[0]}x{s[1]} but "
+                    f"{first} is {size[0]}x{size[1]}"
+                )
+    return size
 
 
 def load_image(

@@ -1,15 +1,20 @@
 """KITTI readers in one place: the odometry layout (:mod:`.kitti_odometry`), the raw
-layout (:mod:`.kitti_raw`, OXTS in :mod:`.oxts`) and the shared file parsers
+layout (:mod:`.kitti_raw`, OXTS records in :mod:`.oxts`) and the shared file parsers
 (:mod:`.kitti_files`)."""
 
 from stereoloc_gym.logs.frames import read_velodyne_bin
 from stereoloc_gym.logs.kitti_files import read_kitti_poses, read_kitti_timestamps
 from stereoloc_gym.logs.kitti_odometry import NOMINAL_VEHICLE_T_CAM0, read_kitti_odometry
+from stereoloc_gym.logs.kitti_raw import read_kitti_raw, sensor_timestamps
+from stereoloc_gym.logs.oxts import oxts_to_poses
 
 __all__ = [
     "NOMINAL_VEHICLE_T_CAM0",
+    "oxts_to_poses",
     "read_kitti_odometry",
     "read_kitti_poses",
+    "read_kitti_raw",
     "read_kitti_timestamps",
     "read_velodyne_bin",
+    "sensor_timestamps",
 ]

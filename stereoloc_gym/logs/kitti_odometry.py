@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.geometry import invert
-from stereoloc_gym.logs.frames import image_size
+from stereoloc_gym.logs.frames import check_image_sizes
 from stereoloc_gym.logs.kitti_files import (
     calib_matrix,
     nearest_rotation,
@@ -123,23 +123,6 @@ def _frame_files(seq: Path) -> tuple[list[FrameFiles], int]:
                 )
         out.append(FrameFiles(frame_id=fid, left=left[k], right=right[k]))
     return out, n
-
-
-def _check_sizes(frames: list[FrameFiles]) -> tuple[int, int]:
-    """The common ``(width, height)`` of all left and right images."""
-    first = frames[0].left
-    assert first is not None
-    size = image_size(first)
-    for f in frames:
-        for p in (f.left, f.right):
-            assert p is not None
-            s = image_size(p)
-            if s != size:
-                raise RecordingError(
-                    f"frame {f.frame_id}: image size mismatch: {p} is {s[0]}x{s[1]} but "
-                    f"{first} is {size[0]}x{size[1]}"
-                )
-    return size
 
 
 def _sequence_poses_path(seq: Path) -> Path:
@@ -249,7 +232,7 @@ def read_kitti_odometry(
     if idx.size == 0:
         raise RecordingError(f"{seq}: the frame selection {frames} is empty (of {n} frames)")
     sel = [all_frames[i] for i in idx]
-    width, height = _check_sizes(sel)
+    width, height = check_image_sizes(sel)
 
     v_T_c, how = _vehicle_T_cam0(calib, calib_path, vehicle_T_cam0)
     notes.append(how)

@@ -25,6 +25,9 @@ from numpy.typing import NDArray
 from stereoloc_gym.rig import StereoRig
 
 
+_WHAT = {"left": "left image", "right": "right image", "depth": "depth map", "lidar": "lidar scan"}
+
+
 class RecordingError(ValueError):
     """A recording is missing, malformed or inconsistent; the message names the file
     and, where it applies, the frame or the line."""
@@ -117,7 +120,7 @@ class Recording:
         path = getattr(f, kind)
         if path is None:
             raise RecordingError(
-                f"{self.name} ({self.root}): frame {f.frame_id} has no {kind} data in this log"
+                f"{self.name} ({self.root}): frame {f.frame_id} has no {_WHAT[kind]} in this log"
             )
         return path, f
 
