@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.rig import StereoRig
 
-
 _WHAT = {"left": "left image", "right": "right image", "depth": "depth map", "lidar": "lidar scan"}
 
 
