@@ -194,22 +194,34 @@ def autocovariance(t_s: ArrayLike, e: ArrayLike, dt_s: float, max_lag_s: float) 
 
 
 def fit_gauss_markov(
-    lags_s: ArrayLike, cov: ArrayLike, counts: ArrayLike, max_var: float = np.inf
+    lags_s: ArrayLike,
+    cov: ArrayLike,
+    counts: ArrayLike,
+    max_var: float = np.inf,
+    cutoff: float = 0.2,
 ) -> tuple[float, float]:
     """Fit ``bias_sigma**2 * exp(-lag / tau)`` to the autocovariance at lags > 0.
 
-    Weighted by the pair counts, with ``bias_sigma**2 <= max_var`` (the lag-0 value:
-    the bias cannot hold more variance than the whole error). Returns
-    ``(bias_sigma, tau_s)``; ``(0, lags[1])`` when the lag-1 covariance is not
-    positive (no correlated part).
+    Only the lags before the covariance first falls below ``cutoff`` times its
+    first-lag value are fitted (at least three): far lags hold little signal and
+    strongly correlated estimation noise. Least squares weighted by the pair counts,
+    with ``bias_sigma**2 <= max_var`` (the lag-0 value: the bias cannot hold more
+    variance than the whole error).
+
+    Returns:
+        ``(bias_sigma, tau_s)``; ``(0, first lag)`` when the first-lag covariance is
+        not positive (no correlated part).
     """
     lag = np.asarray(lags_s, dtype=np.float64)
     c = np.asarray(cov, dtype=np.float64)
     n = np.asarray(counts, dtype=np.float64)
     ok = (lag > 0) & np.isfinite(c) & (n > 0)
     lag, c, n = lag[ok], c[ok], n[ok]
-    if lag.size < 2 or c[0] <= 0:
+    if lag.size < 3 or c[0] <= 0 or not max_var > 0:
         return 0.0, float(lag[0]) if lag.size else 1.0
+    below = np.flatnonzero(c < cutoff * c[0])
+    keep = max(3, int(below[0]) if below.size else lag.size)
+    lag, c, n = lag[:keep], c[:keep], n[:keep]
     below = np.flatnonzero(c < c[0] / np.e)
     tau0 = float(lag[below[0]]) if below.size else float(lag[-1])
     sw = np.sqrt(n / n.max())
@@ -220,7 +232,7 @@ def fit_gauss_markov(
     sol = least_squares(
         resid,
         x0=[min(np.sqrt(c[0]), 0.999 * np.sqrt(max_var)), max(tau0, lag[0])],
-        bounds=([0.0, 0.05 * lag[0]], [np.sqrt(max_var), 100.0 * lag[-1]]),
+        bounds=([0.0, 0.05 * lag[0]], [np.sqrt(max_var), 1000.0 * lag[-1]]),
     )
     return float(sol.x[0]), float(sol.x[1])
 
