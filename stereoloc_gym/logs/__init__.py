@@ -2,6 +2,7 @@
 episode source that replays them (see :mod:`stereoloc_gym.logs.recording`)."""
 
 from stereoloc_gym.logs.frames import load_depth, load_image, read_velodyne_bin
+from stereoloc_gym.logs.gnss_fit import GnssFit, fit_gnss_noise
 from stereoloc_gym.logs.kitti import (
     NOMINAL_VEHICLE_T_CAM0,
     oxts_to_poses,
@@ -16,9 +17,11 @@ from stereoloc_gym.logs.recording import FrameFiles, RecordedGnss, Recording, Re
 __all__ = [
     "NOMINAL_VEHICLE_T_CAM0",
     "FrameFiles",
+    "GnssFit",
     "RecordedGnss",
     "Recording",
     "RecordingError",
+    "fit_gnss_noise",
     "load_depth",
     "load_image",
     "oxts_to_poses",

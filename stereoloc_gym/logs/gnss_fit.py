@@ -36,6 +36,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares, minimize
 
+from stereoloc_gym.logs.kitti_files import read_kitti_gps
+from stereoloc_gym.logs.kitti_odometry import kitti_sequence_antenna_track
+
 FloatArray = NDArray[np.float64]
 
 
@@ -364,53 +367,6 @@ def fit_gnss_noise(
 
 def _shipped(*parts: str) -> Path:
     return Path(str(importlib.resources.files("stereoloc_gym.scenarios").joinpath("data", *parts)))
-
-
-def read_kitti_gps(path: str | Path) -> tuple[FloatArray, FloatArray]:
-    """Read ``KittiGps_converted.txt`` (header ``Time,X,Y,Z``; seconds, metres).
-
-    Returns:
-        ``(t_s (N,), xyz_m (N, 3))``.
-
-    Raises:
-        RecordingError: the file is missing, the header differs, or a row is not four
-            finite numbers; the message names the file and the line.
-    """
-    from stereoloc_gym.logs.recording import RecordingError
-
-    path = Path(path)
-    if not path.is_file():
-        raise RecordingError(f"{path}: GPS file not found")
-    lines = path.read_text().splitlines()
-    if not lines or lines[0].replace(" ", "") != "Time,X,Y,Z":
-        raise RecordingError(f"{path}, line 1: expected the header 'Time,X,Y,Z'")
-    rows = []
-    for lineno, line in enumerate(lines[1:], start=2):
-        try:
-            row = [float(v) for v in line.split(",")]
-        except ValueError:
-            row = []
-        if len(row) != 4 or not np.all(np.isfinite(row)):
-            raise RecordingError(f"{path}, line {lineno}: expected 4 finite numbers, got {line!r}")
-        rows.append(row)
-    data = np.asarray(rows, dtype=np.float64)
-    return data[:, 0], data[:, 1:]
-
-
-def kitti_sequence_antenna_track(poses_path: str | Path, rate_hz: float = 10.0) -> tuple:
-    """Ground-truth OXTS positions of a KITTI odometry pose file at its nominal rate.
-
-    Returns:
-        ``(t_s (T,), xyz_m (T, 3))``: frame ``k`` at ``k / rate_hz``; positions of the
-        vehicle origin (camera-0 poses moved by the nominal ``vehicle_T_cam0``) in the
-        first camera-0 frame.
-    """
-    from stereoloc_gym.geometry import invert
-    from stereoloc_gym.logs.kitti_files import read_kitti_poses
-    from stereoloc_gym.logs.kitti_odometry import NOMINAL_VEHICLE_T_CAM0
-
-    poses = read_kitti_poses(poses_path) @ invert(NOMINAL_VEHICLE_T_CAM0)
-    return np.arange(len(poses)) / rate_hz, poses[:, :3, 3]
 
 
 def format_fits(fits: dict[str, GnssFit], gt_period_s: float = 0.1) -> str:

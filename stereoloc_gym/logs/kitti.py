@@ -3,14 +3,20 @@ layout (:mod:`.kitti_raw`, OXTS records in :mod:`.oxts`) and the shared file par
 (:mod:`.kitti_files`)."""
 
 from stereoloc_gym.logs.frames import read_velodyne_bin
-from stereoloc_gym.logs.kitti_files import read_kitti_poses, read_kitti_timestamps
-from stereoloc_gym.logs.kitti_odometry import NOMINAL_VEHICLE_T_CAM0, read_kitti_odometry
+from stereoloc_gym.logs.kitti_files import read_kitti_gps, read_kitti_poses, read_kitti_timestamps
+from stereoloc_gym.logs.kitti_odometry import (
+    NOMINAL_VEHICLE_T_CAM0,
+    kitti_sequence_antenna_track,
+    read_kitti_odometry,
+)
 from stereoloc_gym.logs.kitti_raw import read_kitti_raw, sensor_timestamps
 from stereoloc_gym.logs.oxts import oxts_to_poses
 
 __all__ = [
     "NOMINAL_VEHICLE_T_CAM0",
+    "kitti_sequence_antenna_track",
     "oxts_to_poses",
+    "read_kitti_gps",
     "read_kitti_odometry",
     "read_kitti_poses",
     "read_kitti_raw",

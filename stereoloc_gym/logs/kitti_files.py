@@ -2,7 +2,8 @@
 
 Calibration files (``key: v0 v1 ...`` lines), pose files (12 floats per line, a
 row-major ``3x4`` ``[R | t]``), ``times.txt`` (seconds, one per line) and raw-data
-``timestamps.txt`` (``YYYY-MM-DD HH:MM:SS.fffffffff``). Every error is a
+``timestamps.txt`` (``YYYY-MM-DD HH:MM:SS.fffffffff``), and the GPS fixes of
+``kitti_gps/KittiGps_converted.txt`` (``Time,X,Y,Z`` rows). Every error is a
 :class:`~stereoloc_gym.logs.recording.RecordingError` naming the file and the line
 or key at fault. All functions are pure (they only read files).
 """
@@ -219,3 +220,34 @@ def read_kitti_timestamps(path: str | Path) -> NDArray[np.int64]:
     if not out:
         raise RecordingError(f"{path}: no timestamps")
     return np.asarray(out, dtype=np.int64)
+
+
+def read_kitti_gps(path: str | Path) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Read ``KittiGps_converted.txt`` (header ``Time,X,Y,Z``; seconds, metres).
+
+    Returns:
+        ``(t_s (N,), xyz_m (N, 3))``.
+
+    Raises:
+        RecordingError: the file is missing, the header differs, or a row is not four
+            finite numbers; the message names the file and the line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: GPS file not found")
+    lines = path.read_text().splitlines()
+    if not lines or lines[0].replace(" ", "") != "Time,X,Y,Z":
+        raise RecordingError(f"{path}, line 1: expected the header 'Time,X,Y,Z'")
+    rows = []
+    for lineno, line in enumerate(lines[1:], start=2):
+        try:
+            row = [float(v) for v in line.split(",")]
+        except ValueError:
+            row = []
+        if len(row) != 4 or not np.all(np.isfinite(row)):
+            raise RecordingError(f"{path}, line {lineno}: expected 4 finite numbers, got {line!r}")
+        rows.append(row)
+    if not rows:
+        raise RecordingError(f"{path}: no fixes after the header")
+    data = np.asarray(rows, dtype=np.float64)
+    return data[:, 0], data[:, 1:]

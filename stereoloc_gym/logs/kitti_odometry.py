@@ -275,3 +275,17 @@ def read_kitti_odometry(
         odometry=None,
         notes=tuple(notes),
     )
+
+
+def kitti_sequence_antenna_track(
+    poses_path: str | Path, rate_hz: float = 10.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Ground-truth OXTS positions of a KITTI odometry pose file at its nominal rate.
+
+    Returns:
+        ``(t_s (T,), xyz_m (T, 3))``: frame ``k`` at ``k / rate_hz``; positions of the
+        vehicle origin (camera-0 poses moved by the nominal ``vehicle_T_cam0``) in the
+        first camera-0 frame.
+    """
+    poses = read_kitti_poses(poses_path) @ invert(NOMINAL_VEHICLE_T_CAM0)
+    return np.arange(len(poses)) / rate_hz, poses[:, :3, 3]
