@@ -1,8 +1,9 @@
 """Recorded drives: readers of KITTI and of the project's own log format, and the
-episode source that replays them (see :mod:`stereoloc_gym.logs.recording`)."""
+episode source that replays them (see :mod:`stereoloc_gym.logs.recording`). The GNSS
+noise fit to real fixes is :mod:`stereoloc_gym.logs.gnss_fit` (not imported here, so
+that ``python -m stereoloc_gym.logs.gnss_fit`` runs it cleanly)."""
 
 from stereoloc_gym.logs.frames import load_depth, load_image, read_velodyne_bin
-from stereoloc_gym.logs.gnss_fit import GnssFit, fit_gnss_noise
 from stereoloc_gym.logs.kitti import (
     NOMINAL_VEHICLE_T_CAM0,
     oxts_to_poses,
@@ -17,11 +18,9 @@ from stereoloc_gym.logs.recording import FrameFiles, RecordedGnss, Recording, Re
 __all__ = [
     "NOMINAL_VEHICLE_T_CAM0",
     "FrameFiles",
-    "GnssFit",
     "RecordedGnss",
     "Recording",
     "RecordingError",
-    "fit_gnss_noise",
     "load_depth",
     "load_image",
     "oxts_to_poses",
