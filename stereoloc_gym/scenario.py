@@ -49,15 +49,24 @@ class WorldConfig:
     """Where the static world comes from.
 
     Attributes:
-        kind: ``"procedural"`` (seeded city generator) or ``"mesh"`` (a file).
-        seed: seed of the generator; the world is fixed per scenario, not per episode.
+        kind: ``"procedural"`` (seeded city generator), ``"mesh"`` (a file) or
+            ``"cityjson"`` (a CityJSON city model, see
+            :mod:`stereoloc_gym.world.cityjson`; textured with the project's textures,
+            routes along its road surfaces unless ``route.waypoints_xy`` is given).
+        seed: seed of the generator (and of a city model's textures); the world is
+            fixed per scenario, not per episode.
         mesh_file: OBJ/PLY/GLB path for ``kind = "mesh"``, relative to the scenario file.
+        cityjson_file: CityJSON path for ``kind = "cityjson"``, relative to the scenario.
+        cityjson_lod: level of detail to read (``"1"``, ``"2"``, ``"2.2"``); empty takes
+            each object's highest.
         city: generator parameters.
     """
 
-    kind: Literal["procedural", "mesh"] = "procedural"
+    kind: Literal["procedural", "mesh", "cityjson"] = "procedural"
     seed: int = 0
     mesh_file: str = ""
+    cityjson_file: str = ""
+    cityjson_lod: str = ""
     city: CityConfig = field(default_factory=CityConfig)
 
 
@@ -66,9 +75,14 @@ class MapConfig:
     """The prior map handed to trackers.
 
     Attributes:
-        kind: ``"mesh"`` (the static mesh itself) or ``"points"`` (a point cloud of
+        kind: ``"mesh"`` (the static mesh itself), ``"points"`` (a point cloud of
             the surfaces seen by a simulated mobile-mapping survey of every street,
-            see :mod:`stereoloc_gym.world.survey`; needs a street graph).
+            see :mod:`stereoloc_gym.world.survey`; needs a street graph) or ``"file"``
+            (a point-cloud file: PLY, PCD, LAS or LAZ, see
+            :mod:`stereoloc_gym.world.pointcloud_io`).
+        file: the point-cloud file for ``"file"``, relative to the scenario file.
+        offset_m: ``[x, y, z]`` metres added to the file's points to put them in the
+            world frame, for ``"file"``.
         points_per_m2: survey density on visible surfaces for ``"points"`` (the
             union of the survey's scans is thinned on a voxel grid of edge
             ``1 / sqrt(points_per_m2)`` metres).
@@ -80,7 +94,9 @@ class MapConfig:
             (like a 360-degree lidar's upper field of view; it sees as far below).
     """
 
-    kind: Literal["mesh", "points"] = "mesh"
+    kind: Literal["mesh", "points", "file"] = "mesh"
+    file: str = ""
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     points_per_m2: float = 20.0
     noise_m: float = 0.02
     max_range_m: float = 40.0
@@ -565,6 +581,18 @@ def validate(s: Scenario) -> None:
             fail("world.mesh_file", f"file {str(mesh)!r} does not exist")
         if len(s.route.waypoints_xy) < 2:
             fail("route.waypoints_xy", "a mesh world has no street graph: give >= 2 waypoints")
+    if s.world.kind == "cityjson":
+        if not s.world.cityjson_file:
+            fail("world.cityjson_file", 'required when world.kind = "cityjson"')
+        path = resolve_relative(s, s.world.cityjson_file)
+        if not path.is_file():
+            fail("world.cityjson_file", f"file {str(path)!r} does not exist")
+    if s.map.kind == "file":
+        if not s.map.file:
+            fail("map.file", 'required when map.kind = "file"')
+        path = resolve_relative(s, s.map.file)
+        if not path.is_file():
+            fail("map.file", f"file {str(path)!r} does not exist")
     lo, hi = s.world.city.building_height_m
     if not 0 < lo <= hi:
         fail("world.city.building_height_m", "expected 0 < min <= max")
@@ -593,3 +621,20 @@ def resolve_mesh_path(s: Scenario) -> Path:
     if not mesh.is_absolute() and s.source_file:
         mesh = Path(s.source_file).parent / mesh
     return mesh
+
+
+def resolve_relative(s: Scenario, file: str) -> Path:
+    """A path named in a scenario, made absolute relative to the scenario file."""
+    p = Path(file)
+    if not p.is_absolute() and s.source_file:
+        p = Path(s.source_file).parent / p
+    return p
+
+
+def resolve_world_path(s: Scenario) -> Path | None:
+    """The file the world is read from (``mesh`` or ``cityjson`` kinds), else ``None``."""
+    if s.world.kind == "mesh":
+        return resolve_mesh_path(s)
+    if s.world.kind == "cityjson":
+        return resolve_relative(s, s.world.cityjson_file)
+    return None

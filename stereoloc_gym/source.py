@@ -20,7 +20,13 @@ from numpy.typing import NDArray
 from stereoloc_gym.geometry import xyzrpy_to_matrix
 from stereoloc_gym.render import MapModel, WorldRenderer
 from stereoloc_gym.rig import StereoRig
-from stereoloc_gym.scenario import MapConfig, Scenario, WorldConfig, resolve_mesh_path
+from stereoloc_gym.scenario import (
+    MapConfig,
+    Scenario,
+    WorldConfig,
+    resolve_relative,
+    resolve_world_path,
+)
 from stereoloc_gym.world.types import Actor, Trajectory, World
 
 
@@ -108,11 +114,22 @@ class EpisodeSource(Protocol):
 
 @functools.lru_cache(maxsize=8)
 def build_world(cfg: WorldConfig, mesh_path: str = "") -> World:
-    """The static world of a scenario (cached: it depends on the scenario only)."""
+    """The static world of a scenario (cached: it depends on the scenario only).
+
+    Args:
+        cfg: the scenario's ``[world]``.
+        mesh_path: the resolved world file for the ``mesh`` and ``cityjson`` kinds.
+    """
     if cfg.kind == "procedural":
         from stereoloc_gym.world.city import generate_city
 
         return generate_city(cfg.city, cfg.seed)
+    if cfg.kind == "cityjson":
+        from stereoloc_gym.world.city_model import city_world
+        from stereoloc_gym.world.cityjson import load_cityjson
+
+        model = load_cityjson(Path(mesh_path), lod=cfg.cityjson_lod or None)
+        return city_world(model, cfg.seed)
 
     from stereoloc_gym.world.mesh_io import load_mesh_world
 
@@ -120,8 +137,21 @@ def build_world(cfg: WorldConfig, mesh_path: str = "") -> World:
 
 
 @functools.lru_cache(maxsize=8)
-def build_map(world_cfg: WorldConfig, map_cfg: MapConfig, mesh_path: str = "") -> MapModel:
-    """The prior map handed to trackers (cached per scenario)."""
+def build_map(
+    world_cfg: WorldConfig, map_cfg: MapConfig, mesh_path: str = "", map_path: str = ""
+) -> MapModel:
+    """The prior map handed to trackers (cached per scenario).
+
+    Args:
+        world_cfg, map_cfg: the scenario's ``[world]`` and ``[map]``.
+        mesh_path: the resolved world file (see :func:`build_world`).
+        map_path: the resolved point-cloud file for ``map.kind = "file"``.
+    """
+    if map_cfg.kind == "file":
+        from stereoloc_gym.world.pointcloud_io import read_point_cloud
+
+        pts = read_point_cloud(Path(map_path), offset_m=map_cfg.offset_m)
+        return MapModel(kind="points", points_m=pts)
     world = build_world(world_cfg, mesh_path)
     if map_cfg.kind == "mesh":
         return MapModel(kind="mesh", parts=world.parts)
@@ -153,9 +183,11 @@ class SyntheticSource:
         self.rate_hz = scenario.rate_hz
         self.num_frames = scenario.episode_frames
         self.rig = StereoRig.from_config(scenario.rig)
-        mesh = str(resolve_mesh_path(scenario)) if scenario.world.kind == "mesh" else ""
+        world_file = resolve_world_path(scenario)
+        mesh = str(world_file) if world_file is not None else ""
+        map_file = str(resolve_relative(scenario, scenario.map.file)) if scenario.map.file else ""
         self.world = build_world(scenario.world, mesh)
-        self.map_model = build_map(scenario.world, scenario.map, mesh)
+        self.map_model = build_map(scenario.world, scenario.map, mesh, map_file)
         self._backend = backend
         self._renderer: WorldRenderer | None = None
         self.trajectory: Trajectory | None = None

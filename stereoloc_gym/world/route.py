@@ -6,7 +6,10 @@ centreline), optionally first crosses a named world zone straight through
 unless a street dead-ends), rounds corners with circular arcs that stay inside the carriageway,
 cruises at ``cruise_speed_mps``, slows to ``turn_speed_mps`` on arcs and keeps
 ``|accel| <= max_accel_mps2``. The vehicle frame origin is the GNSS antenna at
-``ground_z_m + ANTENNA_HEIGHT_M``. Pitch and roll are small smooth random motions
+``ground_z_m + ANTENNA_HEIGHT_M``, or, in worlds with a ground height (city models),
+``ANTENNA_HEIGHT_M`` above the road surface (smoothed over ``GROUND_SMOOTH_M``), pitched
+with its grade. Worlds without streets follow ``route.waypoints_xy`` or, when there are
+none, the world's own ``route_xy`` (derived from a city model's road surfaces). Pitch and roll are small smooth random motions
 (sums of sinusoids) plus body roll from lateral and pitch from longitudinal
 acceleration (``ROLL_PER_LAT_ACCEL_DEG``, ``PITCH_PER_LONG_ACCEL_DEG``).
 """
@@ -33,6 +36,8 @@ CORNER_MARGIN_M = 1.2
 MAX_LAT_ACCEL_MPS2 = 2.5
 #: Largest corner radius, metres.
 MAX_TURN_RADIUS_M = 15.0
+#: Window of the moving average applied to road heights along the route, metres.
+GROUND_SMOOTH_M = 4.0
 _DS = 0.05  # path discretisation, metres
 
 
@@ -307,8 +312,11 @@ def _lane_path(
     return np.concatenate(segs_xy), np.concatenate(segs_h), np.concatenate(segs_k)
 
 
-def _waypoint_path(cfg: RouteConfig) -> tuple[F64, F64, F64]:
-    wp = np.asarray(cfg.waypoints_xy, dtype=np.float64).reshape(-1, 2)
+def _waypoint_path(cfg: RouteConfig, world: World) -> tuple[F64, F64, F64]:
+    src = cfg.waypoints_xy
+    if not src and world.route_xy is not None:
+        src = world.route_xy
+    wp = np.asarray(src, dtype=np.float64).reshape(-1, 2)
     if len(wp) < 2:
         raise ValueError(
             f"route.waypoints_xy needs at least 2 points for a world without streets, got {len(wp)}"
@@ -318,6 +326,17 @@ def _waypoint_path(cfg: RouteConfig) -> tuple[F64, F64, F64]:
     if len(wp) < 2:
         raise ValueError("route.waypoints_xy: all points coincide")
     return _fillet_path(wp, np.full(len(wp), 10.0))
+
+
+def _smooth(values: F64, s: F64, window_m: float) -> F64:
+    """Moving average of ``values`` sampled at arc lengths ``s`` over ``window_m`` metres."""
+    if len(s) < 2:
+        return values.copy()
+    step = max(float(np.median(np.diff(s))), 1e-6)
+    half = max(1, int(round(window_m / step / 2)))
+    pad = np.pad(values, half, mode="edge")
+    kernel = np.ones(2 * half + 1) / (2 * half + 1)
+    return np.convolve(pad, kernel, mode="valid")
 
 
 def _speed_profile(kappa: F64, cfg: RouteConfig) -> F64:
@@ -355,7 +374,8 @@ def generate_route(
 
     With a street graph the route is a random drive of at least ``cfg.length_m``
     (longer when ``num_frames`` need it) in the right lane; without one it follows
-    ``cfg.waypoints_xy`` and, at the last waypoint, brakes to a stop and waits.
+    ``cfg.waypoints_xy`` (or, without them, ``world.route_xy``) and, at the last waypoint,
+    brakes to a stop and waits.
     With ``cfg.through_zone`` the drive starts ``cfg.lead_in_m`` before that zone,
     crosses it straight (entering from a random end) and then walks on at random.
 
@@ -368,11 +388,13 @@ def generate_route(
 
     Returns:
         The :class:`Trajectory`: ``(T,)`` times, ``(T, 4, 4)`` world_T_vehicle poses
-        (origin at the antenna, ``ANTENNA_HEIGHT_M`` above ``cfg.ground_z_m``),
+        (origin at the antenna, ``ANTENNA_HEIGHT_M`` above ``cfg.ground_z_m`` or above
+        ``world.ground_z`` where the world has one),
         ``(T,)`` forward speed m/s and yaw rate rad/s.
 
     Raises:
-        ValueError: no streets and fewer than 2 ``route.waypoints_xy``; an unknown
+        ValueError: no streets, no ``world.route_xy`` and fewer than 2
+            ``route.waypoints_xy``; an unknown
             ``route.through_zone`` (the message lists the world's zones), one that no
             street runs through, or one set for a world without streets.
     """
@@ -393,7 +415,7 @@ def generate_route(
             raise ValueError(
                 "route.through_zone needs a world with a street graph (a procedural city)"
             )
-        xy, heading, kappa = _waypoint_path(cfg)
+        xy, heading, kappa = _waypoint_path(cfg, world)
         stop_at_end = True
     heading = np.unwrap(heading)
     ds = np.linalg.norm(np.diff(xy, axis=0), axis=1)
@@ -419,7 +441,14 @@ def generate_route(
         _sinusoids(rng, t, cfg.roll_amplitude_deg) + ROLL_PER_LAT_ACCEL_DEG * vk * yaw_rate
     )
     pitch = np.radians(_sinusoids(rng, t, cfg.pitch_amplitude_deg) - PITCH_PER_LONG_ACCEL_DEG * acc)
-    z = np.full(num_frames, cfg.ground_z_m + ANTENNA_HEIGHT_M)
+    if world.ground_z is None:
+        z = np.full(num_frames, cfg.ground_z_m + ANTENNA_HEIGHT_M)
+    else:
+        zg = _smooth(world.ground_z(xy), s, GROUND_SMOOTH_M)
+        # climbing lifts the nose: negative pitch about the vehicle's y (left) axis
+        if len(s) > 1:
+            pitch = pitch - np.interp(sk, s, np.arctan(np.gradient(zg, s)))
+        z = np.interp(sk, s, zg) + ANTENNA_HEIGHT_M
     poses = xyzrpy_to_matrix(np.stack([px, py, z, roll, pitch, yaw], axis=1))
     return Trajectory(t_s=t, world_T_vehicle=poses, speed_mps=vk, yaw_rate_rps=yaw_rate)
 

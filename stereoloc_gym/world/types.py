@@ -24,6 +24,12 @@ class Label(IntEnum):
     MOVING_CAR = 7
     PEDESTRIAN = 8
     STRUCTURE = 9
+    #: Low vegetation cover (grass, shrub areas) of a city model; static, in the map.
+    VEGETATION = 10
+    #: Other ground surfaces of a city model (land use, terrain); static, in the map.
+    TERRAIN = 11
+    #: Water surfaces of a city model; static, in the map.
+    WATER = 12
 
     @property
     def dynamic(self) -> bool:
@@ -74,6 +80,12 @@ class World:
         sky_openness: maps ``(N, 2)`` points to ``(N,)`` open-sky fractions in
             ``[0, 1]`` (1 = open sky, 0 = fully blocked), which degrades GNSS.
         name: where it came from (generator parameters or mesh file).
+        ground_z: maps ``(N, 2)`` points to ``(N,) float64`` road-surface heights, metres
+            (world frame), or ``None`` for a flat ground at ``route.ground_z_m``.
+        route_xy: ``(K, 2) float64`` a drivable path derived from the world (e.g. along
+            the road surfaces of a city model), driven when the route has no
+            ``waypoints_xy``; ``None`` if the world offers none.
+        metadata: facts about the world's origin (e.g. ``"origin_crs"``, ``"epsg"``).
     """
 
     parts: tuple[MeshPart, ...]
@@ -84,6 +96,9 @@ class World:
         default=lambda xy: np.ones(len(np.atleast_2d(xy)))
     )
     name: str = ""
+    ground_z: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None
+    route_xy: NDArray[np.float64] | None = None
+    metadata: dict[str, object] = field(default_factory=dict)
 
     def static_mesh(self) -> trimesh.Trimesh:
         """All static geometry concatenated (no visuals): the map mesh."""

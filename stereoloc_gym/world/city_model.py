@@ -1,0 +1,284 @@
+"""A textured, drivable :class:`~stereoloc_gym.world.types.World` from a city model.
+
+:func:`city_world` turns a :class:`~stereoloc_gym.world.cityjson.CityModel` into the
+world the cameras see and the trackers' mesh map is made of:
+
+- parts per class, textured with the project's procedural textures
+  (:mod:`stereoloc_gym.world.textures`) and metric UVs from world coordinates
+  (:func:`stereoloc_gym.world.city.planar_uv`), so that stereo matching finds texture
+  on every surface: building walls (brick or plaster facade, per building), roofs
+  (concrete), roads (asphalt), low vegetation (foliage), terrain (paving), water and
+  other structures (concrete);
+- ``ground_z``: the height of the road surfaces (Road, TransportSquare, Railway and
+  Bridge objects), rasterised on a ``ROAD_CELL_M`` grid; off the roads it is the
+  height of the nearest road cell;
+- ``route_xy``: a drivable path along the road surfaces (:func:`road_centre_path`);
+- ``sky_openness`` from the buildings' bounding boxes, like the procedural city;
+- ``metadata``: ``origin_crs`` (the local frame's origin in CRS coordinates),
+  ``epsg``, ``source`` and the route's clearance facts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+from PIL import Image
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from stereoloc_gym.world import textures as tex
+from stereoloc_gym.world.city import _openness_fn, planar_uv
+from stereoloc_gym.world.cityjson import CityModel
+from stereoloc_gym.world.types import Label, MeshPart, World
+
+F64 = NDArray[np.float64]
+
+#: Edge of the road raster cells, metres.
+ROAD_CELL_M = 0.5
+#: Smallest distance from the derived route to the edge of the road surfaces, metres.
+MIN_CLEARANCE_M = 2.0
+#: Object types whose horizontal surfaces are drivable.
+DRIVABLE_TYPES = frozenset({"Road", "TransportSquare", "Railway", "Bridge"})
+#: Faces steeper than this (angle of the normal from vertical) count as walls.
+WALL_MIN_TILT_DEG = 60.0
+
+
+def _normals(tris: F64) -> F64:
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def _textured(tris: F64, tile_m: float, image: tex.Image) -> trimesh.Trimesh:
+    uv = planar_uv(tris, _normals(tris), tile_m).reshape(-1, 2)
+    v = tris.reshape(-1, 3)
+    f = np.arange(len(v), dtype=np.int64).reshape(-1, 3)
+    vis = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(image))
+    return trimesh.Trimesh(v, f, visual=vis, process=False)
+
+
+def rasterise_heights(tris: F64, origin_xy: F64, cell_m: float, shape: tuple[int, int]) -> F64:
+    """Heights of triangles sampled at the centres of a grid (the highest where they overlap).
+
+    Args:
+        tris: ``(F, 3, 3) float64`` triangles, metres (vertical ones cover no cell).
+        origin_xy: ``(2,)`` world xy of the grid's corner (cell ``[0, 0]``'s lower left).
+        cell_m: cell edge, metres.
+        shape: ``(rows, cols)``; row ``j`` is ``y``, column ``i`` is ``x``.
+
+    Returns:
+        ``(rows, cols) float64`` heights, NaN where no triangle covers the cell centre.
+    """
+    out = np.full(shape, np.nan)
+    for t in tris:
+        lo = np.floor((t[:, :2].min(axis=0) - origin_xy) / cell_m - 0.5).astype(int)
+        hi = np.ceil((t[:, :2].max(axis=0) - origin_xy) / cell_m - 0.5).astype(int)
+        i0, j0 = max(lo[0], 0), max(lo[1], 0)
+        i1, j1 = min(hi[0], shape[1] - 1), min(hi[1], shape[0] - 1)
+        if i1 < i0 or j1 < j0:
+            continue
+        gx = origin_xy[0] + (np.arange(i0, i1 + 1) + 0.5) * cell_m
+        gy = origin_xy[1] + (np.arange(j0, j1 + 1) + 0.5) * cell_m
+        px, py = np.meshgrid(gx, gy)
+        a, b, c = t
+        det = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
+        if abs(det) < 1e-12:
+            continue
+        w0 = ((b[1] - c[1]) * (px - c[0]) + (c[0] - b[0]) * (py - c[1])) / det
+        w1 = ((c[1] - a[1]) * (px - c[0]) + (a[0] - c[0]) * (py - c[1])) / det
+        w2 = 1.0 - w0 - w1
+        inside = (w0 >= -1e-9) & (w1 >= -1e-9) & (w2 >= -1e-9)
+        z = w0 * a[2] + w1 * b[2] + w2 * c[2]
+        sl = out[j0 : j1 + 1, i0 : i1 + 1]
+        sl[inside] = np.fmax(sl[inside], z[inside])
+    return out
+
+
+def _rdp(pts: F64, tol: float) -> F64:
+    """Ramer-Douglas-Peucker simplification of a polyline ``(K, 2)``."""
+    keep = np.zeros(len(pts), dtype=bool)
+    keep[[0, -1]] = True
+    stack = [(0, len(pts) - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b <= a + 1:
+            continue
+        d = pts[b] - pts[a]
+        n = np.linalg.norm(d)
+        rel = pts[a + 1 : b] - pts[a]
+        if n < 1e-12:
+            dist = np.linalg.norm(rel, axis=1)
+        else:
+            dist = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]) / n
+        k = int(np.argmax(dist))
+        if dist[k] > tol:
+            keep[a + 1 + k] = True
+            stack += [(a, a + 1 + k), (a + 1 + k, b)]
+    return pts[keep]
+
+
+def road_centre_path(
+    road_mask: NDArray[np.bool_], origin_xy: F64, cell_m: float, min_clearance_m: float
+) -> tuple[F64, float]:
+    """The longest drivable path along the middle of the road surfaces.
+
+    The road cells at least ``min_clearance_m`` from the road's edge form a grid graph
+    (8-neighbours); a step costs its length times ``(c_max / c)**2``, ``c`` the
+    clearance of the cell it enters, so cheapest paths keep to the middle of the
+    carriageway. Of the largest connected piece, the path joins the two ends of a
+    double sweep (the cell farthest, by that cost, from the widest cell, and the cell
+    farthest from it); it is simplified to waypoints within ``cell_m`` of it.
+
+    Args:
+        road_mask: ``(rows, cols) bool`` road cells (row = y, column = x).
+        origin_xy: ``(2,)`` world xy of the grid corner, metres.
+        cell_m: cell edge, metres.
+        min_clearance_m: smallest distance to the road edge along the path, metres.
+
+    Returns:
+        ``(K, 2) float64`` waypoints (world xy, metres) and the path's smallest
+        clearance, metres.
+
+    Raises:
+        ValueError: no road cell has that clearance.
+    """
+    clear = ndimage.distance_transform_edt(road_mask) * cell_m
+    ok = clear >= min_clearance_m
+    lab, n = ndimage.label(ok, structure=np.ones((3, 3)))
+    if n == 0:
+        raise ValueError(f"no road surface is {min_clearance_m} m from its edge: no route")
+    sizes = ndimage.sum(ok, lab, index=np.arange(1, n + 1))
+    comp = lab == 1 + int(np.argmax(sizes))
+    jj, ii = np.nonzero(comp)
+    index = -np.ones(comp.shape, dtype=np.int64)
+    index[jj, ii] = np.arange(len(jj))
+    c = clear[jj, ii]
+    rows, cols, w = [], [], []
+    for dj, di in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        j2, i2 = jj + dj, ii + di
+        inb = (j2 < comp.shape[0]) & (i2 >= 0) & (i2 < comp.shape[1])
+        a = np.flatnonzero(inb)
+        b = index[j2[inb], i2[inb]]
+        good = b >= 0
+        a, b = a[good], b[good]
+        step = cell_m * np.hypot(dj, di)
+        cmax = float(c.max())
+        rows += [a, b]
+        cols += [b, a]
+        w += [step * (cmax / c[b]) ** 2, step * (cmax / c[a]) ** 2]
+    g = coo_matrix(
+        (np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(len(jj),) * 2
+    ).tocsr()
+    d0 = dijkstra(g, indices=int(np.argmax(c)))
+    start = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
+    d1, pred = dijkstra(g, indices=start, return_predecessors=True)
+    end = int(np.argmax(np.where(np.isfinite(d1), d1, -1)))
+    path = [end]
+    while path[-1] != start:
+        path.append(int(pred[path[-1]]))
+    path = np.array(path[::-1])
+    xy = origin_xy + (np.stack([ii[path], jj[path]], axis=1) + 0.5) * cell_m
+    return _rdp(xy, cell_m), float(c[path].min())
+
+
+def _ground_lookup(heights: F64, origin_xy: F64, cell_m: float):  # noqa: ANN202
+    """A ``(N, 2) -> (N,)`` lookup of the nearest covered cell's height."""
+    missing = np.isnan(heights)
+    if missing.all():
+        raise ValueError("the city model has no road surfaces: no ground height")
+    _, (nj, ni) = ndimage.distance_transform_edt(missing, return_indices=True)
+    filled = heights[nj, ni]
+
+    def ground_z(xy: F64) -> F64:
+        q = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+        i = np.clip(((q[:, 0] - origin_xy[0]) / cell_m).astype(int), 0, filled.shape[1] - 1)
+        j = np.clip(((q[:, 1] - origin_xy[1]) / cell_m).astype(int), 0, filled.shape[0] - 1)
+        return filled[j, i]
+
+    return ground_z
+
+
+def city_world(model: CityModel, seed: int = 0) -> World:
+    """The textured, drivable world of a city model.
+
+    Args:
+        model: the model (local frame, metres).
+        seed: seed of the texture generator (and of the per-building facade choice).
+
+    Returns:
+        The :class:`World` (parts named ``buildings_brick``, ``buildings_plaster``,
+        ``roofs``, ``road``, ``vegetation``, ``terrain``, ``water``, ``structures``
+        where present; no street graph; ``ground_z``, ``route_xy``, ``metadata``).
+
+    Raises:
+        ValueError: the model has no road surfaces, or none wide enough for a route.
+    """
+    rng = np.random.default_rng([seed, 0x636A73])
+    groups: dict[str, list[F64]] = {}
+    box_lo, box_hi, drive = [], [], []
+    for obj in model.objects:
+        t = obj.triangles
+        if obj.label == Label.BUILDING:
+            box_lo.append(t.reshape(-1, 3).min(axis=0))
+            box_hi.append(t.reshape(-1, 3).max(axis=0))
+            wall = np.abs(_normals(t)[:, 2]) < np.cos(np.radians(WALL_MIN_TILT_DEG))
+            kind = "buildings_brick" if rng.random() < 0.5 else "buildings_plaster"
+            groups.setdefault(kind, []).append(t[wall])
+            groups.setdefault("roofs", []).append(t[~wall])
+            continue
+        if obj.object_type in DRIVABLE_TYPES:
+            drive.append(t)
+        name = {
+            Label.ROAD: "road",
+            Label.VEGETATION: "vegetation",
+            Label.TREE: "vegetation",
+            Label.TERRAIN: "terrain",
+            Label.WATER: "water",
+        }.get(obj.label, "structures")
+        groups.setdefault(name, []).append(t)
+    spec = {  # name: (label, tile metres, texture)
+        "buildings_brick": (Label.BUILDING, tex.FACADE_TILE_M, tex.brick_facade),
+        "buildings_plaster": (Label.BUILDING, tex.FACADE_TILE_M, tex.plaster_facade),
+        "roofs": (Label.BUILDING, tex.CONCRETE_TILE_M, lambda r: tex.concrete(r, lights=False)),
+        "road": (Label.ROAD, tex.ASPHALT_TILE_M, tex.asphalt),
+        "vegetation": (Label.VEGETATION, tex.FOLIAGE_TILE_M, tex.foliage),
+        "terrain": (Label.TERRAIN, tex.SIDEWALK_TILE_M, tex.sidewalk),
+        "water": (Label.WATER, tex.CONCRETE_TILE_M, lambda r: tex.concrete(r, lights=False)),
+        "structures": (Label.STRUCTURE, tex.CONCRETE_TILE_M, tex.concrete),
+    }
+    parts = []
+    for name, (label, tile, make) in spec.items():
+        tris = np.concatenate(groups.get(name, [np.zeros((0, 3, 3))]))
+        if len(tris):
+            img = make(np.random.default_rng(rng.integers(2**63)))
+            parts.append(MeshPart(name, label, _textured(tris, tile, img)))
+    lo3, hi3 = model.bounds()
+    bounds = np.array([lo3[:2], hi3[:2]], dtype=np.float64)
+    if not drive:
+        raise ValueError(f"{model.source}: no road surfaces (Road, TransportSquare, ...)")
+    origin_xy = np.floor(bounds[0])
+    shape = tuple(np.ceil((bounds[1] - origin_xy) / ROAD_CELL_M).astype(int)[::-1] + 1)
+    heights = rasterise_heights(np.concatenate(drive), origin_xy, ROAD_CELL_M, shape)
+    # one-cell cracks between adjacent road triangles are not edges of the road
+    mask = ndimage.binary_closing(~np.isnan(heights), structure=np.ones((3, 3)))
+    route, clearance = road_centre_path(mask, origin_xy, ROAD_CELL_M, MIN_CLEARANCE_M)
+    if box_lo:
+        openness = _openness_fn(np.array(box_lo), np.array(box_hi), bounds, {})
+    else:
+        openness = World.__dataclass_fields__["sky_openness"].default
+    return World(
+        parts=tuple(parts),
+        streets=None,
+        bounds_xy=bounds,
+        sky_openness=openness,
+        name=f"cityjson {model.source}",
+        ground_z=_ground_lookup(heights, origin_xy, ROAD_CELL_M),
+        route_xy=route,
+        metadata={
+            "origin_crs": tuple(float(v) for v in model.origin_crs),
+            "epsg": model.epsg,
+            "source": model.source,
+            "route_min_clearance_m": clearance,
+        },
+    )
