@@ -39,6 +39,8 @@ F64 = NDArray[np.float64]
 ROAD_CELL_M = 0.5
 #: Smallest distance from the derived route to the edge of the road surfaces, metres.
 MIN_CLEARANCE_M = 2.0
+#: Gaussian smoothing (1-sigma, along the path) of the derived route, metres.
+PATH_SMOOTH_SIGMA_M = 3.0
 #: Object types whose horizontal surfaces are drivable.
 DRIVABLE_TYPES = frozenset({"Road", "TransportSquare", "Railway", "Bridge"})
 #: Faces steeper than this (angle of the normal from vertical) count as walls.
@@ -95,29 +97,6 @@ def rasterise_heights(tris: F64, origin_xy: F64, cell_m: float, shape: tuple[int
     return out
 
 
-def _rdp(pts: F64, tol: float) -> F64:
-    """Ramer-Douglas-Peucker simplification of a polyline ``(K, 2)``."""
-    keep = np.zeros(len(pts), dtype=bool)
-    keep[[0, -1]] = True
-    stack = [(0, len(pts) - 1)]
-    while stack:
-        a, b = stack.pop()
-        if b <= a + 1:
-            continue
-        d = pts[b] - pts[a]
-        n = np.linalg.norm(d)
-        rel = pts[a + 1 : b] - pts[a]
-        if n < 1e-12:
-            dist = np.linalg.norm(rel, axis=1)
-        else:
-            dist = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]) / n
-        k = int(np.argmax(dist))
-        if dist[k] > tol:
-            keep[a + 1 + k] = True
-            stack += [(a, a + 1 + k), (a + 1 + k, b)]
-    return pts[keep]
-
-
 def road_centre_path(
     road_mask: NDArray[np.bool_], origin_xy: F64, cell_m: float, min_clearance_m: float
 ) -> tuple[F64, float]:
@@ -128,7 +107,9 @@ def road_centre_path(
     clearance of the cell it enters, so cheapest paths keep to the middle of the
     carriageway. Of the largest connected piece, the path joins the two ends of a
     double sweep (the cell farthest, by that cost, from the widest cell, and the cell
-    farthest from it); it is simplified to waypoints within ``cell_m`` of it.
+    farthest from it). That cell path is resampled every ``cell_m`` and smoothed with a
+    Gaussian of ``PATH_SMOOTH_SIGMA_M`` along its length (rounding the grid's
+    staircase and the corners).
 
     Args:
         road_mask: ``(rows, cols) bool`` road cells (row = y, column = x).
@@ -137,8 +118,8 @@ def road_centre_path(
         min_clearance_m: smallest distance to the road edge along the path, metres.
 
     Returns:
-        ``(K, 2) float64`` waypoints (world xy, metres) and the path's smallest
-        clearance, metres.
+        ``(K, 2) float64`` path points every ``cell_m`` (world xy, metres) and its
+        smallest clearance (distance to the road edge at its cells), metres.
 
     Raises:
         ValueError: no road cell has that clearance.
@@ -179,7 +160,13 @@ def road_centre_path(
         path.append(int(pred[path[-1]]))
     path = np.array(path[::-1])
     xy = origin_xy + (np.stack([ii[path], jj[path]], axis=1) + 0.5) * cell_m
-    return _rdp(xy, cell_m), float(c[path].min())
+    # resample evenly, smooth out the grid's staircase and corner kinks
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+    su = np.arange(0.0, s[-1], cell_m)
+    xy = np.stack([np.interp(su, s, xy[:, 0]), np.interp(su, s, xy[:, 1])], axis=1)
+    xy = ndimage.gaussian_filter1d(xy, PATH_SMOOTH_SIGMA_M / cell_m, axis=0, mode="nearest")
+    k = np.clip(((xy - origin_xy) / cell_m).astype(int), 0, np.array(clear.shape[::-1]) - 1)
+    return xy, float(clear[k[:, 1], k[:, 0]].min())
 
 
 def _ground_lookup(heights: F64, origin_xy: F64, cell_m: float):  # noqa: ANN202

@@ -9,8 +9,9 @@ cruises at ``cruise_speed_mps``, slows to ``turn_speed_mps`` on arcs and keeps
 ``ground_z_m + ANTENNA_HEIGHT_M``, or, in worlds with a ground height (city models),
 ``ANTENNA_HEIGHT_M`` above the road surface (smoothed over ``GROUND_SMOOTH_M``), pitched
 with its grade. Worlds without streets follow ``route.waypoints_xy`` or, when there are
-none, the world's own ``route_xy`` (derived from a city model's road surfaces). Pitch and roll are small smooth random motions
-(sums of sinusoids) plus body roll from lateral and pitch from longitudinal
+none, the world's own ``route_xy`` (derived from a city model's road surfaces,
+followed along a cubic spline). Pitch and roll are small smooth random motions (sums of
+sinusoids) plus body roll from lateral and pitch from longitudinal
 acceleration (``ROLL_PER_LAT_ACCEL_DEG``, ``PITCH_PER_LONG_ACCEL_DEG``).
 """
 
@@ -312,11 +313,34 @@ def _lane_path(
     return np.concatenate(segs_xy), np.concatenate(segs_h), np.concatenate(segs_k)
 
 
-def _waypoint_path(cfg: RouteConfig, world: World) -> tuple[F64, F64, F64]:
-    src = cfg.waypoints_xy
-    if not src and world.route_xy is not None:
-        src = world.route_xy
-    wp = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+def _spline_path(xy: F64) -> tuple[F64, F64, F64]:
+    """Dense samples (xy, heading, curvature) of a cubic spline through a smooth path.
+
+    Args:
+        xy: ``(K, 2)`` points of an already smooth path (e.g. ``World.route_xy``), metres.
+
+    Returns:
+        Dense ``(xy (N, 2), heading (N,), curvature (N,))`` every ``_DS`` metres, with
+        heading and curvature from the spline's derivatives.
+    """
+    from scipy.interpolate import CubicSpline
+
+    pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-6])
+    pts = pts[keep]
+    if len(pts) < 2:
+        raise ValueError("the world's route_xy needs at least 2 distinct points")
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    cs = CubicSpline(s, pts, axis=0, bc_type="natural")
+    su = np.append(np.arange(0.0, s[-1], _DS), s[-1])
+    d1, d2 = cs(su, 1), cs(su, 2)
+    speed = np.maximum(np.linalg.norm(d1, axis=1), 1e-9)
+    kappa = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / speed**3
+    return cs(su), np.arctan2(d1[:, 1], d1[:, 0]), kappa
+
+
+def _waypoint_path(cfg: RouteConfig) -> tuple[F64, F64, F64]:
+    wp = np.asarray(cfg.waypoints_xy, dtype=np.float64).reshape(-1, 2)
     if len(wp) < 2:
         raise ValueError(
             f"route.waypoints_xy needs at least 2 points for a world without streets, got {len(wp)}"
@@ -415,7 +439,10 @@ def generate_route(
             raise ValueError(
                 "route.through_zone needs a world with a street graph (a procedural city)"
             )
-        xy, heading, kappa = _waypoint_path(cfg, world)
+        if cfg.waypoints_xy or world.route_xy is None:
+            xy, heading, kappa = _waypoint_path(cfg)
+        else:
+            xy, heading, kappa = _spline_path(world.route_xy)
         stop_at_end = True
     heading = np.unwrap(heading)
     ds = np.linalg.norm(np.diff(xy, axis=0), axis=1)
