@@ -12,7 +12,9 @@ world the cameras see and the trackers' mesh map is made of:
 - ``ground_z``: the height of the road surfaces (Road, TransportSquare, Railway and
   Bridge objects), rasterised on a ``ROAD_CELL_M`` grid; off the roads it is the
   height of the nearest road cell;
-- ``route_xy``: a drivable path along the road surfaces (:func:`road_centre_path`);
+- ``route_xy``: a drivable path along the road surfaces (:func:`road_centre_path`),
+  kept clear of anything standing on them (the footprint of any other object taller
+  than ``RAISED_M``, e.g. the LoD1 block of a tree in the road);
 - ``sky_openness`` from the buildings' bounding boxes, like the procedural city;
 - ``metadata``: ``origin_crs`` (the local frame's origin in CRS coordinates),
   ``epsg``, ``source`` and the route's clearance facts.
@@ -43,6 +45,8 @@ MIN_CLEARANCE_M = 2.0
 PATH_SMOOTH_SIGMA_M = 3.0
 #: Object types whose horizontal surfaces are drivable.
 DRIVABLE_TYPES = frozenset({"Road", "TransportSquare", "Railway", "Bridge"})
+#: Objects (other than roads) taller than this are obstacles to the route, metres.
+RAISED_M = 0.5
 #: Faces steeper than this (angle of the normal from vertical) count as walls.
 WALL_MIN_TILT_DEG = 60.0
 
@@ -124,7 +128,8 @@ def road_centre_path(
     Raises:
         ValueError: no road cell has that clearance.
     """
-    clear = ndimage.distance_transform_edt(road_mask) * cell_m
+    # the grid's border is an edge of the road too
+    clear = ndimage.distance_transform_edt(np.pad(road_mask, 1))[1:-1, 1:-1] * cell_m
     ok = clear >= min_clearance_m
     lab, n = ndimage.label(ok, structure=np.ones((3, 3)))
     if n == 0:
@@ -203,9 +208,11 @@ def city_world(model: CityModel, seed: int = 0) -> World:
     """
     rng = np.random.default_rng([seed, 0x636A73])
     groups: dict[str, list[F64]] = {}
-    box_lo, box_hi, drive = [], [], []
+    box_lo, box_hi, drive, raised = [], [], [], []
     for obj in model.objects:
         t = obj.triangles
+        if obj.object_type not in DRIVABLE_TYPES and np.ptp(t[..., 2]) > RAISED_M:
+            raised.append(t)  # a block standing on the ground: its footprint is no road
         if obj.label == Label.BUILDING:
             box_lo.append(t.reshape(-1, 3).min(axis=0))
             box_hi.append(t.reshape(-1, 3).max(axis=0))
@@ -247,8 +254,12 @@ def city_world(model: CityModel, seed: int = 0) -> World:
     origin_xy = np.floor(bounds[0])
     shape = tuple(np.ceil((bounds[1] - origin_xy) / ROAD_CELL_M).astype(int)[::-1] + 1)
     heights = rasterise_heights(np.concatenate(drive), origin_xy, ROAD_CELL_M, shape)
-    # one-cell cracks between adjacent road triangles are not edges of the road
+    # one-cell cracks between adjacent road triangles are not edges of the road, but
+    # whatever stands on it is (e.g. a tree's LoD1 block in a tree pit)
     mask = ndimage.binary_closing(~np.isnan(heights), structure=np.ones((3, 3)))
+    if raised:
+        tops = rasterise_heights(np.concatenate(raised), origin_xy, ROAD_CELL_M, shape)
+        mask &= np.isnan(tops)
     route, clearance = road_centre_path(mask, origin_xy, ROAD_CELL_M, MIN_CLEARANCE_M)
     if box_lo:
         openness = _openness_fn(np.array(box_lo), np.array(box_hi), bounds, {})

@@ -1,0 +1,119 @@
+"""The world made of a city model: textured parts, road heights, and the route derived
+from the road surfaces (on the shipped Delft model and on small hand-made roads)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from stereoloc_gym.scenario import RouteConfig
+from stereoloc_gym.world import city_model as cm
+from stereoloc_gym.world.cityjson import load_cityjson
+from stereoloc_gym.world.route import generate_route, route_length_m
+from stereoloc_gym.world.types import Label
+from tests.world.test_cityjson import DELFT
+
+
+@pytest.fixture(scope="module")
+def model():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_cityjson(DELFT)
+
+
+@pytest.fixture(scope="module")
+def world(model):
+    return cm.city_world(model, seed=0)
+
+
+def _road_clearance(model) -> tuple[np.ndarray, np.ndarray]:
+    """Distance to the edge of the drivable surfaces (roads, bridge decks), 0.25 m raster."""
+    drive = np.concatenate([o.triangles for o in model.objects if o.object_type in cm.DRIVABLE_TYPES])
+    lo = np.floor(drive[..., :2].reshape(-1, 2).min(axis=0)) - 5
+    shape = tuple(np.ceil((drive[..., :2].reshape(-1, 2).max(axis=0) + 5 - lo) / 0.25).astype(int))
+    h = cm.rasterise_heights(drive, lo, 0.25, shape[::-1])
+    mask = ndimage.binary_closing(~np.isnan(h), structure=np.ones((3, 3)))
+    return ndimage.distance_transform_edt(mask) * 0.25, lo
+
+
+def test_parts_are_textured_and_labelled(world, model):
+    names = {p.name: p.label for p in world.parts}
+    assert names == {
+        "buildings_brick": Label.BUILDING, "buildings_plaster": Label.BUILDING,
+        "roofs": Label.BUILDING, "road": Label.ROAD, "vegetation": Label.VEGETATION,
+        "terrain": Label.TERRAIN, "water": Label.WATER, "structures": Label.STRUCTURE,
+    }  # fmt: skip
+    for p in world.parts:
+        assert p.mesh.visual.kind == "texture" and p.mesh.visual.uv.shape == (len(p.mesh.vertices), 2)
+        img = np.asarray(p.mesh.visual.material.image)
+        assert img.std() > 5  # texture for the block matcher, not a flat colour
+    n_tris = sum(len(o.triangles) for o in model.objects)
+    assert sum(len(p.mesh.faces) for p in world.parts) == n_tris
+    walls = [p for p in world.parts if p.name.startswith("buildings_")]
+    for p in walls:  # walls are vertical, roofs are not
+        assert np.all(np.abs(p.mesh.face_normals[:, 2]) < 0.5)
+    assert world.metadata["epsg"] == 7415
+    assert world.metadata["origin_crs"] == tuple(model.origin_crs)
+
+
+def test_same_seed_same_textures(model, world):
+    again = cm.city_world(model, seed=0)
+    other = cm.city_world(model, seed=1)
+    a = np.asarray(world.parts[3].mesh.visual.material.image)
+    assert np.array_equal(a, np.asarray(again.parts[3].mesh.visual.material.image))
+    assert not np.array_equal(a, np.asarray(other.parts[3].mesh.visual.material.image))
+
+
+def test_derived_route_stays_on_the_road_surfaces(world, model):
+    """Measured: 1007 path points, 474 m driven, >= 1.58 m from the road's edge."""
+    clear, lo = _road_clearance(model)
+    traj = generate_route(world, RouteConfig(cruise_speed_mps=8.0, turn_speed_mps=7.0), 10.0,
+                          1000, np.random.default_rng(0))  # fmt: skip
+    xy = traj.world_T_vehicle[:, :2, 3]
+    ij = ((xy - lo) / 0.25).astype(int)
+    c = clear[ij[:, 1], ij[:, 0]]
+    assert c.min() > 1.2  # the whole car (1.8 m wide) stays on the road surfaces
+    assert route_length_m(traj) > 450
+    assert world.metadata["route_min_clearance_m"] > 1.2
+    assert traj.speed_mps[-1] == 0.0  # stops at the end of the path
+    # heights follow the road (NAP, about 0 m) with the antenna 1.7 m above
+    zg = world.ground_z(xy)
+    assert np.all((zg > -1.0) & (zg < 2.5))
+    dz = np.abs(traj.world_T_vehicle[:, 2, 3] - 1.7 - zg)
+    # steps between adjacent surfaces (up to 1.2 m at the bridge decks) become 4 m ramps
+    assert np.quantile(dz, 0.95) < 0.05 and dz.max() < 0.8
+
+
+def test_rasterise_heights_of_one_sloped_triangle():
+    tri = np.array([[[0.0, 0.0, 0.0], [4.0, 0.0, 4.0], [0.0, 4.0, 0.0]]])
+    h = cm.rasterise_heights(tri, np.array([0.0, 0.0]), 1.0, (4, 4))
+    covered = ~np.isnan(h)
+    assert covered.sum() == 10  # centres (i + 0.5, j + 0.5) with x + y <= 4 (edge included)
+    jj, ii = np.nonzero(covered)
+    np.testing.assert_allclose(h[jj, ii], ii + 0.5)  # z = x
+
+
+def test_road_centre_path_on_an_l_shaped_road():
+    """A 10 m wide L: the path runs down the middle of both legs, end to end (it ends
+    in a corner of each dead end, where the clearance still is 2 m)."""
+    mask = np.zeros((200, 200), bool)  # 0.5 m cells, 100 m x 100 m
+    mask[0:20, 0:200] = True  # leg along x, y in [0, 10)
+    mask[0:200, 180:200] = True  # leg along y, x in [90, 100)
+    xy, clearance = cm.road_centre_path(mask, np.zeros(2), 0.5, 2.0)
+    assert clearance >= 2.0 - 1e-9
+    ends = {tuple(np.round(xy[0])), tuple(np.round(xy[-1]))}
+    along_x = [p for p in xy if 10 < p[0] < 70]  # the dead ends' last metres aside
+    along_y = [p for p in xy if 30 < p[1] < 90]
+    np.testing.assert_allclose([p[1] for p in along_x], 5.0, atol=0.6)
+    np.testing.assert_allclose([p[0] for p in along_y], 95.0, atol=0.6)
+    assert any(e[0] < 10 for e in ends) and any(e[1] > 90 for e in ends)
+
+
+def test_no_road_wide_enough_is_an_error():
+    mask = np.zeros((50, 50), bool)
+    mask[10:14, :] = True  # 2 m wide
+    with pytest.raises(ValueError, match="no road surface is 2.0 m from its edge"):
+        cm.road_centre_path(mask, np.zeros(2), 0.5, 2.0)
