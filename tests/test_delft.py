@@ -67,17 +67,26 @@ def test_env_renders_the_model_and_the_route_follows_the_roads():
 def test_cost_is_lowest_at_the_truth():
     """Measured over 30 frames (every 10th of 300): the truth beats all six offsets
     (+-0.5 m forward/left, +-2 deg yaw) on 30 of 30 frames; here the first 5 frames."""
-    env = gym.make("stereoloc_gym:StereoLoc-v0", scenario="delft", episode_frames=5,
-                   cost={"backend": "fast"})  # fmt: skip
-    offsets = [[0.5, 0, 0, 0, 0, 0], [-0.5, 0, 0, 0, 0, 0], [0, 0.5, 0, 0, 0, 0],
-               [0, -0.5, 0, 0, 0, 0], [0, 0, 0, 0, 0, np.radians(2)], [0, 0, 0, 0, 0, -np.radians(2)]]  # fmt: skip
+    env = gym.make(
+        "stereoloc_gym:StereoLoc-v0", scenario="delft", episode_frames=5, cost={"backend": "fast"}
+    )
+    offsets = [
+        [0.5, 0, 0, 0, 0, 0],
+        [-0.5, 0, 0, 0, 0, 0],
+        [0, 0.5, 0, 0, 0, 0],
+        [0, -0.5, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, np.radians(2)],
+        [0, 0, 0, 0, 0, -np.radians(2)],
+    ]
     try:
         env.reset(seed=0)
         u = env.unwrapped
         truth = u.source.true_trajectory()
         wins = 0
         for k in range(5):
-            c = u.problem().cost(np.stack([truth[k]] + [truth[k] @ xyzrpy_to_matrix(o) for o in offsets]))
+            c = u.problem().cost(
+                np.stack([truth[k]] + [truth[k] @ xyzrpy_to_matrix(o) for o in offsets])
+            )
             wins += int(np.all(c[1:] > c[0]))
             env.step(u.encode_pose(truth[k]))
     finally:
@@ -88,8 +97,14 @@ def test_cost_is_lowest_at_the_truth():
 def test_mpml_tracks_ten_frames_in_delft():
     """5 frames of Kalman bootstrap, then 10 on depth alone (seed 0). Measured: 0.44 m
     mean tracked error, 0.75 deg; seeds 0-3: 0.44, 0.80, 0.61, 2.01 m (0.75-1.28 deg)."""
-    res = run_episode(scenario="delft", optimizer="mpml", seed=0, episode_frames=15,
-                      cost={"backend": "fast"}, **GNSS_OFF_AFTER_BOOTSTRAP)  # fmt: skip
+    res = run_episode(
+        scenario="delft",
+        optimizer="mpml",
+        seed=0,
+        episode_frames=15,
+        cost={"backend": "fast"},
+        **GNSS_OFF_AFTER_BOOTSTRAP,
+    )
     d = res.to_json_dict()
     assert res.init_frames == [5] and d["frames_tracked"] == 10 and not d["diverged"]
     assert d["evaluations_per_frame"] <= 250
@@ -100,11 +115,19 @@ def test_mpml_tracks_ten_frames_in_delft():
 @pytest.mark.slow
 @pytest.mark.parametrize("optimizer", BUILTINS)
 def test_every_builtin_optimizer_runs_in_delft(optimizer):
-    res = run_episode(scenario="delft", optimizer=optimizer, seed=0, episode_frames=9,
-                      cost={"backend": "fast"}, **GNSS_OFF_AFTER_BOOTSTRAP)  # fmt: skip
+    res = run_episode(
+        scenario="delft",
+        optimizer=optimizer,
+        seed=0,
+        episode_frames=9,
+        cost={"backend": "fast"},
+        **GNSS_OFF_AFTER_BOOTSTRAP,
+    )
     d = res.to_json_dict()
-    print(f"\n{optimizer}: {d['mean_translation_m_tracked']:.2f} m, "
-          f"{d['mean_rotation_deg_tracked']:.2f} deg, diverged {d['diverged']}")  # fmt: skip
+    print(
+        f"\n{optimizer}: {d['mean_translation_m_tracked']:.2f} m, "
+        f"{d['mean_rotation_deg_tracked']:.2f} deg, diverged {d['diverged']}"
+    )
     assert d["frames_tracked"] == 4 and d["evaluations_per_frame"] <= 250
     assert np.isfinite(d["mean_translation_m_tracked"])
 
@@ -113,8 +136,12 @@ def _file_map_scenario(tmp_path: Path, points: np.ndarray, offset: list[float]) 
     table = tomllib.loads((SCENARIOS / "delft.toml").read_text())
     shutil.copytree(SCENARIOS / "data", tmp_path / "data")
     write_point_cloud(tmp_path / "map.laz", points)
-    text = (SCENARIOS / "delft.toml").read_text().replace(
-        '[map]\nkind = "mesh"', f'[map]\nkind = "file"\nfile = "map.laz"\noffset_m = {offset}'
+    text = (
+        (SCENARIOS / "delft.toml")
+        .read_text()
+        .replace(
+            '[map]\nkind = "mesh"', f'[map]\nkind = "file"\nfile = "map.laz"\noffset_m = {offset}'
+        )
     )
     assert table["map"] == {"kind": "mesh"} and 'kind = "file"' in text
     path = tmp_path / "delft_points.toml"
@@ -133,8 +160,9 @@ def test_point_cloud_file_map(tmp_path):
     try:
         assert src.map_model.kind == "points"
         np.testing.assert_allclose(src.map_model.points_m, local, atol=2e-3)
-        again = build_map(s.world, s.map, str(tmp_path / s.world.cityjson_file),
-                          str(tmp_path / "map.laz"))  # fmt: skip
+        again = build_map(
+            s.world, s.map, str(tmp_path / s.world.cityjson_file), str(tmp_path / "map.laz")
+        )
         assert again is src.map_model  # cached like the other maps
     finally:
         src.close()

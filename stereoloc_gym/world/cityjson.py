@@ -449,8 +449,7 @@ def load_cityjson(
         if otype not in TYPE_LABELS:
             if obj.get("geometry"):
                 warnings.warn(
-                    f"{path}: object {oid!r}: CityObject type {otype!r} is not supported; "
-                    "skipped",
+                    f"{path}: object {oid!r}: CityObject type {otype!r} is not supported; skipped",
                     UserWarning,
                     stacklevel=2,
                 )

@@ -26,20 +26,44 @@ from numpy.typing import ArrayLike, NDArray
 SUFFIXES = (".ply", ".pcd", ".las", ".laz")
 
 _PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}  # fmt: skip
-_PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",
-              ("I", 8): "i8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}  # fmt: skip
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+}
+_PCD_TYPES = {
+    ("F", 4): "f4",
+    ("F", 8): "f8",
+    ("I", 1): "i1",
+    ("I", 2): "i2",
+    ("I", 4): "i4",
+    ("I", 8): "i8",
+    ("U", 1): "u1",
+    ("U", 2): "u2",
+    ("U", 4): "u4",
+    ("U", 8): "u8",
+}
 
 
 class PointCloudError(ValueError):
     """A point-cloud file is malformed; the message names the file and the field."""
 
 
-def _header_lines(path: Path, raw: bytes, end_marker: bytes, max_lines: int) -> tuple[list[str], int]:
+def _header_lines(
+    path: Path, raw: bytes, end_marker: bytes, max_lines: int
+) -> tuple[list[str], int]:
     """Header lines up to and including ``end_marker``, and the offset of the body."""
     pos, lines = 0, []
     for _ in range(max_lines):
@@ -144,7 +168,9 @@ def _read_pcd(path: Path) -> NDArray[np.float64]:
         sizes = [int(v) for v in head["SIZE"]]
         n = int(head["POINTS"][0])
     except (ValueError, IndexError):
-        raise PointCloudError(f"{path}: header field 'SIZE' or 'POINTS' is not an integer") from None
+        raise PointCloudError(
+            f"{path}: header field 'SIZE' or 'POINTS' is not an integer"
+        ) from None
     types = head["TYPE"]
     if not len(fields) == len(sizes) == len(types) == len(count):
         raise PointCloudError(f"{path}: header fields FIELDS, SIZE, TYPE, COUNT differ in length")
@@ -262,8 +288,11 @@ def write_point_cloud(path: str | Path, points: ArrayLike, *, binary: bool = Tru
             f"ply\nformat {fmt} 1.0\nelement vertex {n}\n"
             "property float x\nproperty float y\nproperty float z\nend_header\n"
         )
-        body = f32.tobytes() if binary else "".join(f"{a!r} {b!r} {c!r}\n" for a, b, c in
-                                                     f32.astype(float).tolist()).encode()  # fmt: skip
+        body = (
+            f32.tobytes()
+            if binary
+            else "".join(f"{a!r} {b!r} {c!r}\n" for a, b, c in f32.astype(float).tolist()).encode()
+        )
         path.write_bytes(head.encode() + body)
     elif suffix == ".pcd":
         data = "binary" if binary else "ascii"
@@ -272,8 +301,11 @@ def write_point_cloud(path: str | Path, points: ArrayLike, *, binary: bool = Tru
             f"SIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\n"
             f"VIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n"
         )
-        body = f32.tobytes() if binary else "".join(f"{a!r} {b!r} {c!r}\n" for a, b, c in
-                                                     f32.astype(float).tolist()).encode()  # fmt: skip
+        body = (
+            f32.tobytes()
+            if binary
+            else "".join(f"{a!r} {b!r} {c!r}\n" for a, b, c in f32.astype(float).tolist()).encode()
+        )
         path.write_bytes(head.encode() + body)
     elif suffix in (".las", ".laz"):
         import laspy

@@ -31,7 +31,9 @@ def world(model):
 
 def _road_clearance(model) -> tuple[np.ndarray, np.ndarray]:
     """Distance to the edge of the drivable surfaces (roads, bridge decks), 0.25 m raster."""
-    drive = np.concatenate([o.triangles for o in model.objects if o.object_type in cm.DRIVABLE_TYPES])
+    drive = np.concatenate(
+        [o.triangles for o in model.objects if o.object_type in cm.DRIVABLE_TYPES]
+    )
     lo = np.floor(drive[..., :2].reshape(-1, 2).min(axis=0)) - 5
     shape = tuple(np.ceil((drive[..., :2].reshape(-1, 2).max(axis=0) + 5 - lo) / 0.25).astype(int))
     h = cm.rasterise_heights(drive, lo, 0.25, shape[::-1])
@@ -42,12 +44,20 @@ def _road_clearance(model) -> tuple[np.ndarray, np.ndarray]:
 def test_parts_are_textured_and_labelled(world, model):
     names = {p.name: p.label for p in world.parts}
     assert names == {
-        "buildings_brick": Label.BUILDING, "buildings_plaster": Label.BUILDING,
-        "roofs": Label.BUILDING, "road": Label.ROAD, "vegetation": Label.VEGETATION,
-        "terrain": Label.TERRAIN, "water": Label.WATER, "structures": Label.STRUCTURE,
-    }  # fmt: skip
+        "buildings_brick": Label.BUILDING,
+        "buildings_plaster": Label.BUILDING,
+        "roofs": Label.BUILDING,
+        "road": Label.ROAD,
+        "vegetation": Label.VEGETATION,
+        "terrain": Label.TERRAIN,
+        "water": Label.WATER,
+        "structures": Label.STRUCTURE,
+    }
     for p in world.parts:
-        assert p.mesh.visual.kind == "texture" and p.mesh.visual.uv.shape == (len(p.mesh.vertices), 2)
+        assert p.mesh.visual.kind == "texture" and p.mesh.visual.uv.shape == (
+            len(p.mesh.vertices),
+            2,
+        )
         img = np.asarray(p.mesh.visual.material.image)
         assert img.std() > 5  # texture for the block matcher, not a flat colour
     n_tris = sum(len(o.triangles) for o in model.objects)
@@ -70,8 +80,13 @@ def test_same_seed_same_textures(model, world):
 def test_derived_route_stays_on_the_road_surfaces(world, model):
     """Measured: 1007 path points, 474 m driven, >= 1.58 m from the road's edge."""
     clear, lo = _road_clearance(model)
-    traj = generate_route(world, RouteConfig(cruise_speed_mps=8.0, turn_speed_mps=7.0), 10.0,
-                          1000, np.random.default_rng(0))  # fmt: skip
+    traj = generate_route(
+        world,
+        RouteConfig(cruise_speed_mps=8.0, turn_speed_mps=7.0),
+        10.0,
+        1000,
+        np.random.default_rng(0),
+    )
     xy = traj.world_T_vehicle[:, :2, 3]
     ij = ((xy - lo) / 0.25).astype(int)
     c = clear[ij[:, 1], ij[:, 0]]

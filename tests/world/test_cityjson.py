@@ -19,8 +19,13 @@ DELFT = Path(__file__).parents[2] / "scenarios" / "data" / "cityjson" / "delft.c
 #: unit cube corners; faces as outward-oriented (counter-clockwise seen from outside) rings
 CUBE_V = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]
 CUBE_FACES = [
-    [0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7],
-]  # fmt: skip
+    [0, 3, 2, 1],
+    [4, 5, 6, 7],
+    [0, 1, 5, 4],
+    [1, 2, 6, 5],
+    [2, 3, 7, 6],
+    [3, 0, 4, 7],
+]
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +57,10 @@ def _solid_cube(lod: str = "1") -> dict:
 
 
 def _area(tris: np.ndarray) -> float:
-    return float(0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1).sum())
+    return float(
+        0.5
+        * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1).sum()
+    )
 
 
 # ---------------------------------------------------------------- the shipped Delft model
@@ -60,8 +68,10 @@ def _area(tris: np.ndarray) -> float:
 
 def test_delft_object_counts_match_the_file(delft):
     raw = json.loads(DELFT.read_text())
-    in_file = {t: sum(o["type"] == t for o in raw["CityObjects"].values()) for t in
-               ("Building", "Road", "PlantCover", "LandUse")}  # fmt: skip
+    in_file = {
+        t: sum(o["type"] == t for o in raw["CityObjects"].values())
+        for t in ("Building", "Road", "PlantCover", "LandUse")
+    }
     assert in_file == {"Building": 160, "Road": 143, "PlantCover": 126, "LandUse": 81}
     assert {t: delft.count(t) for t in in_file} == in_file
     assert delft.count("Bridge") == 3 and delft.count("WaterBody") == 3
@@ -107,8 +117,13 @@ def test_delft_buildings_are_plausible_lod1_blocks(delft):
 
 def test_delft_labels():
     assert {o.label for o in load_cityjson_quiet(DELFT).objects} == {
-        Label.BUILDING, Label.ROAD, Label.VEGETATION, Label.TERRAIN, Label.WATER, Label.STRUCTURE,
-    }  # fmt: skip
+        Label.BUILDING,
+        Label.ROAD,
+        Label.VEGETATION,
+        Label.TERRAIN,
+        Label.WATER,
+        Label.STRUCTURE,
+    }
 
 
 def load_cityjson_quiet(path, **kw):
@@ -123,12 +138,20 @@ def load_cityjson_quiet(path, **kw):
 @pytest.mark.parametrize("version", ["1.0", "1.1", "2.0"])
 def test_versions_read_the_same_cube(tmp_path, version):
     if version == "1.0":  # plain coordinates, no transform
-        path = _write(tmp_path, {"c": {"type": "Building", "geometry": [_solid_cube()]}},
-                      [[x + 1000.0, y + 2000.0, z] for x, y, z in CUBE_V], version)  # fmt: skip
+        path = _write(
+            tmp_path,
+            {"c": {"type": "Building", "geometry": [_solid_cube()]}},
+            [[x + 1000.0, y + 2000.0, z] for x, y, z in CUBE_V],
+            version,
+        )
     else:  # integer millimetres with scale and translate
-        path = _write(tmp_path, {"c": {"type": "Building", "geometry": [_solid_cube()]}},
-                      [[x * 1000, y * 1000, z * 1000] for x, y, z in CUBE_V], version,
-                      transform={"scale": [0.001] * 3, "translate": [1000.0, 2000.0, 0.0]})  # fmt: skip
+        path = _write(
+            tmp_path,
+            {"c": {"type": "Building", "geometry": [_solid_cube()]}},
+            [[x * 1000, y * 1000, z * 1000] for x, y, z in CUBE_V],
+            version,
+            transform={"scale": [0.001] * 3, "translate": [1000.0, 2000.0, 0.0]},
+        )
     m = load_cityjson(path, origin=(1000.0, 2000.0, 0.0))
     assert m.version == version and m.epsg == 7415
     tris = m.objects[0].triangles
@@ -140,8 +163,9 @@ def test_versions_read_the_same_cube(tmp_path, version):
 
 def test_centre_origin_is_rounded_and_keeps_heights(tmp_path):
     verts = [[x + 100.4, y + 200.6, z + 5.0] for x, y, z in CUBE_V]
-    m = load_cityjson(_write(tmp_path, {"c": {"type": "Building", "geometry": [_solid_cube()]}},
-                             verts, "1.0"))  # fmt: skip
+    m = load_cityjson(
+        _write(tmp_path, {"c": {"type": "Building", "geometry": [_solid_cube()]}}, verts, "1.0")
+    )
     np.testing.assert_array_equal(m.origin_crs, [101.0, 201.0, 0.0])
     assert m.objects[0].triangles[..., 2].min() == 5.0
 
@@ -154,8 +178,12 @@ def test_parse_epsg_forms():
 
 
 def test_geographic_crs_is_refused(tmp_path):
-    path = _write(tmp_path, {"c": {"type": "Building", "geometry": [_solid_cube()]}}, CUBE_V,
-                  metadata={"referenceSystem": _ref("2.0", 4326)})  # fmt: skip
+    path = _write(
+        tmp_path,
+        {"c": {"type": "Building", "geometry": [_solid_cube()]}},
+        CUBE_V,
+        metadata={"referenceSystem": _ref("2.0", 4326)},
+    )
     with pytest.raises(CityJSONError, match=r"model\.city\.json.*EPSG:4326.*geographic"):
         load_cityjson(path)
 
@@ -177,16 +205,29 @@ def test_missing_transform_in_2_0_and_bad_version(tmp_path):
 
 
 def test_square_with_hole_area_is_outer_minus_hole(tmp_path):
-    verts = [[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0],  # outer 10 x 10
-             [2, 2, 0], [2, 6, 0], [5, 6, 0], [5, 2, 0]]  # hole 3 x 4, clockwise  # fmt: skip
+    verts = [
+        [0, 0, 0],
+        [10, 0, 0],
+        [10, 10, 0],
+        [0, 10, 0],  # outer 10 x 10
+        [2, 2, 0],
+        [2, 6, 0],
+        [5, 6, 0],
+        [5, 2, 0],
+    ]  # hole 3 x 4, clockwise
     geom = {"type": "MultiSurface", "lod": "1", "boundaries": [[[0, 1, 2, 3], [4, 5, 6, 7]]]}
-    m = load_cityjson(_write(tmp_path, {"r": {"type": "Road", "geometry": [geom]}}, verts),
-                      origin=(0, 0, 0))  # fmt: skip
+    m = load_cityjson(
+        _write(tmp_path, {"r": {"type": "Road", "geometry": [geom]}}, verts), origin=(0, 0, 0)
+    )
     tris = m.objects[0].triangles
     assert _area(tris) == pytest.approx(100.0 - 12.0)
     centroids = tris.mean(axis=1)
-    inside_hole = (centroids[:, 0] > 2) & (centroids[:, 0] < 5) & (centroids[:, 1] > 2) & (
-        centroids[:, 1] < 6)  # fmt: skip
+    inside_hole = (
+        (centroids[:, 0] > 2)
+        & (centroids[:, 0] < 5)
+        & (centroids[:, 1] > 2)
+        & (centroids[:, 1] < 6)
+    )
     assert not inside_hole.any()
     n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     assert np.all(n[:, 2] > 0)  # the outer ring's (upward) orientation
@@ -196,8 +237,9 @@ def test_tilted_surface_with_hole(tmp_path):
     """A hole in a wall (vertical plane): projection onto the best-fit plane."""
     verts = [[0, 0, 0], [4, 4, 0], [4, 4, 3], [0, 0, 3], [1, 1, 1], [1, 1, 2], [2, 2, 2], [2, 2, 1]]
     geom = {"type": "CompositeSurface", "lod": "2", "boundaries": [[[0, 1, 2, 3], [4, 5, 6, 7]]]}
-    m = load_cityjson(_write(tmp_path, {"w": {"type": "Building", "geometry": [geom]}}, verts),
-                      origin=(0, 0, 0))  # fmt: skip
+    m = load_cityjson(
+        _write(tmp_path, {"w": {"type": "Building", "geometry": [geom]}}, verts), origin=(0, 0, 0)
+    )
     side = np.hypot(4, 4)
     assert _area(m.objects[0].triangles) == pytest.approx(side * 3 - np.hypot(1, 1) * 1)
 
@@ -208,8 +250,9 @@ def test_solid_collections(tmp_path, gtype):
     shell = [[f] for f in CUBE_FACES]
     shell2 = [[[i + 8 for i in f]] for f in CUBE_FACES]
     geom = {"type": gtype, "lod": "1", "boundaries": [[shell], [shell2]]}
-    m = load_cityjson(_write(tmp_path, {"b": {"type": "Building", "geometry": [geom]}}, verts),
-                      origin=(0, 0, 0))  # fmt: skip
+    m = load_cityjson(
+        _write(tmp_path, {"b": {"type": "Building", "geometry": [geom]}}, verts), origin=(0, 0, 0)
+    )
     tris = m.objects[0].triangles
     assert len(tris) == 24 and _area(tris) == pytest.approx(12.0)
 
@@ -217,8 +260,14 @@ def test_solid_collections(tmp_path, gtype):
 def test_highest_lod_by_default_or_the_one_asked(tmp_path):
     low = _solid_cube("1")
     high = {"type": "Solid", "lod": "2.2", "boundaries": [[[f] for f in CUBE_FACES[:5]]]}
-    path = _write(tmp_path, {"b": {"type": "Building", "geometry": [low, high]},
-                             "r": {"type": "Road", "geometry": [low]}}, CUBE_V)  # fmt: skip
+    path = _write(
+        tmp_path,
+        {
+            "b": {"type": "Building", "geometry": [low, high]},
+            "r": {"type": "Road", "geometry": [low]},
+        },
+        CUBE_V,
+    )
     m = load_cityjson(path)
     assert {o.object_id: o.lod for o in m.objects} == {"b": "2.2", "r": "1"}
     assert len(m.objects[0].triangles) == 10
@@ -235,10 +284,19 @@ def test_highest_lod_by_default_or_the_one_asked(tmp_path):
 def test_unknown_geometry_and_object_types_are_skipped_with_a_warning(tmp_path):
     objs = {
         "b": {"type": "Building", "geometry": [_solid_cube()]},
-        "inst": {"type": "Building", "geometry": [{"type": "GeometryInstance", "template": 0,
-                                                    "boundaries": [0], "transformationMatrix": []}]},
+        "inst": {
+            "type": "Building",
+            "geometry": [
+                {
+                    "type": "GeometryInstance",
+                    "template": 0,
+                    "boundaries": [0],
+                    "transformationMatrix": [],
+                }
+            ],
+        },
         "ext": {"type": "+NoiseBarrier", "geometry": [_solid_cube()]},
-    }  # fmt: skip
+    }
     path = _write(tmp_path, objs, CUBE_V)
     with pytest.warns(UserWarning) as rec:
         m = load_cityjson(path)

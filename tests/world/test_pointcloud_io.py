@@ -22,9 +22,15 @@ def points() -> np.ndarray:
 
 @pytest.mark.parametrize(
     "name, binary, tol",
-    [("m.ply", True, 1e-5), ("m.ply", False, 1e-5), ("m.pcd", True, 1e-5), ("m.pcd", False, 1e-5),
-     ("m.las", True, 5e-4), ("m.laz", True, 5e-4)],
-)  # fmt: skip
+    [
+        ("m.ply", True, 1e-5),
+        ("m.ply", False, 1e-5),
+        ("m.pcd", True, 1e-5),
+        ("m.pcd", False, 1e-5),
+        ("m.las", True, 5e-4),
+        ("m.laz", True, 5e-4),
+    ],
+)
 def test_round_trip(tmp_path, points, name, binary, tol):
     path = tmp_path / name
     write_point_cloud(path, points, binary=binary)
@@ -74,7 +80,9 @@ def test_ply_big_endian_double_and_element_before_vertex(tmp_path):
     body = struct.pack(">f", 1.0) + struct.pack(">dBdd", 1.0, 7, 2.0, 3.0)
     body += struct.pack(">dBdd", -4.0, 8, 5.5, 6.25)
     (tmp_path / "be.ply").write_bytes(head + body)
-    np.testing.assert_array_equal(read_point_cloud(tmp_path / "be.ply"), [[1, 2, 3], [-4, 5.5, 6.25]])
+    np.testing.assert_array_equal(
+        read_point_cloud(tmp_path / "be.ply"), [[1, 2, 3], [-4, 5.5, 6.25]]
+    )
 
 
 def test_pcd_with_extra_fields_and_counts(tmp_path):
@@ -88,8 +96,17 @@ def test_pcd_with_extra_fields_and_counts(tmp_path):
 
 
 def _pcd_header(**over: str) -> str:
-    fields = {"VERSION": "0.7", "FIELDS": "x y z", "SIZE": "4 4 4", "TYPE": "F F F",
-              "COUNT": "1 1 1", "WIDTH": "1", "HEIGHT": "1", "POINTS": "1", "DATA": "ascii"}  # fmt: skip
+    fields = {
+        "VERSION": "0.7",
+        "FIELDS": "x y z",
+        "SIZE": "4 4 4",
+        "TYPE": "F F F",
+        "COUNT": "1 1 1",
+        "WIDTH": "1",
+        "HEIGHT": "1",
+        "POINTS": "1",
+        "DATA": "ascii",
+    }
     fields.update(over)
     return "".join(f"{k} {v}\n" for k, v in fields.items() if v != "")
 
@@ -118,14 +135,19 @@ def test_broken_pcd_headers_name_file_and_field(tmp_path, text, match):
     "text, match",
     [
         (b"ply\nformat binary_middle_endian 1.0\nend_header\n", r"header field 'format'"),
-        (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
-         b"end_header\n1 2\n", r"element 'vertex' has no property 'z'"),  # fmt: skip
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+            b"end_header\n1 2\n",
+            r"element 'vertex' has no property 'z'",
+        ),
         (b"ply\nformat ascii 1.0\nelement vertex two\nend_header\n", r"header field 'element'"),
         (b"ply\nformat ascii 1.0\nelement face 1\nend_header\n", r"no 'element vertex'"),
         (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n", r"no 'end_header'"),
-        (b"ply\nformat binary_little_endian 1.0\nelement vertex 5\nproperty float x\n"
-         b"property float y\nproperty float z\nend_header\n" + b"\0" * 12,
-         r"'element vertex 5' needs 60 bytes"),  # fmt: skip
+        (
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 5\nproperty float x\n"
+            b"property float y\nproperty float z\nend_header\n" + b"\0" * 12,
+            r"'element vertex 5' needs 60 bytes",
+        ),
         (b"PK\x03\x04", r"not a PLY file"),
     ],
 )
