@@ -4,6 +4,7 @@ from the road surfaces (on the shipped Delft model and on small hand-made roads)
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,8 @@ from stereoloc_gym.world import city_model as cm
 from stereoloc_gym.world.cityjson import load_cityjson
 from stereoloc_gym.world.route import generate_route, route_length_m
 from stereoloc_gym.world.types import Label
-from tests.world.test_cityjson import DELFT
+
+DELFT = Path(__file__).parents[2] / "scenarios" / "data" / "cityjson" / "delft.city.json"
 
 
 @pytest.fixture(scope="module")
