@@ -316,9 +316,9 @@ class StereoLocEnv(gym.Env):
     def ray_caster(self):
         """The fast backend's ray caster (built once, on first use)."""
         if self._caster is None:
-            from stereoloc_gym.raycast import RayCaster
+            from stereoloc_gym.raycast import fast_backend_for
 
-            self._caster = RayCaster(self.source.map_model, self.map_renderer.small_rig)
+            self._caster = fast_backend_for(self.map_renderer)
         return self._caster
 
     # ------------------------------------------------------------------ render

@@ -5,15 +5,24 @@ whole cost grid for every candidate and the cost then reads a thousand or so cel
 of it. :class:`RayCaster` casts exactly one ray per sampled cell and candidate,
 through the same pixel centre of the same scaled camera, against the same mesh,
 and returns the same z-depth (a ray ``o + t d`` with the camera-frame direction
-``d_c = ((u - cx) / fx, (v - cy) / fy, 1)`` hits at z-depth ``t``). Embree's BVH is
-built once per map: per-frame cost grows with the log of the map size, not with it.
+``d_c = ((u - cx) / fx, (v - cy) / fy, 1)`` hits at z-depth ``t``).
+
+**Range.** Rays end at ``range_m`` of z-depth (default ``VIRTUAL_RANGE_FACTOR *
+max_depth_m``, the range the cost uses; beyond it a surface counts as sky, see
+:mod:`stereoloc_gym.cost`), and a ray that hits nothing before it returns 0.
+
+**Bounded hot path.** The map's triangles are sorted into square tiles once
+(:mod:`stereoloc_gym.tiles`); the Embree scene holds only the tiles within the
+rays' reach (``range_m`` times the longest cell ray) of the vehicle's tile and is
+rebuilt when the vehicle crosses into another tile. Per-frame cost therefore does
+not grow with the size of the map, and the result is exactly that of a scene of
+the whole map (``tile_m=None``).
 
 Embree releases the GIL while it traces, so a batch is split over a small pool of
 threads (``threads``, default: the CPU count, at most 4); each ray's result does
 not depend on the split, so results are identical for any thread count.
 
-Only mesh maps: a point map is drawn by the reference as screen-size splats, which
-a ray caster cannot reproduce; asking for it raises rather than falling back.
+Only mesh maps; point maps have their own backend (:mod:`stereoloc_gym.pointcast`).
 """
 
 from __future__ import annotations
@@ -24,12 +33,66 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.render import MapModel
+from stereoloc_gym.cost import VIRTUAL_RANGE_FACTOR
+from stereoloc_gym.render import MapModel, MapRenderer
 from stereoloc_gym.rig import StereoRig
+from stereoloc_gym.tiles import TileIndex, TileWindow
+
+#: Batches of fewer rays are traced on the calling thread.
+_MIN_RAYS_PER_SPLIT = 2048
 
 
 class FastBackendError(ValueError):
     """The fast backend cannot serve this map or is not installed."""
+
+
+def default_threads(threads: int | None) -> int:
+    """Threads for a batch: ``threads``, else the CPU count capped at 4 (at least 1)."""
+    return max(1, min(4, os.cpu_count() or 1) if threads is None else int(threads))
+
+
+def cell_rays(rig: StereoRig, cells: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Camera-frame (OpenCV) ray directions with unit z through cell centres.
+
+    Args:
+        rig: the rig of the cost grid.
+        cells: ``(M, 2)`` ``(row, col)`` cells.
+
+    Returns:
+        ``(M, 3) float64`` directions ``((u - cx) / fx, (v - cy) / fy, 1)``.
+    """
+    c = np.asarray(cells, dtype=np.float64).reshape(-1, 2)
+    return np.stack(
+        [(c[:, 1] - rig.cx) / rig.fx, (c[:, 0] - rig.cy) / rig.fy, np.ones(len(c))], axis=1
+    )
+
+
+def longest_ray(rig: StereoRig) -> float:
+    """Largest ``|d|`` of a unit-z cell ray of ``rig`` (at a corner of the grid)."""
+    du = max(rig.cx, rig.width - 1 - rig.cx) / rig.fx
+    dv = max(rig.cy, rig.height - 1 - rig.cy) / rig.fy
+    return float(np.sqrt(1.0 + du * du + dv * dv))
+
+
+def map_triangles(map_model: MapModel) -> NDArray[np.float32]:
+    """``(T, 3, 3) float32`` world-frame triangles of a mesh map (its parts, else its mesh)."""
+    if map_model.kind != "mesh":
+        raise FastBackendError(
+            f"the ray caster needs a mesh map; this map is {map_model.kind!r} "
+            "(point maps use stereoloc_gym.pointcast.PointCaster)"
+        )
+    geoms = [p.mesh for p in map_model.parts] or (
+        [map_model.mesh] if map_model.mesh is not None else []
+    )
+    if not geoms:
+        raise FastBackendError("mesh map has neither parts nor a mesh")
+    tris = np.concatenate(
+        [np.asarray(g.vertices, np.float64)[np.asarray(g.faces)] for g in geoms]
+    ).astype(np.float32)
+    if not np.isfinite(tris).all():
+        bad = int(np.flatnonzero(~np.isfinite(tris).all(axis=(1, 2)))[0])
+        raise FastBackendError(f"mesh map triangle {bad} has non-finite vertices")
+    return tris
 
 
 class RayCaster:
@@ -39,49 +102,89 @@ class RayCaster:
         map_model: a mesh map.
         small_rig: the rig of the cost grid (``rig.scaled(downsample)``).
         threads: threads tracing a batch (default: CPU count, at most 4).
+        tile_m: tile edge of the active submap, metres; ``None`` puts the whole map
+            in one scene.
+        range_m: z-depth at which rays end (default ``VIRTUAL_RANGE_FACTOR *
+            small_rig.max_depth_m``).
+
+    Attributes:
+        triangles: triangles in the map.
+        active_triangles: triangles in the current Embree scene.
+        rebuilds: how many times the scene was (re)built.
     """
 
     def __init__(
-        self, map_model: MapModel, small_rig: StereoRig, threads: int | None = None
+        self,
+        map_model: MapModel,
+        small_rig: StereoRig,
+        threads: int | None = None,
+        tile_m: float | None = 100.0,
+        range_m: float | None = None,
     ) -> None:
-        if map_model.kind != "mesh":
-            raise FastBackendError(
-                f"the fast backend casts rays against meshes; this map is {map_model.kind!r} "
-                "(use backend='pyrender' for point maps)"
-            )
         try:
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
         except ImportError as exc:  # pragma: no cover - embreex is a dependency
             raise FastBackendError("the fast backend needs embreex (pip install embreex)") from exc
-        geoms = [p.mesh for p in map_model.parts] or [map_model.mesh]
-        tris = np.concatenate(
-            [np.asarray(g.vertices, np.float64)[np.asarray(g.faces)] for g in geoms]
-        )
-        self._scene = rtcore_scene.EmbreeScene()
-        self._mesh = TriangleMesh(self._scene, tris.astype(np.float32))
-        self.triangles = len(tris)
+        self._scene_cls, self._mesh_cls = rtcore_scene.EmbreeScene, TriangleMesh
+        self._tris = map_triangles(map_model)
+        self.triangles = len(self._tris)
         self.rig = small_rig
-        self.threads = max(1, min(4, os.cpu_count() or 1) if threads is None else threads)
+        self.range_m = float(
+            VIRTUAL_RANGE_FACTOR * small_rig.max_depth_m if range_m is None else range_m
+        )
+        if not self.range_m > 0:
+            raise ValueError(f"range_m must be > 0, got {range_m!r}")
+        self.threads = default_threads(threads)
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self._window: TileWindow | None = None
+        if tile_m is not None:
+            xy = self._tris[:, :, :2].astype(np.float64)
+            index = TileIndex(xy.min(axis=1), xy.max(axis=1), tile_m)
+            self._window = TileWindow(index, self.range_m * longest_ray(small_rig))
+        self._scene = None
+        self.active_triangles = 0
+        self.rebuilds = 0
+        self._cells: NDArray[np.int64] | None = None
+        self._rays_t: NDArray[np.float64] = np.zeros((3, 0))
+        if self._window is None:
+            self._build(self._tris)
+
+    def _build(self, tris: NDArray[np.float32]) -> None:
+        self._scene = self._scene_cls()
+        if len(tris):
+            self._mesh = self._mesh_cls(self._scene, np.ascontiguousarray(tris))
+        self.active_triangles = len(tris)
+        self.rebuilds += 1
 
     def _trace(self, origins: NDArray[np.float32], dirs: NDArray[np.float32]) -> NDArray:
-        if self._pool is None or len(origins) < 4096:
-            return np.asarray(self._scene.run(origins, dirs, query="DISTANCE"))
-        bounds = np.linspace(0, len(origins), self.threads + 1).astype(int)
-        parts = self._pool.map(
-            lambda ab: np.asarray(
-                self._scene.run(origins[ab[0] : ab[1]], dirs[ab[0] : ab[1]], query="DISTANCE")
-            ),
-            zip(bounds[:-1], bounds[1:], strict=True),
-        )
+        """``(R,) float32`` ray parameter of the first hit before ``range_m``, else ``range_m``."""
+        r = self.range_m
+
+        def run(a: int, b: int) -> NDArray:
+            far = np.full(b - a, r, np.float32)
+            return np.asarray(self._scene.run(origins[a:b], dirs[a:b], dists=far, query="DISTANCE"))
+
+        n = len(origins)
+        if self._pool is None or n < 2 * _MIN_RAYS_PER_SPLIT:
+            return run(0, n)
+        bounds = np.linspace(0, n, self.threads + 1).astype(int)
+        parts = self._pool.map(run, bounds[:-1], bounds[1:])
         return np.concatenate(list(parts))
 
     def cell_rays(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
         """``(M, 3)`` camera-frame ray directions with unit z through cell centres."""
-        r = self.rig
-        c = np.asarray(cells, dtype=np.float64)
-        return np.stack([(c[:, 1] - r.cx) / r.fx, (c[:, 0] - r.cy) / r.fy, np.ones(len(c))], axis=1)
+        return cell_rays(self.rig, cells)
+
+    def _rays_of(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
+        """``(3, M)`` cell rays, cached for the frame's cells (the same array every call)."""
+        if self._cells is None or not (
+            cells is self._cells
+            or (cells.shape == self._cells.shape and np.array_equal(cells, self._cells))
+        ):
+            self._rays_t = np.ascontiguousarray(self.cell_rays(cells).T)
+            self._cells = cells
+        return self._rays_t
 
     def depth_at_cells(
         self, world_T_camera: NDArray[np.float64], cells: NDArray[np.int64]
@@ -89,21 +192,55 @@ class RayCaster:
         """Virtual z-depth at ``cells`` for a batch of OpenCV camera poses.
 
         Args:
-            world_T_camera: ``(N, 4, 4)`` camera poses.
+            world_T_camera: ``(N, 4, 4)`` camera poses (not modified).
             cells: ``(M, 2)`` ``(row, col)`` cells of the cost grid.
 
         Returns:
-            ``(N, M) float32`` z-depth in metres, 0 where the ray hits nothing.
+            ``(N, M) float32`` z-depth in metres, 0 where the ray hits nothing within
+            ``range_m``.
         """
         poses = np.asarray(world_T_camera, dtype=np.float64).reshape(-1, 4, 4)
-        d_cam = self.cell_rays(cells)
-        n, m = len(poses), len(d_cam)
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        n, m = len(poses), len(cells)
         if n == 0 or m == 0:
             return np.zeros((n, m), np.float32)
-        # (n, 3, 3) @ (3, m) -> (n, 3, m): BLAS, ~10x faster than an einsum
-        dirs = (poses[:, :3, :3] @ d_cam.T).transpose(0, 2, 1)
-        dirs = dirs.reshape(-1, 3)
-        origins = np.repeat(poses[:, :3, 3], m, axis=0)
-        t = self._scene.run(origins.astype(np.float32), dirs.astype(np.float32), query="DISTANCE")
-        t = np.asarray(t, dtype=np.float32).reshape(n, m)
-        return np.where(np.isfinite(t) & (t < 1e30), t, 0.0).astype(np.float32)
+        if self._window is not None and self._window.update(poses[:, :2, 3]):
+            self._build(self._tris[self._window.items])
+        if self.active_triangles == 0:
+            return np.zeros((n, m), np.float32)
+        # (n, 3, 3) @ (3, m) -> (n, 3, m) with BLAS, then one float32 copy as (n, m, 3)
+        dirs = np.empty((n, m, 3), np.float32)
+        dirs[...] = (poses[:, :3, :3] @ self._rays_of(cells)).transpose(0, 2, 1)
+        origins = np.empty((n, m, 3), np.float32)
+        origins[...] = poses[:, None, :3, 3]
+        t = self._trace(origins.reshape(-1, 3), dirs.reshape(-1, 3)).reshape(n, m)
+        return np.where(t < self.range_m, t, np.float32(0.0))
+
+
+def fast_backend_for(
+    renderer: MapRenderer, threads: int | None = None, tile_m: float | None = 100.0
+) -> RayCaster:
+    """The fast backend serving the same map, grid and range as a reference renderer.
+
+    Args:
+        renderer: the reference :class:`~stereoloc_gym.render.MapRenderer` of the cost.
+        threads: threads per batch (default: CPU count, at most 4).
+        tile_m: tile edge of the active submap, metres (``None``: the whole map).
+
+    Returns:
+        A :class:`RayCaster` for a mesh map, a
+        :class:`~stereoloc_gym.pointcast.PointCaster` (same splat size and cull
+        radius as the renderer) for a point map; both have ``depth_at_cells``.
+    """
+    if renderer.map.kind == "points":
+        from stereoloc_gym.pointcast import PointCaster
+
+        return PointCaster(
+            renderer.map,
+            renderer.small_rig,
+            point_size_px=renderer.point_size_px,
+            cull_radius_m=renderer.cull_radius_m,
+            threads=threads,
+            tile_m=tile_m,
+        )
+    return RayCaster(renderer.map, renderer.small_rig, threads=threads, tile_m=tile_m)
