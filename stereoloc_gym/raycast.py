@@ -30,6 +30,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -40,6 +41,25 @@ from stereoloc_gym.tiles import TileIndex, TileWindow
 
 #: Batches of fewer rays are traced on the calling thread.
 _MIN_RAYS_PER_SPLIT = 2048
+
+
+@numba.njit(cache=True)
+def _world_rays(
+    poses: NDArray[np.float64], rays_t: NDArray[np.float64]
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:  # pragma: no cover - compiled
+    """Origins and directions ``(N * M, 3) float32`` of camera rays ``(3, M)`` for ``(N, 4, 4)``."""
+    n, m = poses.shape[0], rays_t.shape[1]
+    org = np.empty((n * m, 3), np.float32)
+    dirs = np.empty((n * m, 3), np.float32)
+    for c in range(n):
+        T = poses[c]
+        for j in range(m):
+            a, b, z = rays_t[0, j], rays_t[1, j], rays_t[2, j]
+            k = c * m + j
+            for i in range(3):
+                dirs[k, i] = T[i, 0] * a + T[i, 1] * b + T[i, 2] * z
+                org[k, i] = T[i, 3]
+    return org, dirs
 
 
 class FastBackendError(ValueError):
@@ -208,12 +228,8 @@ class RayCaster:
             self._build(self._tris[self._window.items])
         if self.active_triangles == 0:
             return np.zeros((n, m), np.float32)
-        # (n, 3, 3) @ (3, m) -> (n, 3, m) with BLAS, then one float32 copy as (n, m, 3)
-        dirs = np.empty((n, m, 3), np.float32)
-        dirs[...] = (poses[:, :3, :3] @ self._rays_of(cells)).transpose(0, 2, 1)
-        origins = np.empty((n, m, 3), np.float32)
-        origins[...] = poses[:, None, :3, 3]
-        t = self._trace(origins.reshape(-1, 3), dirs.reshape(-1, 3)).reshape(n, m)
+        origins, dirs = _world_rays(np.ascontiguousarray(poses), self._rays_of(cells))
+        t = self._trace(origins, dirs).reshape(n, m)
         return np.where(t < self.range_m, t, np.float32(0.0))
 
 

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
+from stereoloc_gym.cost import VIRTUAL_RANGE_FACTOR
 from stereoloc_gym.geometry import perturb
-from stereoloc_gym.raycast import FastBackendError, RayCaster
+from stereoloc_gym.raycast import FastBackendError, RayCaster, cell_rays, longest_ray
 from stereoloc_gym.render import MapModel
 
 
@@ -37,13 +38,19 @@ def _candidates(T, n, seed):
     return perturb(T, d)
 
 
+def _in_range(depth_m, range_m):
+    """Reference depth as the cost sees it: beyond the cost's range a surface is sky."""
+    return np.where(depth_m <= range_m, depth_m, 0.0)
+
+
 def test_fast_depth_equals_reference_at_sampled_cells(frame):
     """Within 1 cm or 0.5 % of the depth for >= 99 % of sampled cells over many poses."""
-    _, problems = frame
+    u, problems = frame
+    range_m = VIRTUAL_RANGE_FACTOR * u.rig.max_depth_m
     agree, total = 0, 0
     for p, T in problems:
         C = _candidates(T, 40, 1)
-        a = p.virtual_depth_at_cells(C, "pyrender")
+        a = _in_range(p.virtual_depth_at_cells(C, "pyrender"), range_m)
         b = p.virtual_depth_at_cells(C, "fast")
         ok = np.abs(a - b) <= np.maximum(0.01, 0.005 * a)
         agree += int(ok.sum())
@@ -61,11 +68,67 @@ def test_fast_cost_ranks_candidates_like_reference(frame):
     assert np.abs(ref - fast).max() < 0.02  # pixels of disparity residual
 
 
-def test_point_maps_are_refused_by_the_fast_backend(frame):
+def test_ray_caster_refuses_point_maps_and_names_the_kind(frame):
     u, _ = frame
     pts = MapModel(kind="points", points_m=np.zeros((10, 3), np.float32))
-    with pytest.raises(FastBackendError, match="points"):
+    with pytest.raises(FastBackendError, match="'points'"):
         RayCaster(pts, u.map_renderer.small_rig)
+
+
+def test_ray_caster_names_a_non_finite_triangle(frame):
+    u, _ = frame
+    mesh = u.source.map_model.parts[0].mesh.copy()
+    mesh.vertices[mesh.faces[3, 1]] = np.nan
+    bad = MapModel(kind="mesh", mesh=mesh)
+    with pytest.raises(FastBackendError, match="triangle 3 "):
+        RayCaster(bad, u.map_renderer.small_rig)
+
+
+def test_cell_rays_have_unit_z_through_cell_centres(frame):
+    u, _ = frame
+    rig = u.map_renderer.small_rig
+    cells = np.array([[0, 0], [rig.height - 1, rig.width - 1], [7, 11]])
+    d = cell_rays(rig, cells)
+    np.testing.assert_allclose(d[:, 2], 1.0)
+    np.testing.assert_allclose(d[:, 0] * rig.fx + rig.cx, cells[:, 1])
+    np.testing.assert_allclose(d[:, 1] * rig.fy + rig.cy, cells[:, 0])
+    assert np.linalg.norm(d, axis=1).max() <= longest_ray(rig) + 1e-12
+
+
+def test_tiled_scene_equals_whole_map_near_tile_borders(frame):
+    """The tiled active submap answers exactly like a scene of the whole map, for
+    candidate batches straddling tile corners (5 m tiles: many crossings)."""
+    u, problems = frame
+    p, T = problems[0]
+    whole = RayCaster(u.source.map_model, u.map_renderer.small_rig, tile_m=None, threads=1)
+    tiled = RayCaster(u.source.map_model, u.map_renderer.small_rig, tile_m=5.0, threads=1)
+    assert tiled.active_triangles < whole.triangles
+    truth = u.source.true_trajectory()
+    rng = np.random.default_rng(7)
+    crossings = 0
+    for k in range(0, len(truth), 3):
+        T = truth[k].copy()
+        # move the batch centre onto the nearest tile corner, so candidates straddle it
+        T[:2, 3] = np.round(T[:2, 3] / 5.0) * 5.0 + rng.normal(0, 0.05, 2)
+        cams = _candidates(T, 8, k) @ u.rig.vehicle_T_camera
+        before = tiled.rebuilds
+        a = whole.depth_at_cells(cams, p.observed.cells)
+        b = tiled.depth_at_cells(cams, p.observed.cells)
+        crossings += tiled.rebuilds - before
+        assert np.array_equal(a, b), k
+        assert (a > 0).mean() > 0.5  # the rays do hit the city
+    assert crossings >= 3
+    assert whole.rebuilds == 1
+
+
+def test_ray_caster_does_not_modify_its_inputs(frame):
+    u, problems = frame
+    p, T = problems[0]
+    cams = _candidates(T, 3, 5) @ u.rig.vehicle_T_camera
+    cells = p.observed.cells.copy()
+    c0, k0 = cams.copy(), cells.copy()
+    u.ray_caster.depth_at_cells(cams, cells)
+    assert np.array_equal(cams, c0) and np.array_equal(cells, k0)
 
 
 def test_backend_is_selectable_per_call_and_validated():
