@@ -160,3 +160,54 @@ def test_thread_count_does_not_change_results(frame):
     a = one.depth_at_cells(cams, p.observed.cells)
     b = two.depth_at_cells(cams, p.observed.cells)
     assert np.array_equal(a, b)
+
+
+def _track(u, problems, backend, n_cand, seed):
+    """Coarse-to-fine tracking: each frame searches the same seeded offsets (wide, then
+    a quarter as wide around the best) around the own constant-velocity prediction;
+    the estimate is the cost's argmin."""
+    truth = u.source.true_trajectory()
+    est = [truth[0], truth[1]]
+    errors = []
+    scale = np.array([0.3, 0.3, 0.05, 0.005, 0.005, 0.01])
+    for k, p in problems:
+        prev, last = est[-2], est[-1]
+        best = last @ np.linalg.inv(prev) @ last
+        rng = np.random.default_rng([seed, k])
+        for shrink in (1.0, 0.25):
+            offs = rng.normal(0.0, 1.0, (n_cand // 2, 6)) * scale * shrink
+            offs[0] = 0.0
+            C = perturb(best, offs)
+            costs = dataclasses.replace(p, backend=backend, _evaluations=0).cost(C)
+            best = C[int(np.argmin(costs))]
+        est.append(best)
+        errors.append(float(np.linalg.norm(best[:3, 3] - truth[k][:3, 3])))
+    return np.array(errors), np.array(est[2:])
+
+
+@pytest.mark.slow
+def test_tracking_30_frames_with_either_backend_agrees_within_2cm():
+    env = gym.make(
+        "stereoloc_gym:StereoLoc-v0",
+        scenario="urban_grid",
+        episode_frames=32,
+        divergence_m=1e6,
+        stereo__mode="noise_model",
+    )
+    try:
+        env.reset(seed=1)
+        u = env.unwrapped
+        truth = u.source.true_trajectory()
+        problems = []
+        for k in range(32):
+            if k >= 2:
+                problems.append((k, u.problem()))
+            env.step(u.encode_pose(truth[k]))
+        ref, _ = _track(u, problems, "pyrender", 100, 5)
+        fast, _ = _track(u, problems, "fast", 100, 5)
+    finally:
+        env.close()
+    assert len(ref) == 30
+    print(f"mean translation error: pyrender {ref.mean():.4f} m, fast {fast.mean():.4f} m")
+    assert ref.mean() < 0.5 and fast.mean() < 0.5  # both do track
+    assert abs(ref.mean() - fast.mean()) <= 0.02, (ref.mean(), fast.mean())

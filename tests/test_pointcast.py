@@ -1,0 +1,126 @@
+"""The point-map fast backend (numba splats at the sampled cells) against pyrender."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import trimesh
+from scipy.stats import spearmanr
+
+from stereoloc_gym.cost import ObservedGrid, depth_cost
+from stereoloc_gym.geometry import perturb
+from stereoloc_gym.pointcast import PointCaster
+from stereoloc_gym.raycast import FastBackendError, fast_backend_for
+from stereoloc_gym.render import MapModel, MapRenderer
+from stereoloc_gym.scenario import CostConfig
+
+
+@pytest.fixture(scope="module")
+def world():
+    """A point map sampled (seeded) from the urban_grid city, its reference renderer,
+    the true track and a stride-sampled set of cost cells."""
+    env = gym.make("stereoloc_gym:StereoLoc-v0", scenario="urban_grid", episode_frames=30)
+    env.reset(seed=3)
+    u = env.unwrapped
+    mesh = trimesh.util.concatenate([p.mesh for p in u.source.map_model.parts])
+    pts, _ = trimesh.sample.sample_surface(mesh, 400_000, seed=11)
+    pmap = MapModel(kind="points", points_m=pts.astype(np.float32))
+    ref = MapRenderer(pmap, u.rig, factor=u.scenario.cost.downsample)
+    small = ref.small_rig
+    grid = np.argwhere(np.ones((small.height, small.width), bool))
+    cells = grid[np.floor(np.arange(1024) * len(grid) / 1024).astype(int)]
+    yield u, pmap, ref, u.source.true_trajectory(), cells
+    ref.close()
+    env.close()
+
+
+def _candidates(T, n, seed, sigma_m=0.5):
+    rng = np.random.default_rng(seed)
+    d = np.concatenate([rng.normal(0, sigma_m, (n, 3)), rng.normal(0, 0.02, (n, 3))], axis=1)
+    return perturb(T, d)
+
+
+def test_point_depth_equals_reference_splats(world):
+    """Within 1 cm or 0.5 % for >= 99 % of cells over 60 poses along the track."""
+    u, pmap, ref, truth, cells = world
+    fast = fast_backend_for(ref, threads=1)
+    assert isinstance(fast, PointCaster)
+    agree, total, hit = 0, 0, 0
+    for k in (4, 14, 24):
+        cams = _candidates(truth[k], 20, k) @ u.rig.vehicle_T_camera
+        a = ref.depth_at_cells(cams, cells)
+        b = fast.depth_at_cells(cams, cells)
+        ok = np.abs(a - b) <= np.maximum(0.01, 0.005 * a)
+        agree, total, hit = agree + int(ok.sum()), total + ok.size, hit + int((a > 0).sum())
+    assert hit / total > 0.5  # the splats do cover the view
+    assert agree / total >= 0.99, agree / total
+
+
+def test_point_cost_ranks_candidates_like_reference(world):
+    """Spearman >= 0.99 over 200 candidates, with the reference view at the truth as
+    the observation."""
+    u, pmap, ref, truth, cells = world
+    T = truth[10]
+    cam = T @ u.rig.vehicle_T_camera
+    z = ref.depth_at_cells(cam[None], cells)[0]
+    use = z > 1.0
+    fb = u.rig.fx * u.rig.baseline_m
+    obs = ObservedGrid(
+        disparity_px=np.zeros((1, 1), np.float32),
+        used=np.ones((1, 1), bool),
+        cells=cells[use],
+        cell_disparity_px=(fb / z[use]).astype(np.float32),
+    )
+    cams = _candidates(T, 200, 2, sigma_m=0.3) @ u.rig.vehicle_T_camera
+    fast = PointCaster(pmap, ref.small_rig)
+    cfg = CostConfig()
+    kw = dict(fx=u.rig.fx, baseline_m=u.rig.baseline_m, max_depth_m=u.rig.max_depth_m, cfg=cfg)
+    a = depth_cost(obs, ref.depth_at_cells(cams, obs.cells), map_kind="points", **kw)
+    b = depth_cost(obs, fast.depth_at_cells(cams, obs.cells), map_kind="points", **kw)
+    assert np.ptp(a) > 0.3  # the candidates do differ
+    assert spearmanr(a, b).statistic >= 0.99
+
+
+def test_tiles_and_view_cull_change_nothing_near_tile_borders(world):
+    """5 m tiles and the cached view cull give exactly the buffer-of-every-point result."""
+    u, pmap, ref, truth, cells = world
+    whole = PointCaster(pmap, ref.small_rig, tile_m=None, view_radius_m=1e4, view_angle_deg=180)
+    tiled = PointCaster(pmap, ref.small_rig, tile_m=5.0)
+    rng = np.random.default_rng(9)
+    for k in range(0, len(truth), 6):
+        T = truth[k].copy()
+        T[:2, 3] = np.round(T[:2, 3] / 5.0) * 5.0 + rng.normal(0, 0.05, 2)
+        for j in range(2):
+            cams = _candidates(T, 6, 10 * k + j, sigma_m=0.3) @ u.rig.vehicle_T_camera
+            culls = tiled.culls
+            a, b = whole.depth_at_cells(cams, cells), tiled.depth_at_cells(cams, cells)
+            assert np.array_equal(a, b), (k, j)
+            if j == 1:  # the second batch nearby reuses the cached view cull
+                assert tiled.culls == culls
+    assert tiled.rebuilds >= 3
+    assert tiled.active_points < whole.active_points
+    assert tiled.culled_points < tiled.active_points
+
+
+def test_thread_count_does_not_change_point_depth(world):
+    u, pmap, ref, truth, cells = world
+    cams = _candidates(truth[20], 12, 4) @ u.rig.vehicle_T_camera
+    one = PointCaster(pmap, ref.small_rig, threads=1).depth_at_cells(cams, cells)
+    two = PointCaster(pmap, ref.small_rig, threads=2).depth_at_cells(cams, cells)
+    assert np.array_equal(one, two)
+
+
+def test_point_caster_validates_its_map_and_cells(world):
+    u, pmap, ref, truth, cells = world
+    with pytest.raises(FastBackendError, match="'mesh'"):
+        PointCaster(u.source.map_model, ref.small_rig)
+    pts = pmap.points_m[:100].copy()
+    pts[42, 2] = np.inf
+    with pytest.raises(FastBackendError, match="point 42 "):
+        PointCaster(MapModel(kind="points", points_m=pts), ref.small_rig)
+    fast = PointCaster(pmap, ref.small_rig)
+    bad = cells.copy()
+    bad[5] = (ref.small_rig.height, 0)
+    with pytest.raises(ValueError, match="cell 5 "):
+        fast.depth_at_cells(truth[:1] @ u.rig.vehicle_T_camera, bad)
