@@ -90,17 +90,23 @@ def _view_cull(
 def _splat(
     pts: NDArray[np.float32],
     camera_T_world: NDArray[np.float64],
-    cell_index: NDArray[np.int32],
+    block_start: NDArray[np.int32],
+    block_cells: NDArray[np.int32],
+    cells: NDArray[np.int64],
     m: int,
+    w_keys: int,
+    side: int,
     intr: NDArray[np.float64],
 ) -> NDArray[np.float32]:  # pragma: no cover - compiled
     """``(N, m) float32`` nearest splat z per sampled cell (0: none), one thread per pose.
 
-    ``intr``: fx, fy, cx, cy, half splat size, znear, zfar, cull radius (xy),
-    centre window u_lo, u_hi, v_lo, v_hi.
+    A splat's covered cells lie in the ``side x side`` block whose top-left cell is
+    ``(floor(v - s/2) + 1, ceil(u - s/2))``; ``block_start``/``block_cells`` list the
+    sampled cells of every such block (keys offset by ``side``), and each is checked
+    against the exact coverage rule. ``intr``: fx, fy, cx, cy, half splat size, znear,
+    zfar, cull radius (xy), centre window u_lo, u_hi, v_lo, v_hi.
     """
     n = camera_T_world.shape[0]
-    h, w = cell_index.shape
     fx, fy, cx, cy, half = intr[0], intr[1], intr[2], intr[3], intr[4]
     znear, zfar, r2 = intr[5], intr[6], intr[7] * intr[7]
     u_lo, u_hi, v_lo, v_hi = intr[8], intr[9], intr[10], intr[11]
@@ -116,30 +122,58 @@ def _splat(
             z = T[2, 0] * px + T[2, 1] * py + T[2, 2] * pz + T[2, 3]
             if z <= znear or z > zfar:
                 continue
-            x = T[0, 0] * px + T[0, 1] * py + T[0, 2] * pz + T[0, 3]
-            u = fx * x / z + cx
+            inv = 1.0 / z
+            u = fx * (T[0, 0] * px + T[0, 1] * py + T[0, 2] * pz + T[0, 3]) * inv + cx
             if u < u_lo or u > u_hi:
                 continue
-            y = T[1, 0] * px + T[1, 1] * py + T[1, 2] * pz + T[1, 3]
-            v = fy * y / z + cy
+            v = fy * (T[1, 0] * px + T[1, 1] * py + T[1, 2] * pz + T[1, 3]) * inv + cy
             if v < v_lo or v > v_hi:
                 continue
             ex, ey = px - wx, py - wy
             if ex * ex + ey * ey > r2:
                 continue
-            c0 = max(0, math.ceil(u - half))
-            c1 = min(w - 1, math.ceil(u + half) - 1)
-            r0 = max(0, math.floor(v - half) + 1)
-            r1 = min(h - 1, math.floor(v + half))
-            for row in range(r0, r1 + 1):
-                for col in range(c0, c1 + 1):
-                    k = cell_index[row, col]
-                    if k >= 0 and z < zbuf[k]:
+            key = (math.floor(v - half) + 1 + side) * w_keys + math.ceil(u - half) + side
+            for j in range(block_start[key], block_start[key + 1]):
+                k = block_cells[j]
+                if z < zbuf[k]:
+                    row, col = cells[k, 0], cells[k, 1]
+                    if u - half <= col and col < u + half and v - half < row and row <= v + half:
                         zbuf[k] = z
         for k in range(m):
             if zbuf[k] < np.inf:
                 out[c, k] = np.float32(zbuf[k])
     return out
+
+
+def splat_blocks(
+    cells: NDArray[np.int64], grid_hw: tuple[int, int], side: int
+) -> tuple[NDArray[np.int32], NDArray[np.int32], int]:
+    """CSR lists of the sampled cells in every ``side x side`` block of the grid.
+
+    Args:
+        cells: ``(M, 2)`` ``(row, col)`` sampled cells.
+        grid_hw: ``(h, w)`` of the grid.
+        side: block edge in cells.
+
+    Returns:
+        ``(start, members, w_keys)``: the cells of the block with top-left ``(r0, c0)``
+        are ``members[start[key]:start[key + 1]]`` with ``key = (r0 + side) * w_keys +
+        c0 + side``, for ``-side <= r0 < h + side`` and ``-side <= c0 < w + side``.
+    """
+    h, w = grid_hw
+    hk, wk = h + 3 * side, w + 3 * side
+    keys, members = [], []
+    for dr in range(side):
+        for dc in range(side):
+            # cell (row, col) is in the blocks with top-left (row - dr, col - dc)
+            key = (cells[:, 0] - dr + side) * wk + (cells[:, 1] - dc + side)
+            keys.append(key)
+            members.append(np.arange(len(cells)))
+    keys_a, mem_a = np.concatenate(keys), np.concatenate(members)
+    order = np.argsort(keys_a, kind="stable")
+    counts = np.bincount(keys_a, minlength=hk * wk)
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    return start, mem_a[order].astype(np.int32), wk
 
 
 def _rotation_angles(R0: NDArray[np.float64], R: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -238,28 +272,31 @@ class PointCaster:
         self._view: tuple[NDArray[np.float64], float, float] | None = None
         self._culled = pts[:0]
         self._cells: NDArray[np.int64] | None = None
-        self._cell_index = np.full((r.height, r.width), -1, np.int32)
+        self._side = int(math.ceil(self.point_size_px))
+        self._blocks: tuple[NDArray[np.int32], NDArray[np.int32], int] | None = None
 
     @property
     def culled_points(self) -> int:
         """Points that passed the current view cull."""
         return len(self._culled)
 
-    def _index_of(self, cells: NDArray[np.int64]) -> NDArray[np.int32]:
-        """``(h, w) int32`` position of each sampled cell in ``cells``, -1 elsewhere."""
+    def _blocks_of(
+        self, cells: NDArray[np.int64]
+    ) -> tuple[NDArray[np.int32], NDArray[np.int32], int]:
+        """Splat blocks of the sampled cells, cached for the frame's cells."""
         if self._cells is None or not (
             cells is self._cells
             or (cells.shape == self._cells.shape and np.array_equal(cells, self._cells))
         ):
-            h, w = self._cell_index.shape
+            h, w = self.rig.height, self.rig.width
             bad = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
                 raise ValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
-            idx = np.full((h, w), -1, np.int32)
-            idx[cells[:, 0], cells[:, 1]] = np.arange(len(cells), dtype=np.int32)
-            self._cell_index, self._cells = idx, cells
-        return self._cell_index
+            self._blocks = splat_blocks(cells, (h, w), self._side)
+            self._cells = cells
+        assert self._blocks is not None
+        return self._blocks
 
     def _update_view(self, poses: NDArray[np.float64], tiles_changed: bool) -> None:
         """Recompute the view cull unless every pose is within its bounds."""
@@ -310,4 +347,5 @@ class PointCaster:
         inv[:, :3, 3] = -np.einsum("nji,nj->ni", R, poses[:, :3, 3])
         inv[:, 3, 3] = 1.0
         numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-        return _splat(self._culled, inv, self._index_of(cells), m, self._intr)
+        start, members, w_keys = self._blocks_of(cells)
+        return _splat(self._culled, inv, start, members, cells, m, w_keys, self._side, self._intr)
