@@ -236,8 +236,9 @@ def bench_maps(env: gym.Env, frames: Sequence[Frame], quick: bool, reference: bo
         size = len(mm.points_m) if mm.kind == "points" else len(mm.mesh.faces)
         gc.collect()
         r0 = rss_mb()
-        t0 = time.perf_counter()
         ref = MapRenderer(mm, u.rig, factor=u.scenario.cost.downsample)
+        r1 = rss_mb()
+        t0 = time.perf_counter()
         fast = fast_backend_for(ref)
         build_s = time.perf_counter() - t0
         cams = [_cams(u, f, 250, 2) for f in frames]
@@ -245,7 +246,7 @@ def bench_maps(env: gym.Env, frames: Sequence[Frame], quick: bool, reference: bo
         ms_fast = statistics.median(
             _mpml_shape(fast.depth_at_cells, c, k) for c, k in zip(cams, cells, strict=True)
         )
-        r1 = rss_mb()
+        r2 = rss_mb()
         ms_ref = None
         if reference:
             ms_ref = statistics.median(
@@ -253,7 +254,7 @@ def bench_maps(env: gym.Env, frames: Sequence[Frame], quick: bool, reference: bo
                 for c, k in list(zip(cams, cells, strict=True))[:2]
             )
         active = getattr(fast, "active_triangles", None) or getattr(fast, "active_points", 0)
-        rows.append((name, size, active, ms_fast, ms_ref, r1 - r0, build_s))
+        rows.append((name, size, active, ms_fast, ms_ref, r2 - r1, r1 - r0, build_s))
         ref.close()
         del ref, fast, mm
     return rows
@@ -306,14 +307,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print()
     if "maps" in parts:
         print("## (b3) map size (250 candidates per frame, batches of 5)\n")
-        print("| map | primitives | active | fast ms/frame | reference ms/frame "
-              "| RSS +MiB | build s |\n|---|---:|---:|---:|---:|---:|---:|")  # fmt: skip
+        head = ["map", "primitives", "active", "fast ms/frame", "reference ms/frame"]
+        head += ["fast RSS +MiB", "reference RSS +MiB", "fast build s"]
+        print("| " + " | ".join(head) + " |\n|---|" + "---:|" * (len(head) - 1))
         ref_maps = not args.no_reference and not args.quick
-        for name, size, active, f_ms, r_ms, mem, b_s in bench_maps(
+        for name, size, active, f_ms, r_ms, f_mem, r_mem, b_s in bench_maps(
             env, frames, args.quick, ref_maps
         ):
-            cols = [name, f"{size:,}", f"{active:,}", f"{f_ms:.1f}", _fmt(r_ms), f"{mem:.0f}"]
-            print("| " + " | ".join([*cols, f"{b_s:.1f}"]) + " |")
+            cols = [name, f"{size:,}", f"{active:,}", f"{f_ms:.1f}", _fmt(r_ms)]
+            print("| " + " | ".join([*cols, f"{f_mem:.0f}", f"{r_mem:.0f}", f"{b_s:.1f}"]) + " |")
         print()
     env.close()
     return 0
