@@ -91,8 +91,11 @@ class LocalizationProblem:
         mask: ``(H, W) bool`` pixels the cost uses (valid and kept by pruning).
         max_evaluations: budget of cost evaluations for this frame, or ``None``.
         backend: virtual depth backend of :meth:`cost`: ``"pyrender"`` (reference)
-            or ``"fast"`` (ray casting at the sampled cells).
-        caster_factory: builds (once) the ray caster serving ``"fast"``.
+            or ``"fast"`` (virtual depth at the sampled cells only: ray casting for
+            mesh maps, point splats for point maps).
+        caster_factory: builds (once) the object serving ``"fast"`` (a
+            :class:`~stereoloc_gym.raycast.RayCaster` or
+            :class:`~stereoloc_gym.pointcast.PointCaster`).
     """
 
     prior: Prior
@@ -167,7 +170,7 @@ class LocalizationProblem:
         cams = T @ self.rig.vehicle_T_camera
         if which == "fast":
             if self.caster_factory is None:
-                raise ValueError("backend 'fast' requested but the problem has no ray caster")
+                raise ValueError("backend 'fast' requested but the problem has no fast backend")
             return self.caster_factory().depth_at_cells(cams, self.observed.cells)
         if which != "pyrender":
             raise ValueError(f"unknown cost backend {which!r}; expected 'pyrender' or 'fast'")
