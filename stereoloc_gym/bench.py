@@ -30,6 +30,29 @@ Suite schema (unknown keys and wrong types are errors naming the file and key)::
     episode_frames = 300
     stereo.prune = false                 # nested tables or flat "stereo__prune" keys
 
+**Calibration groups** (the off-line phase, :mod:`stereoloc_gym.calibration`): a group
+with ``task = "calibration"`` makes each (optimizer, seed) cell one calibration of
+``vehicle_T_camera`` on a training set drawn from the group's scenario (with its
+overrides; ``stereo.prune`` says whether the training depth is pruned); the seed is
+the optimizer's trial seed, the training set comes from ``calibration.training_seed``,
+so the trials of a group share it::
+
+    [[groups]]
+    name = "t1-calib-pruned"
+    task = "calibration"                 # "tracking" (the default) or "calibration"
+    table = ["table1"]
+    scenario = "urban_grid"
+    optimizers = ["pso", "ga", "sa"]
+    [groups.calibration]                 # every key optional (defaults shown)
+    frames = 15                          # training frames
+    budget = 500                         # evaluations of the summed objective
+    training_seed = 0                    # seed of the training episode and the guess
+    limits = [0.2, 0.2, 0.2, 2.0, 2.0, 2.0]        # search half-widths (m, deg)
+    guess_error = [0.1, 0.1, 0.1, 1.0, 1.0, 1.0]   # error of the drawn guess (m, deg)
+    min_sky_openness = 0.6
+    min_spacing_frames = 5
+    backend = "fast"
+
 Override *values* are checked when the cell runs (by
 :func:`~stereoloc_gym.scenario.load_scenario`): a cell whose scenario or optimizer is
 broken is recorded with ``status = "failed"`` and the suite goes on;
@@ -44,6 +67,7 @@ only on what the cell computes and its group, not on the order of the file.
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import hashlib
 import json
 import os
@@ -93,6 +117,8 @@ class Group:
     seeds: tuple[int, ...]
     overrides: dict[str, Any]
     optimizer_params: dict[str, Any]
+    task: str = "tracking"
+    calibration: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -124,6 +150,8 @@ class Cell:
     seed: int
     overrides: dict[str, Any] = field(default_factory=dict)
     optimizer_params: dict[str, Any] = field(default_factory=dict)
+    task: str = "tracking"
+    calibration: dict[str, Any] = field(default_factory=dict)
 
     @property
     def table(self) -> str:
@@ -155,6 +183,21 @@ _GROUP_KEYS = {
     "seeds": "ints",
     "overrides": dict,
     "optimizer_params": dict,
+    "task": str,
+    "calibration": dict,
+}
+#: Tasks a group can run.
+TASKS = ("tracking", "calibration")
+#: Keys of a calibration group's ``calibration`` table and their defaults.
+CALIBRATION_DEFAULTS: dict[str, Any] = {
+    "frames": 15,
+    "budget": 500,
+    "training_seed": 0,
+    "limits": [0.2, 0.2, 0.2, 2.0, 2.0, 2.0],
+    "guess_error": [0.1, 0.1, 0.1, 1.0, 1.0, 1.0],
+    "min_sky_openness": 0.6,
+    "min_spacing_frames": 5,
+    "backend": "fast",
 }
 _KIND_TEXT = {
     str: "a string",
@@ -298,6 +341,10 @@ def load_suite(name_or_path: str | Path) -> Suite:
             )
         over = _deep_merge(top_over, _nest(g.get("overrides", {}), f"{where}.overrides", path))
         params = {**top_params, **g.get("optimizer_params", {})}
+        task = g.get("task", "tracking")
+        if task not in TASKS:
+            raise SuiteError(f"{path}: {where}.task: {task!r} is not one of {', '.join(TASKS)}")
+        calib = _calibration_params(g.get("calibration"), task, f"{where}.calibration", path)
         groups.append(
             Group(
                 name=name,
@@ -308,6 +355,8 @@ def load_suite(name_or_path: str | Path) -> Suite:
                 seeds=tuple(g_seeds),
                 overrides=over,
                 optimizer_params=params,
+                task=task,
+                calibration=calib,
             )
         )
         names.setdefault(name, i)
@@ -328,13 +377,79 @@ def load_suite(name_or_path: str | Path) -> Suite:
     return suite
 
 
+def _calibration_params(
+    table: dict[str, Any] | None, task: str, where: str, path: Path
+) -> dict[str, Any]:
+    """A calibration group's parameters with the defaults filled in (``{}`` for tracking)."""
+    if task != "calibration":
+        if table is not None:
+            raise SuiteError(f"{path}: {where}: only groups with task = 'calibration' take it")
+        return {}
+    table = table or {}
+    out = dict(CALIBRATION_DEFAULTS)
+    for key, value in table.items():
+        if key not in CALIBRATION_DEFAULTS:
+            raise SuiteError(
+                f"{path}: unknown key {where}.{key!r}; expected one of: "
+                f"{', '.join(sorted(CALIBRATION_DEFAULTS))}"
+            )
+        default = CALIBRATION_DEFAULTS[key]
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, int):
+            ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+        elif isinstance(default, float):
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+        elif isinstance(default, list):
+            ok = (
+                isinstance(value, list)
+                and len(value) == 6
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            )
+        else:
+            ok = isinstance(value, str)
+        if not ok:
+            raise SuiteError(
+                f"{path}: {where}.{key}: expected a value like {default!r}, got {value!r}"
+            )
+        out[key] = [float(v) for v in value] if isinstance(default, list) else value
+    return out
+
+
+def select_groups(suite: Suite, patterns: Iterable[str]) -> Suite:
+    """The suite restricted to the groups whose name matches one of ``patterns``.
+
+    Patterns are shell-style (:mod:`fnmatch`, e.g. ``"t1-*"``); cell ids do not change.
+
+    Raises:
+        SuiteError: a pattern matches no group (the message lists the group names).
+    """
+    pats = list(patterns)
+    for pat in pats:
+        if not any(fnmatch.fnmatchcase(g.name, pat) for g in suite.groups):
+            raise SuiteError(
+                f"{suite.source_file or suite.name}: no group matches {pat!r}; groups: "
+                f"{', '.join(g.name for g in suite.groups)}"
+            )
+    keep = tuple(g for g in suite.groups if any(fnmatch.fnmatchcase(g.name, p) for p in pats))
+    return dataclasses.replace(suite, groups=keep)
+
+
 # --------------------------------------------------------------------------- cells
 
 
-def overrides_hash(overrides: dict[str, Any], optimizer_params: dict[str, Any]) -> str:
-    """8 hex digits identifying a cell's overrides and optimizer parameters."""
+def overrides_hash(
+    overrides: dict[str, Any],
+    optimizer_params: dict[str, Any],
+    calibration: dict[str, Any] | None = None,
+) -> str:
+    """8 hex digits identifying a cell's overrides and optimizer parameters (and, for a
+    calibration cell, its calibration parameters; tracking cells hash as before)."""
+    what: dict[str, Any] = {"overrides": overrides, "optimizer_params": optimizer_params}
+    if calibration:
+        what["calibration"] = calibration
     canon = json.dumps(
-        {"overrides": overrides, "optimizer_params": optimizer_params},
+        what,
         sort_keys=True,
         separators=(",", ":"),
         default=str,
@@ -353,10 +468,11 @@ def make_cell_id(
     seed: int,
     overrides: dict[str, Any],
     optimizer_params: dict[str, Any] | None = None,
+    calibration: dict[str, Any] | None = None,
 ) -> str:
     """The stable id ``<group>.<scenario>.<optimizer>.s<seed>.<hash>``."""
     stem = Path(scenario).stem if scenario.endswith(".toml") or "/" in scenario else scenario
-    h = overrides_hash(overrides, optimizer_params or {})
+    h = overrides_hash(overrides, optimizer_params or {}, calibration)
     return ".".join([_safe(group), _safe(stem), _safe(optimizer), f"s{int(seed)}", h])
 
 
@@ -371,7 +487,13 @@ def expand_cells(suite: Suite) -> list[Cell]:
                 out.append(
                     Cell(
                         cell_id=make_cell_id(
-                            g.name, g.scenario, opt, seed, g.overrides, g.optimizer_params
+                            g.name,
+                            g.scenario,
+                            opt,
+                            seed,
+                            g.overrides,
+                            g.optimizer_params,
+                            g.calibration,
                         ),
                         suite=suite.name,
                         group=g.name,
@@ -383,6 +505,8 @@ def expand_cells(suite: Suite) -> list[Cell]:
                         seed=int(seed),
                         overrides=g.overrides,
                         optimizer_params=g.optimizer_params,
+                        task=g.task,
+                        calibration=g.calibration,
                     )
                 )
     return out
@@ -493,6 +617,11 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         "gt": None,
     }
     try:
+        if spec.get("task", "tracking") == "calibration":
+            out.update(status="ok", summary=_run_calibration(spec))
+            out["wall_time_s"] = time.perf_counter() - t0
+            out["versions"] = versions()
+            return out
         import gymnasium as gym
 
         import stereoloc_gym  # noqa: F401  (registers the env ids)
@@ -532,6 +661,47 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _run_calibration(spec: dict[str, Any]) -> dict[str, Any]:
+    """One calibration cell: build the training set, calibrate, summarise (JSON)."""
+    from stereoloc_gym.calibration import calibrate_scenario, task_json
+    from stereoloc_gym.scenario import load_scenario
+
+    check_optimizer_name(spec["optimizer"])
+    p = {**CALIBRATION_DEFAULTS, **spec["calibration"]}
+    scn = load_scenario(spec["scenario_ref"], **spec["overrides"])
+    t0 = time.perf_counter()
+    res, task = calibrate_scenario(
+        scn,
+        spec["optimizer"],
+        budget=int(p["budget"]),
+        seed=int(spec["seed"]),
+        training_seed=int(p["training_seed"]),
+        optimizer_params=dict(spec["optimizer_params"]) or None,
+        frames=int(p["frames"]),
+        prune=scn.stereo.prune,
+        guess_error=p["guess_error"],
+        limits=p["limits"],
+        min_sky_openness=float(p["min_sky_openness"]),
+        min_spacing_frames=int(p["min_spacing_frames"]),
+        backend=str(p["backend"]),
+    )
+    prep = time.perf_counter() - t0 - res.wall_time_s
+    info = task_json(task)
+    d = res.to_json_dict()
+    for k in ("optimizer", "seed"):
+        d.pop(k)
+    return {
+        **d,
+        "task": "calibration",
+        "frames": len(info["frames"]),
+        "training_frames": info["frames"],
+        "prune": info["prune"],
+        "guess_xyzrpy": info["guess_xyzrpy"],
+        "limits_xyzrpy": info["limits_xyzrpy"],
+        "prepare_time_s": prep,
+    }
+
+
 def _worker_init(threads: int) -> None:
     try:
         import cv2
@@ -542,8 +712,9 @@ def _worker_init(threads: int) -> None:
 
 
 def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
-    """The results row of a finished cell."""
-    return {
+    """The results row of a finished cell (calibration cells also carry ``task`` and
+    ``calibration``; rows without ``task`` are tracking cells)."""
+    row = {
         "cell_id": cell.cell_id,
         "suite": cell.suite,
         "group": cell.group,
@@ -563,6 +734,10 @@ def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
         "executor": executor,
         "versions": res.get("versions") or versions(),
     }
+    if cell.task != "tracking":
+        row["task"] = cell.task
+        row["calibration"] = dict(cell.calibration)
+    return row
 
 
 def _failed(cell: Cell, message: str) -> dict[str, Any]:
@@ -805,7 +980,9 @@ def _bar_write(bar: Any, text: str) -> None:
 
 
 __all__ = [
+    "CALIBRATION_DEFAULTS",
     "EXECUTORS",
+    "TASKS",
     "BenchError",
     "Cell",
     "Group",
@@ -824,6 +1001,7 @@ __all__ = [
     "resolve_suite_path",
     "run_cell",
     "run_suite",
+    "select_groups",
     "suite_names",
     "versions",
 ]

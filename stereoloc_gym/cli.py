@@ -2,12 +2,15 @@
 
 Commands::
 
-    stereoloc bench --suite NAME [--out DIR] [--workers N] [--executor local|ray]
-                    [--address A] [--retry-failed] [--no-progress] [--dry-run]
-                    [--leaderboard DIR]
+    stereoloc bench --suite NAME [--group PATTERN ...] [--out DIR] [--workers N]
+                    [--executor local|ray] [--address A] [--retry-failed]
+                    [--no-progress] [--dry-run] [--leaderboard DIR]
     stereoloc leaderboard RESULTS [--out DIR]
     stereoloc episode --scenario S --optimizer O --seed K [--frames N] [--budget B]
                       [--set KEY=VALUE ...] [--json] [--gif PATH]
+    stereoloc calibrate --scenario S --optimizer O [--budget B] [--seed K]
+                        [--training-seed K] [--frames N] [--no-prune]
+                        [--set KEY=VALUE ...] [--param KEY=VALUE ...] [--out FILE] [--json]
     stereoloc list [--json]
 
 Exit codes: 0 success; 1 the run finished but some cells failed, or it failed while
@@ -83,6 +86,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     try:
         suite = bench.load_suite(args.suite)
+        if args.group:
+            suite = bench.select_groups(suite, args.group)
     except bench.SuiteError as exc:
         raise UsageError(str(exc)) from None
     for problem in bench.check_suite(suite):
@@ -253,6 +258,54 @@ def cmd_episode(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import stereoloc_gym  # noqa: F401  (EGL before any GL import)
+    from stereoloc_gym.bench import check_optimizer_name
+    from stereoloc_gym.calibration import (
+        CalibrationError,
+        calibrate_scenario,
+        task_json,
+        write_calibration_file,
+    )
+    from stereoloc_gym.scenario import ScenarioError, load_scenario
+
+    overrides = parse_set(args.set or [])
+    try:
+        scn = load_scenario(args.scenario, **overrides)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        check_optimizer_name(args.optimizer)
+    except (KeyError, ValueError, ImportError) as exc:
+        raise UsageError(str(exc.args[0]) if exc.args else str(exc)) from None
+    params = {k.replace("__", "."): v for k, v in parse_set(args.param or []).items()}
+    try:
+        res, task = calibrate_scenario(
+            scn, args.optimizer, budget=args.budget, seed=args.seed,
+            training_seed=args.training_seed, optimizer_params=params or None,
+            frames=args.frames, prune=not args.no_prune,
+        )  # fmt: skip
+    except (CalibrationError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    d = {"scenario": scn.name, **res.to_json_dict(), "task": task_json(task)}
+    if args.out:
+        d["file"] = str(write_calibration_file(args.out, res, task))
+    if args.json:
+        from stereoloc_gym.results_io import dumps_line
+
+        sys.stdout.write(dumps_line(d))
+        return EXIT_OK
+    print(f"calibration {scn.name} / {res.optimizer} / seed {res.seed} "
+          f"({len(task.frames)} training frames, pruned: {task.prune}):")  # fmt: skip
+    keys = ("vehicle_T_camera_xyzrpy", "feature_space", "translation_mm", "rotation_deg",
+            "guess_translation_mm", "guess_rotation_deg", "cost", "true_cost",
+            "evaluations", "wall_time_s")  # fmt: skip
+    _print_table([(k, d.get(k)) for k in keys])
+    if args.out:
+        print(f"written: {d['file']}")
+    return EXIT_OK
+
+
 def cmd_list(args: argparse.Namespace) -> int:
     import optimizers
     from stereoloc_gym.bench import suite_names
@@ -296,6 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="run a benchmark suite (resumable)")
     b.add_argument("--suite", required=True, help="shipped suite name or path to a .toml")
+    b.add_argument("--group", action="append", metavar="PATTERN",
+                   help="only the groups whose name matches (fnmatch; repeatable)")  # fmt: skip
     b.add_argument("--out", help="output directory (default runs/<suite>)")
     b.add_argument("--workers", type=_positive_int, default=1, help="parallel cells")
     b.add_argument("--executor", choices=("local", "ray"), default="local")
@@ -322,6 +377,44 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="one JSON object on stdout")
     e.add_argument("--gif", metavar="PATH", help="write the rendered frames as a GIF")
     e.set_defaults(func=cmd_episode)
+
+    c = sub.add_parser("calibrate", help="estimate vehicle_T_camera from a training set")
+    c.add_argument("--scenario", required=True)
+    c.add_argument("--optimizer", required=True)
+    c.add_argument(
+        "--budget",
+        type=_positive_int,
+        default=500,
+        help="evaluations of the summed cost (default 500 = 5 particles x 100)",
+    )
+    c.add_argument("--seed", type=int, default=0, help="the optimizer's seed (trial)")
+    c.add_argument(
+        "--training-seed",
+        type=int,
+        default=0,
+        help="seed of the training set: episode, frames and guess (default 0)",
+    )
+    c.add_argument("--frames", type=_positive_int, default=15, help="training frames")
+    c.add_argument("--no-prune", action="store_true", help="do not prune the depth maps")
+    c.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="scenario override, e.g. stereo.mode=noise_model (repeatable)",
+    )
+    c.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="optimizer parameter, e.g. w_max=0.5 (repeatable)",
+    )
+    c.add_argument(
+        "--out",
+        metavar="FILE",
+        help="write the estimate as JSON (for the scenario key rig.calibration_file)",
+    )
+    c.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    c.set_defaults(func=cmd_calibrate)
 
     ls = sub.add_parser("list", help="list scenarios, suites and optimizers")
     ls.add_argument("--json", action="store_true")

@@ -30,6 +30,7 @@ from stereoloc_gym.geometry import matrix_to_xyzrpy, xyzrpy_to_matrix
 from stereoloc_gym.metrics import step_errors
 from stereoloc_gym.problem import LocalizationProblem, Prior
 from stereoloc_gym.render import MapRenderer
+from stereoloc_gym.rig import tracker_rig
 from stereoloc_gym.scenario import Scenario, load_scenario
 from stereoloc_gym.source import EpisodeSource, SensorFrame, SyntheticSource
 from stereoloc_gym.stereo_pipeline import ProcessedStereo, StereoPipeline
@@ -112,6 +113,8 @@ class StereoLocEnv(gym.Env):
         self.source: EpisodeSource = source or SyntheticSource(self.scenario)
         rig = self.source.rig
         self.rig = rig
+        # the tracker's cost may use a calibrated vehicle_T_camera; the sensors never do
+        self.tracker_rig = tracker_rig(self.scenario, rig)
         self.pipeline = StereoPipeline(self.scenario.stereo, rig)
         self._map_renderer: MapRenderer | None = None
         bounds = getattr(getattr(self.source, "world", None), "bounds_xy", None)
@@ -300,7 +303,7 @@ class StereoLocEnv(gym.Env):
         )
         self._problem = LocalizationProblem(
             prior=prior,
-            rig=self.rig,
+            rig=self.tracker_rig,
             depth_m=st.depth_m,
             mask=st.keep,
             observed=observed,

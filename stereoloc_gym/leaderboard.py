@@ -8,8 +8,9 @@ by :mod:`stereoloc_gym.bench`), the ``steps.jsonl`` beside it and the TUM files 
   overrides), optimizers ranked by mean translation error (mean ± std over seeds),
   failed cells as failed rows; a two-sided Mann-Whitney U test of the best optimizer
   against each other one over per-seed mean translation error, Holm-Bonferroni
-  corrected; paper-style tables for the cells tagged ``table1`` .. ``table6``; and how
-  the run was made.
+  corrected; a calibration table for calibration cells (``"task": "calibration"``, see
+  :mod:`stereoloc_gym.leaderboard_calib`); paper-style tables for the cells tagged
+  ``table1`` .. ``table6``; and how the run was made.
 * ``index.html``: the same tables on a self-contained page (inline CSS, no scripts, no
   external resources) with the plots of :mod:`stereoloc_gym.plots` as PNGs beside it.
 
@@ -45,7 +46,7 @@ MARK = "†"
 
 #: Titles of the paper-style tables, by table tag.
 PAPER_TABLES: dict[str, str] = {
-    "table1": "Table 1 — optimizer comparison (PSO, GA, SA)",
+    "table1": "Table 1 — calibration of vehicle_T_camera: PSO vs GA vs SA (pruned depth)",
     "table2": "Table 2 — pruned vs unpruned depth cost",
     "table3": "Table 3 — MPML vs PF vs APF",
     "table4": "Table 4 — missing GPS (b = k = 5)",
@@ -59,12 +60,35 @@ PAPER_NUMBERS: dict[str, dict[str, str]] = {
 }
 
 
-def commands(suites: Sequence[str]) -> list[str]:
-    """The commands that make this page from scratch, per suite (``quick`` if unknown)."""
-    out = []
+def commands(suites: Sequence[str], groups: dict[str, list[str]] | None = None) -> list[str]:
+    """The commands that make this page from scratch, per suite (``quick`` if unknown).
+
+    ``groups``: per suite, the bench groups the results hold when they are only part of
+    the suite (each becomes a ``--group`` option). The page of the ``quick`` suite goes
+    to ``leaderboard``, any other suite's to ``leaderboard/<suite>``.
+    """
+    lines = []
     for s in suites or ["quick"]:
-        out.append(f"stereoloc bench --suite {s} --workers 2")
-        out.append(f"stereoloc leaderboard runs/{s}/results.jsonl --out leaderboard")
+        only = "".join(f" --group {g}" for g in (groups or {}).get(s, []))
+        out = "leaderboard" if s == "quick" else f"leaderboard/{s}"
+        lines.append(f"stereoloc bench --suite {s}{only} --workers 2")
+        lines.append(f"stereoloc leaderboard runs/{s}/results.jsonl --out {out}")
+    return lines
+
+
+def _partial_groups(rows: Sequence[dict]) -> dict[str, list[str]]:
+    """Per shipped suite whose groups the rows cover only in part: the groups present."""
+    from stereoloc_gym.bench import SuiteError, load_suite
+
+    out: dict[str, list[str]] = {}
+    for name in sorted({str(r.get("suite")) for r in rows if r.get("suite")}):
+        present = sorted({str(r.get("group")) for r in rows if r.get("suite") == name})
+        try:
+            every = {g.name for g in load_suite(name).groups}
+        except (SuiteError, OSError):
+            continue
+        if set(present) < every:
+            out[name] = present
     return out
 
 
@@ -536,8 +560,10 @@ class _Page:
     rows: list[dict]
     groups: list[Group]
     tables: dict[str, Table]
-    paper: dict[str, Table]
+    paper: dict[str, list[tuple[str, Table]]]
     plots: dict[str, dict[str, str]]
+    calibration: Table | None = None
+    partial: dict[str, list[str]] = field(default_factory=dict)
 
 
 def render_readme(p: _Page) -> str:
@@ -557,12 +583,18 @@ def render_readme(p: _Page) -> str:
         if g.subtitle:
             out.append(f"{g.subtitle[0].upper()}{g.subtitle[1:]}.\n")
         out.append(table_md(p.tables[g.gid]))
+    if p.calibration is not None:
+        out.append("## Calibration of vehicle_T_camera\n")
+        out.append(table_md(p.calibration))
     if p.paper:
         out.append("## Paper-style tables\n")
         out.append(_paper_reference() + "\n")
-        for tag, t in p.paper.items():
+        for tag, parts in p.paper.items():
             out.append(f"### {PAPER_TABLES.get(tag, tag)}\n")
-            out.append(table_md(t))
+            for sub, t in parts:
+                if sub:
+                    out.append(f"{sub}\n")
+                out.append(table_md(t))
     failed = _failed_cells(p.rows)
     out.append("## Failed cells\n")
     if failed:
@@ -575,7 +607,8 @@ def render_readme(p: _Page) -> str:
     else:
         out.append("None.\n")
     out.append("## How this was made\n")
-    out.append("```sh\n" + "\n".join(commands(prov["suites"])) + "\n```\n")
+    cmds = commands(prov["suites"], p.partial)
+    out.append("```sh\n" + "\n".join(cmds) + "\n```\n")
     out.append(_WORKERS_NOTE + "\n")
     out.append(f"- suites: {', '.join(prov['suites']) or '—'}")
     out.append(f"- seeds: {', '.join(prov['seeds']) or '—'}")
@@ -657,12 +690,18 @@ def render_html(p: _Page) -> str:
                                f'width="640" height="400"><figcaption>{e(captions[kind])}'
                                "</figcaption></figure>")  # fmt: skip
             out.append("</div>")
+    if p.calibration is not None:
+        out.append('<h2 id="calibration">Calibration of vehicle_T_camera</h2>')
+        out.append(table_html(p.calibration))
     if p.paper:
         out.append("<h2>Paper-style tables</h2>")
         out.append(f'<p class="note">{e(_paper_reference())}</p>')
-        for tag, t in p.paper.items():
+        for tag, parts in p.paper.items():
             out.append(f"<h3>{e(PAPER_TABLES.get(tag, tag))}</h3>")
-            out.append(table_html(t))
+            for sub, t in parts:
+                if sub:
+                    out.append(f"<p>{e(sub)}</p>")
+                out.append(table_html(t))
     out.append("<h2>Failed cells</h2>")
     if failed:
         out.append('<ul class="failed">')
@@ -673,7 +712,8 @@ def render_html(p: _Page) -> str:
     else:
         out.append("<p>None.</p>")
     out.append("<h2>How this was made</h2>")
-    out.append("<pre>" + e("\n".join(commands(prov["suites"]))) + "</pre>")
+    cmds = commands(prov["suites"], p.partial)
+    out.append("<pre>" + e("\n".join(cmds)) + "</pre>")
     note = re.sub(r"`([^`]+)`", r"<code>\1</code>", e(_WORKERS_NOTE))
     out.append(f'<p class="note">{note}</p>')
     out.append("<ul>")
@@ -698,11 +738,25 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
     results_path, out_dir = Path(results_path), Path(out_dir)
     if results_path.is_dir():
         results_path = results_path / results_io.RESULTS_FILE
+    from stereoloc_gym.leaderboard_calib import calibration_table, is_calibration
+
     rows, steps = _load_inputs(results_path)
-    groups = group_cells(rows)
+    track_rows = [r for r in rows if not is_calibration(r)]
+    calib_rows = [r for r in rows if is_calibration(r)]
+    groups = group_cells(track_rows)
     tables = {g.gid: group_table(g) for g in groups}
     tags = sorted({t for r in rows for t in table_tags(r)} & set(PAPER_TABLES))
-    paper = {t: paper_table(t, rows) for t in tags}
+    paper: dict[str, list[tuple[str, Table]]] = {}
+    for t in tags:
+        tagged_calib = [r for r in calib_rows if t in table_tags(r)]
+        parts: list[tuple[str, Table]] = []
+        if tagged_calib:
+            sub = "Calibration of vehicle_T_camera:" if len(tags) else ""
+            parts.append((sub, calibration_table(tagged_calib, PAPER_NUMBERS.get(t))))
+        if any(t in table_tags(r) for r in track_rows):
+            parts.append(("Tracking:" if tagged_calib else "", paper_table(t, track_rows)))
+        paper[t] = parts
+    calib = calibration_table(calib_rows) if calib_rows else None
     out_dir.mkdir(parents=True, exist_ok=True)
     figs: dict[str, dict[str, str]] = {}
     if plots:
@@ -714,7 +768,7 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
                 lambda cid, which: read_track(results_path, cid, which), out_dir,
             )  # fmt: skip
         _remove_stale_plots(out_dir, {n for f in figs.values() for n in f.values()})
-    page = _Page(rows, groups, tables, paper, figs)
+    page = _Page(rows, groups, tables, paper, figs, calib, _partial_groups(rows))
     (out_dir / "README.md").write_bytes(render_readme(page).encode("utf-8"))
     index = out_dir / "index.html"
     index.write_bytes(render_html(page).encode("utf-8"))

@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.scenario import RigConfig
+from stereoloc_gym.scenario import RigConfig, Scenario, resolve_calibration_path
+
+#: ``format`` value of calibration files (written by ``stereoloc calibrate``).
+CALIBRATION_FORMAT = "stereoloc-calibration"
+#: Key of the estimated ``[x, y, z, roll, pitch, yaw]`` (m, deg) in a calibration file.
+CALIBRATION_KEY = "vehicle_T_camera_xyzrpy"
 
 #: Height of the vehicle origin (the GNSS antenna) above the ground, metres.
 ANTENNA_HEIGHT_M = 1.7
@@ -58,12 +68,10 @@ class StereoRig:
             v = getattr(cfg, key)
             if v:
                 vals[key] = v
-        x, y, z, r, p, yw = cfg.vehicle_T_camera
-        aligned = xyzrpy_to_matrix([x, y, z, np.radians(r), np.radians(p), np.radians(yw)])
         return cls(
-            vehicle_T_camera=aligned @ ALIGNED_T_OPTICAL,
+            vehicle_T_camera=aligned_xyzrpy_deg_to_camera(cfg.vehicle_T_camera),
             max_depth_m=cfg.max_depth_m,
-            camera_height_m=ANTENNA_HEIGHT_M + z,
+            camera_height_m=ANTENNA_HEIGHT_M + cfg.vehicle_T_camera[2],
             **vals,
         )
 
@@ -96,3 +104,71 @@ class StereoRig:
             max_depth_m=self.max_depth_m,
             camera_height_m=self.camera_height_m,
         )
+
+
+def aligned_xyzrpy_deg_to_camera(xyzrpy_deg: Any) -> NDArray[np.float64]:
+    """Optical ``(4, 4)`` ``vehicle_T_camera`` of ``[x, y, z, roll, pitch, yaw]`` (m, deg)
+    of the camera's vehicle-aligned frame (the rig config's convention)."""
+    x, y, z, r, p, yw = (float(v) for v in xyzrpy_deg)
+    aligned = xyzrpy_to_matrix([x, y, z, math.radians(r), math.radians(p), math.radians(yw)])
+    return aligned @ ALIGNED_T_OPTICAL
+
+
+class CalibrationFileError(ValueError):
+    """A calibration file is missing or malformed; the message names the file and key."""
+
+
+def read_calibration_file(path: str | Path) -> tuple[float, ...]:
+    """The ``[x, y, z, roll, pitch, yaw]`` (m, deg) of a calibration file.
+
+    The file is JSON with ``"format": "stereoloc-calibration"`` and
+    ``"vehicle_T_camera_xyzrpy"``: 6 finite numbers, the camera's vehicle-aligned
+    frame in the vehicle frame (see :class:`~stereoloc_gym.scenario.RigConfig`).
+
+    Raises:
+        CalibrationFileError: naming the file and the key at fault.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise CalibrationFileError(f"calibration file {str(p)!r} does not exist")
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CalibrationFileError(f"{p}: not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise CalibrationFileError(f"{p}: expected a JSON object, got {type(data).__name__}")
+    if data.get("format") != CALIBRATION_FORMAT:
+        raise CalibrationFileError(
+            f"{p}: key 'format' must be {CALIBRATION_FORMAT!r}, got {data.get('format')!r}"
+        )
+    v = data.get(CALIBRATION_KEY)
+    ok = (
+        isinstance(v, list)
+        and len(v) == 6
+        and all(isinstance(a, int | float) and not isinstance(a, bool) for a in v)
+        and all(math.isfinite(a) for a in v)
+    )
+    if not ok:
+        raise CalibrationFileError(
+            f"{p}: key {CALIBRATION_KEY!r} must be 6 finite numbers (x, y, z m; roll, "
+            f"pitch, yaw deg), got {v!r}"
+        )
+    return tuple(float(a) for a in v)
+
+
+def tracker_rig(scenario: Scenario, rig: StereoRig) -> StereoRig:
+    """The rig the tracker's cost uses: ``rig`` with the scenario's tracker-side
+    ``vehicle_T_camera`` (``rig.tracker_vehicle_T_camera`` or ``rig.calibration_file``),
+    else ``rig`` itself (the true transform). The sensors keep ``rig``.
+
+    Raises:
+        CalibrationFileError: the calibration file is missing or malformed.
+    """
+    cfg = scenario.rig
+    if cfg.tracker_vehicle_T_camera:
+        xyzrpy: tuple[float, ...] = cfg.tracker_vehicle_T_camera
+    elif cfg.calibration_file:
+        xyzrpy = read_calibration_file(resolve_calibration_path(scenario))
+    else:
+        return rig
+    return dataclasses.replace(rig, vehicle_T_camera=aligned_xyzrpy_deg_to_camera(xyzrpy))

@@ -132,6 +132,14 @@ class RigConfig:
     the optical OpenCV frame is derived from it. The vehicle origin is the GNSS
     antenna, 1.7 m above the ground, so the default puts the cameras 1.6 m up and
     1 m ahead of the antenna.
+
+    The *tracker* may use another ``vehicle_T_camera`` than the sensors (what a
+    calibration error costs the tracker): ``tracker_vehicle_T_camera``
+    (``[x, y, z, roll, pitch, yaw]``, m and deg, same convention) or
+    ``calibration_file`` (a JSON file written by ``stereoloc calibrate``; a relative
+    path is relative to the scenario file, like ``world.mesh_file``). At most one of
+    the two; neither (the default): the tracker's cost uses the true transform. The
+    sensors always use ``vehicle_T_camera``.
     """
 
     preset: Literal["default", "kitti"] = "default"
@@ -151,6 +159,8 @@ class RigConfig:
         0.0,
     )
     max_depth_m: float = 80.0
+    tracker_vehicle_T_camera: tuple[float, ...] = ()
+    calibration_file: str = ""
 
 
 @dataclass(frozen=True)
@@ -585,6 +595,27 @@ def validate(s: Scenario) -> None:
         fail("outages.periodic_off_frames", "set both periodic_on_frames and _off_frames")
     if s.gnss.rate_hz <= 0 or s.gnss.rate_hz > s.rate_hz:
         fail("gnss.rate_hz", f"must be in (0, rate_hz = {s.rate_hz}]")
+    tvc = s.rig.tracker_vehicle_T_camera
+    if tvc and s.rig.calibration_file:
+        fail("rig.calibration_file", "give rig.tracker_vehicle_T_camera or this, not both")
+    if tvc and len(tvc) != 6:
+        fail("rig.tracker_vehicle_T_camera", f"expected 6 values (x, y, z m; roll, pitch, "
+             f"yaw deg), got {len(tvc)}")  # fmt: skip
+    if s.rig.calibration_file:
+        from stereoloc_gym.rig import CalibrationFileError, read_calibration_file
+
+        try:
+            read_calibration_file(resolve_calibration_path(s))
+        except CalibrationFileError as exc:
+            fail("rig.calibration_file", str(exc))
+
+
+def resolve_calibration_path(s: Scenario) -> Path:
+    """Absolute path of ``rig.calibration_file`` (relative to the scenario file)."""
+    path = Path(s.rig.calibration_file)
+    if not path.is_absolute() and s.source_file:
+        path = Path(s.source_file).parent / path
+    return path
 
 
 def resolve_mesh_path(s: Scenario) -> Path:

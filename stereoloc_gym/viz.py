@@ -103,7 +103,8 @@ def compose_frame(env: StereoLocEnv) -> NDArray[np.uint8]:
     if est is None and f.gnss.valid:
         est = f.gnss.world_T_vehicle
     if est is not None:
-        vd = env.map_renderer.view(est @ rig.vehicle_T_camera, full_resolution=False).depth_m
+        cam = est @ env.tracker_rig.vehicle_T_camera
+        vd = env.map_renderer.view(cam, full_resolution=False).depth_m
         virtual = cv2.resize(
             depth_to_color(vd, rig.max_depth_m), (w, h), interpolation=cv2.INTER_NEAREST
         )
