@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -166,8 +167,28 @@ def test_paper_suite_shape():
     s = load_suite("paper")
     cells = s.cells()
     tags = {t for c in cells for t in c.tables}
-    assert tags == {"table2", "table3", "table4", "table5", "table6"}
+    assert tags == {"table1", "table2", "table3", "table4", "table5", "table6",
+                    "calibration", "tracking_calib"}  # fmt: skip
     assert {c.seed for c in cells} == {0, 1, 2}
+    # Tables 1 and 2: PSO vs GA vs SA calibration, same budget and limits, pruned/unpruned
+    cal = [c for c in cells if c.task == "calibration"]
+    t1 = [c for c in cal if "table1" in c.tables]
+    assert {c.optimizer for c in t1} == {"pso", "ga", "sa"}
+    assert {c.seed for c in t1} == {0, 1, 2}
+    assert all(c.overrides["stereo"]["prune"] for c in t1)
+    assert {c.calibration["budget"] for c in cal} == {500}
+    assert {c.calibration["frames"] for c in cal} == {15}
+    assert len({json.dumps(c.calibration, sort_keys=True) for c in cal}) == 1
+    assert {c.optimizer_params.get("w_max") for c in cal if c.optimizer == "pso"} == {0.5}
+    t2c = [c for c in cal if "table2" in c.tables]
+    assert {(c.optimizer, c.overrides["stereo"]["prune"]) for c in t2c} == {
+        (o, p) for o in ("pso", "ga", "sa") for p in (True, False)
+    }
+    # tracking with the true vs calibrated vehicle_T_camera
+    tc = [c for c in cells if "tracking_calib" in c.tables]
+    tvc = {tuple(c.overrides.get("rig", {}).get("tracker_vehicle_T_camera", ())) for c in tc}
+    assert len(tvc) == 3 and () in tvc
+    cells = [c for c in cells if c.task == "tracking" and "tracking_calib" not in c.tables]
 
     def seqs(table: str) -> dict[str, set]:
         out: dict[str, set] = {}
@@ -192,6 +213,7 @@ def test_paper_suite_shape():
     assert o["tracker"]["bootstrap_frames"] == 5
     t2 = [c for c in cells if "table2" in c.tables]
     assert {c.overrides["stereo"]["prune"] for c in t2} == {True, False}
+    assert {c.optimizer for c in t2} == {"mpml"}
 
 
 def test_stress_suite_shape():
@@ -395,3 +417,91 @@ def test_ray_executor_matches_local(tmp_path, pool_run):
     a = {r["cell_id"]: _metrics(r) for r in _results(out)}
     b = {r["cell_id"]: _metrics(r) for r in rows}
     assert a == b
+
+
+# --------------------------------------------------------------------------- calibration
+
+CALIB_GROUP = """
+[[groups]]
+name = "cal"
+task = "calibration"
+table = ["table1"]
+scenario = "urban_grid"
+optimizers = ["pso", "sa"]
+seeds = [0, 1]
+[groups.calibration]
+frames = 2
+budget = 20
+training_seed = 3
+[groups.overrides]
+episode_frames = 120
+outages.intervals_s = []
+"""
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        ("task = 'calib'\n", "groups[0].task: 'calib' is not one of"),
+        ("[groups.calibration]\nframes = 2\n", "only groups with task = 'calibration'"),
+        ("task = 'calibration'\n[groups.calibration]\nframez = 2\n",
+         "unknown key groups[0].calibration.'framez'"),
+        ("task = 'calibration'\n[groups.calibration]\nlimits = [1, 2]\n",
+         "groups[0].calibration.limits"),
+        ("task = 'calibration'\n[groups.calibration]\nbudget = true\n",
+         "groups[0].calibration.budget"),
+    ],
+)  # fmt: skip
+def test_calibration_group_schema_errors(tmp_path, extra, needle):
+    p = _write(tmp_path, GOOD + extra)
+    with pytest.raises(SuiteError) as ei:
+        load_suite(p)
+    assert needle in str(ei.value) and str(p) in str(ei.value)
+
+
+def test_calibration_cell_ids_do_not_move_tracking_ids():
+    assert make_cell_id("g", "urban_grid", "pso", 0, {"a": 1}, {}) == make_cell_id(
+        "g", "urban_grid", "pso", 0, {"a": 1}, {}, None
+    )
+    assert make_cell_id("g", "urban_grid", "pso", 0, {}, {}, {"frames": 2}) != make_cell_id(
+        "g", "urban_grid", "pso", 0, {}, {}, {"frames": 3}
+    )
+
+
+def test_select_groups(tmp_path):
+    suite = load_suite(tiny_suite(tmp_path, seeds=(0,), optimizers=("pso",), extra=CALIB_GROUP))
+    only = bench.select_groups(suite, ["ca*"])
+    assert [g.name for g in only.groups] == ["cal"]
+    ids = {c.cell_id for c in suite.cells()}
+    assert {c.cell_id for c in only.cells()} <= ids
+    with pytest.raises(SuiteError, match="no group matches 'nope'; groups: g, cal"):
+        bench.select_groups(suite, ["nope"])
+
+
+def test_calibration_cells_run_and_reach_the_leaderboard(tmp_path):
+    from stereoloc_gym.leaderboard import build_leaderboard
+
+    text = 'name = "cal"\nseeds = [0]\noptimizers = ["pso"]\n' + TINY_OVERRIDES + CALIB_GROUP
+    suite = _write(tmp_path, text)
+    out = tmp_path / "out"
+    run_suite(suite, out, workers=1, progress=False)
+    rows = _results(out)
+    assert len(rows) == 4 and {r["status"] for r in rows} == {"ok"}, rows[0]["error"]
+    for r in rows:
+        s = r["summary"]
+        assert r["task"] == "calibration" and r["calibration"]["budget"] == 20
+        assert s["evaluations"] == 20 and s["frames"] == 2 and s["prune"] is True
+        assert s["feature_space"] > 0 and s["translation_mm"] > 0 and s["rotation_deg"] > 0
+        assert len(s["vehicle_T_camera_xyzrpy"]) == 6
+    # the trials of the group share the training set; the optimizer seed changes the result
+    assert len({tuple(r["summary"]["training_frames"]) for r in rows}) == 1
+    pso = sorted((r for r in rows if r["optimizer"] == "pso"), key=lambda r: r["seed"])
+    assert pso[0]["summary"]["cost"] != pso[1]["summary"]["cost"]
+    assert not (out / "steps.jsonl").exists()  # no per-step records for calibration cells
+    build_leaderboard(out / "results.jsonl", tmp_path / "lb", plots=False)
+    readme = (tmp_path / "lb" / "README.md").read_text(encoding="utf-8")
+    assert "## Calibration of vehicle_T_camera" in readme
+    section = readme.split("## Calibration of vehicle_T_camera", 1)[1].split("\n## ", 1)[0]
+    assert "| cal | yes | pso | 2 |" in section and "| cal | yes | sa | 2 |" in section
+    assert "### Table 1" in readme and "0.62 ± 0.08" in readme
+    assert "## urban_grid" not in readme  # calibration cells are no tracking group

@@ -129,3 +129,34 @@ def test_leaderboard_command(tmp_path, capsys):
         mp.undo()
     assert calls == [(results, tmp_path / "lb")]
     assert str(tmp_path / "lb" / "index.html") in capsys.readouterr().out
+
+
+CALIBRATE = ["calibrate", "--scenario", "urban_grid", "--optimizer", "sa", "--budget", "30",
+             "--seed", "2", "--frames", "2", "--set", 'stereo.mode="noise_model"',
+             "--set", "episode_frames=120", "--set", "outages.intervals_s=[]"]  # fmt: skip
+
+
+def test_calibrate_json_and_file(tmp_path, capsys):
+    from stereoloc_gym.rig import read_calibration_file
+
+    out = tmp_path / "calib.json"
+    assert main([*CALIBRATE, "--json", "--out", str(out)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["optimizer"] == "sa" and d["seed"] == 2 and d["evaluations"] == 30
+    assert d["task"]["prune"] is True and len(d["task"]["frames"]) == 2
+    assert d["file"] == str(out)
+    assert read_calibration_file(out) == tuple(d["vehicle_T_camera_xyzrpy"])
+    # the file is what a scenario's rig.calibration_file takes
+    from stereoloc_gym.scenario import load_scenario
+
+    assert load_scenario("urban_grid", rig__calibration_file=str(out)).rig.calibration_file
+    assert main([*CALIBRATE, "--no-prune"]) == 0
+    text = capsys.readouterr().out
+    assert "pruned: False" in text and "translation_mm" in text
+
+
+def test_calibrate_bad_input_exits_2(capsys):
+    assert main([*CALIBRATE[:4], "no_such_opt"]) == 2
+    assert "no_such_opt" in capsys.readouterr().err
+    assert main([*CALIBRATE, "--set", "rig.calibration_file=/no/such.json"]) == 2
+    assert "rig.calibration_file" in capsys.readouterr().err

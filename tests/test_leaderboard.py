@@ -248,7 +248,7 @@ def test_paper_tables_quote_known_numbers_only(tmp_path):
             rows.append(r)
     build_leaderboard(_write(tmp_path, rows), tmp_path / "out", plots=False)
     readme = (tmp_path / "out" / "README.md").read_text(encoding="utf-8")
-    assert "### Table 1 — optimizer comparison (PSO, GA, SA)" in readme
+    assert "### Table 1 — calibration of vehicle_T_camera: PSO vs GA vs SA" in readme
     table = readme.split("### Table 1", 1)[1].split("\n## ", 1)[0]
     assert "| paper (feature-space) |" in table
     line = {ln.split(" | ")[2]: ln for ln in table.splitlines() if ln.startswith("| s · t1")}
