@@ -82,6 +82,11 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from stereoloc_gym.bench_calib import (
+    CALIBRATION_DEFAULTS,
+    calibration_params,
+    run_calibration_cell,
+)
 from stereoloc_gym.results_io import (
     ResultsWriter,
     lock_output_dir,
@@ -188,17 +193,6 @@ _GROUP_KEYS = {
 }
 #: Tasks a group can run.
 TASKS = ("tracking", "calibration")
-#: Keys of a calibration group's ``calibration`` table and their defaults.
-CALIBRATION_DEFAULTS: dict[str, Any] = {
-    "frames": 15,
-    "budget": 500,
-    "training_seed": 0,
-    "limits": [0.2, 0.2, 0.2, 2.0, 2.0, 2.0],
-    "guess_error": [0.1, 0.1, 0.1, 1.0, 1.0, 1.0],
-    "min_sky_openness": 0.6,
-    "min_spacing_frames": 5,
-    "backend": "fast",
-}
 _KIND_TEXT = {
     str: "a string",
     dict: "a table",
@@ -344,7 +338,9 @@ def load_suite(name_or_path: str | Path) -> Suite:
         task = g.get("task", "tracking")
         if task not in TASKS:
             raise SuiteError(f"{path}: {where}.task: {task!r} is not one of {', '.join(TASKS)}")
-        calib = _calibration_params(g.get("calibration"), task, f"{where}.calibration", path)
+        calib = calibration_params(
+            g.get("calibration"), task, f"{where}.calibration", path, SuiteError
+        )
         groups.append(
             Group(
                 name=name,
@@ -375,45 +371,6 @@ def load_suite(name_or_path: str | Path) -> Suite:
             )
         ids[c.cell_id] = c.group
     return suite
-
-
-def _calibration_params(
-    table: dict[str, Any] | None, task: str, where: str, path: Path
-) -> dict[str, Any]:
-    """A calibration group's parameters with the defaults filled in (``{}`` for tracking)."""
-    if task != "calibration":
-        if table is not None:
-            raise SuiteError(f"{path}: {where}: only groups with task = 'calibration' take it")
-        return {}
-    table = table or {}
-    out = dict(CALIBRATION_DEFAULTS)
-    for key, value in table.items():
-        if key not in CALIBRATION_DEFAULTS:
-            raise SuiteError(
-                f"{path}: unknown key {where}.{key!r}; expected one of: "
-                f"{', '.join(sorted(CALIBRATION_DEFAULTS))}"
-            )
-        default = CALIBRATION_DEFAULTS[key]
-        if isinstance(default, bool):
-            ok = isinstance(value, bool)
-        elif isinstance(default, int):
-            ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
-        elif isinstance(default, float):
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-        elif isinstance(default, list):
-            ok = (
-                isinstance(value, list)
-                and len(value) == 6
-                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-            )
-        else:
-            ok = isinstance(value, str)
-        if not ok:
-            raise SuiteError(
-                f"{path}: {where}.{key}: expected a value like {default!r}, got {value!r}"
-            )
-        out[key] = [float(v) for v in value] if isinstance(default, list) else value
-    return out
 
 
 def select_groups(suite: Suite, patterns: Iterable[str]) -> Suite:
@@ -618,7 +575,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
     }
     try:
         if spec.get("task", "tracking") == "calibration":
-            out.update(status="ok", summary=_run_calibration(spec))
+            out.update(status="ok", summary=run_calibration_cell(spec))
             out["wall_time_s"] = time.perf_counter() - t0
             out["versions"] = versions()
             return out
@@ -659,47 +616,6 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
     except Exception:  # noqa: BLE001  # pragma: no cover
         out["versions"] = {}
     return out
-
-
-def _run_calibration(spec: dict[str, Any]) -> dict[str, Any]:
-    """One calibration cell: build the training set, calibrate, summarise (JSON)."""
-    from stereoloc_gym.calibration import calibrate_scenario, task_json
-    from stereoloc_gym.scenario import load_scenario
-
-    check_optimizer_name(spec["optimizer"])
-    p = {**CALIBRATION_DEFAULTS, **spec["calibration"]}
-    scn = load_scenario(spec["scenario_ref"], **spec["overrides"])
-    t0 = time.perf_counter()
-    res, task = calibrate_scenario(
-        scn,
-        spec["optimizer"],
-        budget=int(p["budget"]),
-        seed=int(spec["seed"]),
-        training_seed=int(p["training_seed"]),
-        optimizer_params=dict(spec["optimizer_params"]) or None,
-        frames=int(p["frames"]),
-        prune=scn.stereo.prune,
-        guess_error=p["guess_error"],
-        limits=p["limits"],
-        min_sky_openness=float(p["min_sky_openness"]),
-        min_spacing_frames=int(p["min_spacing_frames"]),
-        backend=str(p["backend"]),
-    )
-    prep = time.perf_counter() - t0 - res.wall_time_s
-    info = task_json(task)
-    d = res.to_json_dict()
-    for k in ("optimizer", "seed"):
-        d.pop(k)
-    return {
-        **d,
-        "task": "calibration",
-        "frames": len(info["frames"]),
-        "training_frames": info["frames"],
-        "prune": info["prune"],
-        "guess_xyzrpy": info["guess_xyzrpy"],
-        "limits_xyzrpy": info["limits_xyzrpy"],
-        "prepare_time_s": prep,
-    }
 
 
 def _worker_init(threads: int) -> None:

@@ -52,6 +52,8 @@ PAPER_TABLES: dict[str, str] = {
     "table4": "Table 4 — missing GPS (b = k = 5)",
     "table5": "Table 5 — MPML vs SPSL",
     "table6": "Table 6 — MPML vs SPSL",
+    "tracking_calib": "What a calibration error costs the tracker (true vs calibrated "
+    "vehicle_T_camera)",
 }
 #: The seed paper's reported 7-dim feature-space errors (mean ± spread, as printed), by
 #: table tag and optimizer. Only numbers known for certain are listed.
@@ -750,10 +752,11 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
     for t in tags:
         tagged_calib = [r for r in calib_rows if t in table_tags(r)]
         parts: list[tuple[str, Table]] = []
+        tagged_track = any(t in table_tags(r) for r in track_rows)
         if tagged_calib:
-            sub = "Calibration of vehicle_T_camera:" if len(tags) else ""
+            sub = "Calibration of vehicle_T_camera:" if tagged_track else ""
             parts.append((sub, calibration_table(tagged_calib, PAPER_NUMBERS.get(t))))
-        if any(t in table_tags(r) for r in track_rows):
+        if tagged_track:
             parts.append(("Tracking:" if tagged_calib else "", paper_table(t, track_rows)))
         paper[t] = parts
     calib = calibration_table(calib_rows) if calib_rows else None

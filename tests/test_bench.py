@@ -169,7 +169,7 @@ def test_paper_suite_shape():
     tags = {t for c in cells for t in c.tables}
     assert tags == {"table1", "table2", "table3", "table4", "table5", "table6",
                     "calibration", "tracking_calib"}  # fmt: skip
-    assert {c.seed for c in cells} == {0, 1, 2}
+    assert {c.seed for c in cells if "tracking_calib" not in c.tables} == {0, 1, 2}
     # Tables 1 and 2: PSO vs GA vs SA calibration, same budget and limits, pruned/unpruned
     cal = [c for c in cells if c.task == "calibration"]
     t1 = [c for c in cal if "table1" in c.tables]
@@ -187,7 +187,8 @@ def test_paper_suite_shape():
     # tracking with the true vs calibrated vehicle_T_camera
     tc = [c for c in cells if "tracking_calib" in c.tables]
     tvc = {tuple(c.overrides.get("rig", {}).get("tracker_vehicle_T_camera", ())) for c in tc}
-    assert len(tvc) == 3 and () in tvc
+    assert len(tvc) == 4 and () in tvc
+    assert {c.seed for c in tc} == set(range(6))
     cells = [c for c in cells if c.task == "tracking" and "tracking_calib" not in c.tables]
 
     def seqs(table: str) -> dict[str, set]:
@@ -445,7 +446,7 @@ outages.intervals_s = []
         ("task = 'calib'\n", "groups[0].task: 'calib' is not one of"),
         ("[groups.calibration]\nframes = 2\n", "only groups with task = 'calibration'"),
         ("task = 'calibration'\n[groups.calibration]\nframez = 2\n",
-         "unknown key groups[0].calibration.'framez'"),
+         "unknown key 'groups[0].calibration.framez'"),
         ("task = 'calibration'\n[groups.calibration]\nlimits = [1, 2]\n",
          "groups[0].calibration.limits"),
         ("task = 'calibration'\n[groups.calibration]\nbudget = true\n",

@@ -83,3 +83,17 @@ def test_page_has_calibration_and_paper_tables_and_old_rows_still_build(tmp_path
     assert "## urban_grid · p" not in readme
     html = (tmp_path / "lb" / "index.html").read_text(encoding="utf-8")
     assert '<h2 id="calibration">Calibration of vehicle_T_camera</h2>' in html
+
+
+def test_commands_name_the_groups_of_a_partial_suite(tmp_path):
+    rows = [_row("t1-pruned-pso", "pso", 0, 0.1), _row("t1-pruned-ga-sa", "ga", 0, 0.2)]
+    for r in rows:
+        r["suite"] = "paper"
+    p = tmp_path / "results.jsonl"
+    p.write_text("".join(dumps_line(r) for r in rows), encoding="utf-8")
+    build_leaderboard(p, tmp_path / "lb", plots=False)
+    readme = (tmp_path / "lb" / "README.md").read_text(encoding="utf-8")
+    assert (
+        "stereoloc bench --suite paper --group t1-pruned-ga-sa --group t1-pruned-pso "
+        "--workers 2\nstereoloc leaderboard runs/paper/results.jsonl --out leaderboard/paper"
+    ) in readme
