@@ -299,6 +299,8 @@ def make_calibration_task(
     lim = _mdeg_to_mrad(limits, "limits")
     if (lim <= 0).any():
         raise CalibrationError(f"limits must be > 0 on every axis, got {list(limits)}")
+    if backend not in ("fast", "pyrender"):
+        raise CalibrationError(f"unknown backend {backend!r}; expected 'fast' or 'pyrender'")
     if isinstance(scenario, Scenario):
         if overrides:
             raise CalibrationError("overrides need a scenario name or path, not a Scenario")
@@ -308,6 +310,7 @@ def make_calibration_task(
     scn = dataclasses.replace(scn, stereo=dataclasses.replace(scn.stereo, prune=bool(prune)))
     r_episode, r_frames, r_guess = np.random.default_rng(int(seed)).spawn(3)
     source = SyntheticSource(scn)
+    renderer: MapRenderer | None = None
     try:
         source.reset(r_episode)
         xy = source.trajectory.world_T_vehicle[:, :2, 3]
@@ -329,8 +332,6 @@ def make_calibration_task(
             from stereoloc_gym.raycast import RayCaster
 
             caster = RayCaster(source.map_model, renderer.small_rig)
-        elif backend != "pyrender":
-            raise CalibrationError(f"unknown backend {backend!r}; expected 'fast' or 'pyrender'")
         pipeline = StereoPipeline(scn.stereo, rig)
         grid = (renderer.small_rig.height, renderer.small_rig.width)
         out: list[CalibrationFrame] = []

@@ -577,9 +577,9 @@ def render_readme(p: _Page) -> str:
         f"{len(p.groups)} groups (scenario × table tag × overrides). Within each group "
         "optimizers are ranked by their mean translation error (metres), mean ± std over "
         "seeds. The plots are in [index.html](index.html).\n",
-        "## Overview\n",
-        table_md(overview_table(p.groups)),
     ]
+    if p.groups:  # a page of calibration cells alone has no tracking groups
+        out += ["## Overview\n", table_md(overview_table(p.groups))]
     for g in p.groups:
         out.append(f"## {g.title}\n")
         if g.subtitle:
@@ -666,9 +666,9 @@ def render_html(p: _Page) -> str:
         f"failed) in {len(p.groups)} groups (scenario × table tag × overrides). Within each "
         "group optimizers are ranked by their mean translation error (metres), mean ± std "
         "over seeds.</p>",
-        "<h2>Overview</h2>",
-        table_html(overview_table(p.groups)),
     ]
+    if p.groups:
+        out += ["<h2>Overview</h2>", table_html(overview_table(p.groups))]
     captions = {
         "error_time": "Translation error over time (median over seeds, band: min–max); "
         "shaded: GNSS outage.",

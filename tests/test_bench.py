@@ -187,7 +187,7 @@ def test_paper_suite_shape():
     # tracking with the true vs calibrated vehicle_T_camera
     tc = [c for c in cells if "tracking_calib" in c.tables]
     tvc = {tuple(c.overrides.get("rig", {}).get("tracker_vehicle_T_camera", ())) for c in tc}
-    assert len(tvc) == 4 and () in tvc
+    assert len(tvc) == 5 and () in tvc
     assert {c.seed for c in tc} == set(range(6))
     cells = [c for c in cells if c.task == "tracking" and "tracking_calib" not in c.tables]
 

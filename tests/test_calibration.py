@@ -173,3 +173,5 @@ def test_bad_arguments_are_named():
         make_calibration_task("urban_grid", 0, limits=(0.1, 0.1, 0, 1, 1, 1), **SMALL)
     with pytest.raises(CalibrationError, match="only 0 training frames qualify"):
         make_calibration_task("urban_grid", 0, frames=3, min_sky_openness=1.01, **SMALL)
+    with pytest.raises(CalibrationError, match="unknown backend 'gl'"):
+        make_calibration_task("urban_grid", 0, backend="gl", **SMALL)
