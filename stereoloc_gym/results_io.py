@@ -24,6 +24,15 @@ metric (NaN written as ``null``) plus ``ms_per_frame``, ``evaluations_per_frame`
 statistics of :meth:`~stereoloc_gym.tracking.EpisodeResult.to_json_dict`),
 ``wall_time_s`` (float), ``finished_at`` (ISO-8601 UTC), ``executor`` (str) and
 ``versions`` (``stereoloc_gym``, ``numpy``, ``opencv``, ``pyrender``, ``python``).
+Calibration cells (:mod:`stereoloc_gym.bench_calib`) add ``task`` (``"calibration"``)
+and ``calibration`` (the group's calibration parameters); their ``summary`` holds the
+:class:`~stereoloc_gym.calibration.CalibrationResult` (``feature_space``,
+``translation_mm``, ``rotation_deg``, ``evaluations``, ``wall_time_s`` of the search,
+``vehicle_T_camera_xyzrpy`` ...) and the training set (``frames``,
+``training_frames``, ``prune``, ``guess_xyzrpy``, ``limits_xyzrpy``,
+``prepare_time_s``); they have no steps line and no trajectories. A row without
+``task`` is a tracking cell (so results files written before calibration cells existed
+read as before).
 
 **steps.jsonl** lines: ``{"cell_id": str, "records": [record, ...]}`` with one record
 per scored frame: ``frame`` (int), ``t_s`` (float, s), ``mode`` (``"bootstrap"`` |
