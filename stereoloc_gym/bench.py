@@ -30,6 +30,29 @@ Suite schema (unknown keys and wrong types are errors naming the file and key)::
     episode_frames = 300
     stereo.prune = false                 # nested tables or flat "stereo__prune" keys
 
+**Calibration groups** (the off-line phase, :mod:`stereoloc_gym.calibration`): a group
+with ``task = "calibration"`` makes each (optimizer, seed) cell one calibration of
+``vehicle_T_camera`` on a training set drawn from the group's scenario (with its
+overrides; ``stereo.prune`` says whether the training depth is pruned); the seed is
+the optimizer's trial seed, the training set comes from ``calibration.training_seed``,
+so the trials of a group share it::
+
+    [[groups]]
+    name = "t1-calib-pruned"
+    task = "calibration"                 # "tracking" (the default) or "calibration"
+    table = ["table1"]
+    scenario = "urban_grid"
+    optimizers = ["pso", "ga", "sa"]
+    [groups.calibration]                 # every key optional (defaults shown)
+    frames = 15                          # training frames
+    budget = 500                         # evaluations of the summed objective
+    training_seed = 0                    # seed of the training episode and the guess
+    limits = [0.2, 0.2, 0.2, 2.0, 2.0, 2.0]        # search half-widths (m, deg)
+    guess_error = [0.1, 0.1, 0.1, 1.0, 1.0, 1.0]   # error of the drawn guess (m, deg)
+    min_sky_openness = 0.6
+    min_spacing_frames = 5
+    backend = "fast"
+
 Override *values* are checked when the cell runs (by
 :func:`~stereoloc_gym.scenario.load_scenario`): a cell whose scenario or optimizer is
 broken is recorded with ``status = "failed"`` and the suite goes on;
@@ -44,6 +67,7 @@ only on what the cell computes and its group, not on the order of the file.
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import hashlib
 import json
 import os
@@ -58,6 +82,11 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from stereoloc_gym.bench_calib import (
+    CALIBRATION_DEFAULTS,
+    calibration_params,
+    run_calibration_cell,
+)
 from stereoloc_gym.results_io import (
     ResultsWriter,
     lock_output_dir,
@@ -93,6 +122,8 @@ class Group:
     seeds: tuple[int, ...]
     overrides: dict[str, Any]
     optimizer_params: dict[str, Any]
+    task: str = "tracking"
+    calibration: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -124,6 +155,8 @@ class Cell:
     seed: int
     overrides: dict[str, Any] = field(default_factory=dict)
     optimizer_params: dict[str, Any] = field(default_factory=dict)
+    task: str = "tracking"
+    calibration: dict[str, Any] = field(default_factory=dict)
 
     @property
     def table(self) -> str:
@@ -155,7 +188,11 @@ _GROUP_KEYS = {
     "seeds": "ints",
     "overrides": dict,
     "optimizer_params": dict,
+    "task": str,
+    "calibration": dict,
 }
+#: Tasks a group can run.
+TASKS = ("tracking", "calibration")
 _KIND_TEXT = {
     str: "a string",
     dict: "a table",
@@ -298,6 +335,12 @@ def load_suite(name_or_path: str | Path) -> Suite:
             )
         over = _deep_merge(top_over, _nest(g.get("overrides", {}), f"{where}.overrides", path))
         params = {**top_params, **g.get("optimizer_params", {})}
+        task = g.get("task", "tracking")
+        if task not in TASKS:
+            raise SuiteError(f"{path}: {where}.task: {task!r} is not one of {', '.join(TASKS)}")
+        calib = calibration_params(
+            g.get("calibration"), task, f"{where}.calibration", path, SuiteError
+        )
         groups.append(
             Group(
                 name=name,
@@ -308,6 +351,8 @@ def load_suite(name_or_path: str | Path) -> Suite:
                 seeds=tuple(g_seeds),
                 overrides=over,
                 optimizer_params=params,
+                task=task,
+                calibration=calib,
             )
         )
         names.setdefault(name, i)
@@ -328,13 +373,40 @@ def load_suite(name_or_path: str | Path) -> Suite:
     return suite
 
 
+def select_groups(suite: Suite, patterns: Iterable[str]) -> Suite:
+    """The suite restricted to the groups whose name matches one of ``patterns``.
+
+    Patterns are shell-style (:mod:`fnmatch`, e.g. ``"t1-*"``); cell ids do not change.
+
+    Raises:
+        SuiteError: a pattern matches no group (the message lists the group names).
+    """
+    pats = list(patterns)
+    for pat in pats:
+        if not any(fnmatch.fnmatchcase(g.name, pat) for g in suite.groups):
+            raise SuiteError(
+                f"{suite.source_file or suite.name}: no group matches {pat!r}; groups: "
+                f"{', '.join(g.name for g in suite.groups)}"
+            )
+    keep = tuple(g for g in suite.groups if any(fnmatch.fnmatchcase(g.name, p) for p in pats))
+    return dataclasses.replace(suite, groups=keep)
+
+
 # --------------------------------------------------------------------------- cells
 
 
-def overrides_hash(overrides: dict[str, Any], optimizer_params: dict[str, Any]) -> str:
-    """8 hex digits identifying a cell's overrides and optimizer parameters."""
+def overrides_hash(
+    overrides: dict[str, Any],
+    optimizer_params: dict[str, Any],
+    calibration: dict[str, Any] | None = None,
+) -> str:
+    """8 hex digits identifying a cell's overrides and optimizer parameters (and, for a
+    calibration cell, its calibration parameters; tracking cells hash as before)."""
+    what: dict[str, Any] = {"overrides": overrides, "optimizer_params": optimizer_params}
+    if calibration:
+        what["calibration"] = calibration
     canon = json.dumps(
-        {"overrides": overrides, "optimizer_params": optimizer_params},
+        what,
         sort_keys=True,
         separators=(",", ":"),
         default=str,
@@ -353,10 +425,11 @@ def make_cell_id(
     seed: int,
     overrides: dict[str, Any],
     optimizer_params: dict[str, Any] | None = None,
+    calibration: dict[str, Any] | None = None,
 ) -> str:
     """The stable id ``<group>.<scenario>.<optimizer>.s<seed>.<hash>``."""
     stem = Path(scenario).stem if scenario.endswith(".toml") or "/" in scenario else scenario
-    h = overrides_hash(overrides, optimizer_params or {})
+    h = overrides_hash(overrides, optimizer_params or {}, calibration)
     return ".".join([_safe(group), _safe(stem), _safe(optimizer), f"s{int(seed)}", h])
 
 
@@ -371,7 +444,13 @@ def expand_cells(suite: Suite) -> list[Cell]:
                 out.append(
                     Cell(
                         cell_id=make_cell_id(
-                            g.name, g.scenario, opt, seed, g.overrides, g.optimizer_params
+                            g.name,
+                            g.scenario,
+                            opt,
+                            seed,
+                            g.overrides,
+                            g.optimizer_params,
+                            g.calibration,
                         ),
                         suite=suite.name,
                         group=g.name,
@@ -383,6 +462,8 @@ def expand_cells(suite: Suite) -> list[Cell]:
                         seed=int(seed),
                         overrides=g.overrides,
                         optimizer_params=g.optimizer_params,
+                        task=g.task,
+                        calibration=g.calibration,
                     )
                 )
     return out
@@ -493,6 +574,11 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         "gt": None,
     }
     try:
+        if spec.get("task", "tracking") == "calibration":
+            out.update(status="ok", summary=run_calibration_cell(spec))
+            out["wall_time_s"] = time.perf_counter() - t0
+            out["versions"] = versions()
+            return out
         import gymnasium as gym
 
         import stereoloc_gym  # noqa: F401  (registers the env ids)
@@ -542,8 +628,9 @@ def _worker_init(threads: int) -> None:
 
 
 def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
-    """The results row of a finished cell."""
-    return {
+    """The results row of a finished cell (calibration cells also carry ``task`` and
+    ``calibration``; rows without ``task`` are tracking cells)."""
+    row = {
         "cell_id": cell.cell_id,
         "suite": cell.suite,
         "group": cell.group,
@@ -563,6 +650,10 @@ def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
         "executor": executor,
         "versions": res.get("versions") or versions(),
     }
+    if cell.task != "tracking":
+        row["task"] = cell.task
+        row["calibration"] = dict(cell.calibration)
+    return row
 
 
 def _failed(cell: Cell, message: str) -> dict[str, Any]:
@@ -805,7 +896,9 @@ def _bar_write(bar: Any, text: str) -> None:
 
 
 __all__ = [
+    "CALIBRATION_DEFAULTS",
     "EXECUTORS",
+    "TASKS",
     "BenchError",
     "Cell",
     "Group",
@@ -824,6 +917,7 @@ __all__ = [
     "resolve_suite_path",
     "run_cell",
     "run_suite",
+    "select_groups",
     "suite_names",
     "versions",
 ]
