@@ -31,7 +31,7 @@ from stereoloc_gym.metrics import step_errors
 from stereoloc_gym.problem import LocalizationProblem, Prior
 from stereoloc_gym.render import MapRenderer
 from stereoloc_gym.scenario import Scenario, load_scenario
-from stereoloc_gym.source import EpisodeSource, SensorFrame, SyntheticSource
+from stereoloc_gym.source import EpisodeSource, SensorFrame, make_source
 from stereoloc_gym.stereo_pipeline import ProcessedStereo, StereoPipeline
 
 #: Virtual depth backends of the cost.
@@ -60,7 +60,8 @@ class StereoLocEnv(gym.Env):
         render_mode: ``None`` or ``"rgb_array"``.
         images: include the left and right images in the observation.
         source: an :class:`~stereoloc_gym.source.EpisodeSource` to replay instead of
-            the scenario's synthetic world (the scenario still sets the cost, the
+            the scenario's own source (its synthetic world, or its log for
+            ``world.kind = "log"``) (the scenario still sets the cost, the
             stereo matcher and the divergence threshold).
         **overrides: scenario keys to override (``episode_frames=50``,
             ``stereo={"mode": "noise_model"}`` or ``stereo__mode="noise_model"``).
@@ -109,15 +110,19 @@ class StereoLocEnv(gym.Env):
         self.cost_backend = backend or self.scenario.cost.backend
         self.backend = self.cost_backend
         self.images = images
-        self.source: EpisodeSource = source or SyntheticSource(self.scenario)
+        self.source: EpisodeSource = source or make_source(self.scenario)
         rig = self.source.rig
         self.rig = rig
         self.pipeline = StereoPipeline(self.scenario.stereo, rig)
         self._map_renderer: MapRenderer | None = None
-        bounds = getattr(getattr(self.source, "world", None), "bounds_xy", None)
+        bounds = getattr(self.source, "bounds_xy", None)
+        if bounds is None:
+            bounds = getattr(getattr(self.source, "world", None), "bounds_xy", None)
         if bounds is None:
             bounds = np.array([[-1000.0, -1000.0], [1000.0, 1000.0]])
-        self._pose_centre, self._pose_half = _pose_box(bounds)
+        #: ``(2, 2)`` world extent the action's pose box is built from
+        self._pose_bounds_xy = np.asarray(bounds, dtype=np.float64).copy()
+        self._pose_centre, self._pose_half = _pose_box(self._pose_bounds_xy)
 
         H, W = rig.height, rig.width
         obs = {

@@ -49,13 +49,15 @@ class WorldConfig:
     """Where the static world comes from.
 
     Attributes:
-        kind: ``"procedural"`` (seeded city generator) or ``"mesh"`` (a file).
+        kind: ``"procedural"`` (seeded city generator), ``"mesh"`` (a file) or
+            ``"log"`` (a recorded drive, see :class:`LogConfig`: the episode replays
+            its frames and there is no world to render).
         seed: seed of the generator; the world is fixed per scenario, not per episode.
         mesh_file: OBJ/PLY/GLB path for ``kind = "mesh"``, relative to the scenario file.
         city: generator parameters.
     """
 
-    kind: Literal["procedural", "mesh"] = "procedural"
+    kind: Literal["procedural", "mesh", "log"] = "procedural"
     seed: int = 0
     mesh_file: str = ""
     city: CityConfig = field(default_factory=CityConfig)
@@ -78,15 +80,54 @@ class MapConfig:
         survey_height_m: survey sensor height above the ground, metres.
         survey_up_deg: how far above the horizon the survey sensor sees, degrees
             (like a 360-degree lidar's upper field of view; it sees as far below).
+        voxel_m: voxel edge of the maps built from a log (``"stereo"``,
+            ``"lidar"``), metres: one point is kept per occupied voxel.
+        mapping_stride: the ``"stereo"`` map uses every ``mapping_stride``-th frame.
+
+    Map kinds built from a log (``world.kind = "log"``, see
+    :mod:`stereoloc_gym.logs.mapping`): ``"stereo"``, the log's own stereo depth
+    (matched and pruned like the env's observations) back-projected with the
+    ground-truth poses, up to ``max_range_m`` from the camera: a *self-map*, made
+    from the very frames the episode replays; ``"lidar"``, the log's lidar scans
+    accumulated with the ground-truth poses, up to ``max_range_m`` from the lidar.
     """
 
-    kind: Literal["mesh", "points"] = "mesh"
+    kind: Literal["mesh", "points", "stereo", "lidar"] = "mesh"
     points_per_m2: float = 20.0
     noise_m: float = 0.02
     max_range_m: float = 40.0
     survey_step_m: float = 4.0
     survey_height_m: float = 2.3
     survey_up_deg: float = 25.0
+    voxel_m: float = 0.2
+    mapping_stride: int = 1
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    """A recorded drive replayed by the episode (``world.kind = "log"``).
+
+    Attributes:
+        format: ``"kitti_odometry"`` (a KITTI odometry sequence directory),
+            ``"kitti_raw"`` (a KITTI raw drive directory) or ``"native"`` (the
+            project's own log format, see :mod:`stereoloc_gym.logs.native`).
+        path: the log directory, relative to the scenario file.
+        poses_file: ground-truth poses for ``"kitti_odometry"``, relative to the
+            scenario file (empty: the reader's default).
+        first_frame: first frame of the log used.
+        num_frames: frames used from ``first_frame`` on; 0 takes all. The episode
+            plays the first ``episode_frames`` of them (more is an error).
+        gnss: ``"recorded"`` replays the log's own GNSS readings (the outage script
+            still applies on top); ``"simulate"`` draws them from the ground truth
+            with the ``[gnss]`` receiver model (also when the log has none).
+    """
+
+    format: Literal["kitti_odometry", "kitti_raw", "native"] = "native"
+    path: str = ""
+    poses_file: str = ""
+    first_frame: int = 0
+    num_frames: int = 0
+    gnss: Literal["recorded", "simulate"] = "recorded"
 
 
 @dataclass(frozen=True)
@@ -354,6 +395,7 @@ class Scenario:
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
     cost: CostConfig = field(default_factory=CostConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    log: LogConfig = field(default_factory=LogConfig)
     source_file: str = ""
 
 
@@ -565,6 +607,29 @@ def validate(s: Scenario) -> None:
             fail("world.mesh_file", f"file {str(mesh)!r} does not exist")
         if len(s.route.waypoints_xy) < 2:
             fail("route.waypoints_xy", "a mesh world has no street graph: give >= 2 waypoints")
+    if s.world.kind == "log":
+        if not s.log.path:
+            fail("log.path", 'required when world.kind = "log"')
+        log_dir = resolve_log_path(s)
+        if not log_dir.is_dir():
+            fail("log.path", f"directory {str(log_dir)!r} does not exist")
+        if s.log.poses_file:
+            poses = _relative_to_scenario(s, s.log.poses_file)
+            if not poses.is_file():
+                fail("log.poses_file", f"file {str(poses)!r} does not exist")
+        if s.map.kind in ("mesh", "points"):
+            fail("map.kind", f'a log world has no mesh to give a {s.map.kind!r} map; use '
+                 '"stereo" (a self-map from the log) or "lidar"')  # fmt: skip
+    elif s.map.kind in ("stereo", "lidar"):
+        fail("map.kind", f'{s.map.kind!r} maps are built from a log: needs world.kind = "log"')
+    if s.log.first_frame < 0:
+        fail("log.first_frame", "must be >= 0")
+    if s.log.num_frames < 0:
+        fail("log.num_frames", "must be >= 0 (0 = all frames)")
+    if not s.map.voxel_m > 0:
+        fail("map.voxel_m", "must be > 0")
+    if s.map.mapping_stride < 1:
+        fail("map.mapping_stride", "must be >= 1")
     lo, hi = s.world.city.building_height_m
     if not 0 < lo <= hi:
         fail("world.city.building_height_m", "expected 0 < min <= max")
@@ -593,3 +658,20 @@ def resolve_mesh_path(s: Scenario) -> Path:
     if not mesh.is_absolute() and s.source_file:
         mesh = Path(s.source_file).parent / mesh
     return mesh
+
+
+def _relative_to_scenario(s: Scenario, path: str) -> Path:
+    p = Path(path)
+    if not p.is_absolute() and s.source_file:
+        p = Path(s.source_file).parent / p
+    return p
+
+
+def resolve_log_path(s: Scenario) -> Path:
+    """Path of ``log.path`` (relative to the scenario file)."""
+    return _relative_to_scenario(s, s.log.path)
+
+
+def resolve_log_poses_file(s: Scenario) -> Path | None:
+    """Path of ``log.poses_file`` (relative to the scenario file), ``None`` if unset."""
+    return _relative_to_scenario(s, s.log.poses_file) if s.log.poses_file else None

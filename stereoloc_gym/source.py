@@ -67,6 +67,10 @@ class SensorFrame:
         world_T_vehicle_true: ``(4, 4)`` ground truth, for the scorer only.
         true_depth_m: ``(H, W) float32`` exact depth where the source knows it.
         labels: ``(H, W) uint8`` semantic labels where the source knows them.
+        disparity_px: ``(H, W) float32`` the matcher's disparity (pixels, NaN =
+            invalid) where the source has it (a replayed log); the env then uses it
+            instead of ``depth_m``, so a replay sees exactly the numbers the matcher
+            gave.
     """
 
     index: int
@@ -80,6 +84,7 @@ class SensorFrame:
     world_T_vehicle_true: NDArray[np.float64]
     true_depth_m: NDArray[np.float32] | None = None
     labels: NDArray[np.uint8] | None = None
+    disparity_px: NDArray[np.float32] | None = None
 
 
 class EpisodeSource(Protocol):
@@ -251,3 +256,18 @@ class SyntheticSource:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def make_source(scenario: Scenario, backend: str = "pyrender") -> EpisodeSource:
+    """The episode source a scenario describes: a replayed log for
+    ``world.kind = "log"``, else the synthetic world.
+
+    Raises:
+        ScenarioError: naming the key, when the log does not fit the scenario.
+        RecordingError: naming the file, when the log is malformed.
+    """
+    if scenario.world.kind == "log":
+        from stereoloc_gym.logs.replay import RecordedSource, scenario_recording
+
+        return RecordedSource(scenario_recording(scenario), scenario)
+    return SyntheticSource(scenario, backend)

@@ -10,7 +10,12 @@ from numpy.typing import NDArray
 from stereoloc_gym.rig import StereoRig
 from stereoloc_gym.scenario import StereoConfig
 from stereoloc_gym.source import SensorFrame
-from stereoloc_gym.stereo import SgbmMatcher, depth_to_disparity, vdisparity_prune
+from stereoloc_gym.stereo import (
+    SgbmMatcher,
+    depth_to_disparity,
+    disparity_to_depth,
+    vdisparity_prune,
+)
 
 
 @dataclass(frozen=True)
@@ -33,6 +38,9 @@ class ProcessedStereo:
 class StereoPipeline:
     """Runs the matcher (when the source gave images only) and the pruning.
 
+    A frame's own disparity (a replayed log) is used first, then its depth, then the
+    stereo pair.
+
     Args:
         cfg: the scenario's stereo section.
         rig: the stereo rig.
@@ -50,7 +58,12 @@ class StereoPipeline:
             ValueError: naming the frame, when it carries neither depth nor a stereo pair.
         """
         rig = self.rig
-        if frame.depth_m is not None:
+        if frame.disparity_px is not None:
+            disp = np.asarray(frame.disparity_px, dtype=np.float32)
+            valid = np.isfinite(disp) & (disp > 0)
+            disp = np.where(valid, disp, np.float32(np.nan)).astype(np.float32)
+            depth = disparity_to_depth(disp, rig.fx, rig.baseline_m)
+        elif frame.depth_m is not None:
             depth = np.asarray(frame.depth_m, dtype=np.float32)
             valid = np.isfinite(depth) & (depth > 0) & (depth <= rig.max_depth_m)
             depth = np.where(valid, depth, 0.0).astype(np.float32)

@@ -60,6 +60,8 @@ class FrameFiles:
         depth: stereo depth (``.npy`` float32 metres, or 16-bit PNG in millimetres).
         lidar: a scan (KITTI ``.bin``: ``(N, 4) float32`` x, y, z, reflectance in the
             lidar frame).
+        disparity: stereo disparity (``.npy`` float32 pixels, NaN where invalid), when
+            the log keeps the matcher's own output (the replay then uses it as is).
     """
 
     frame_id: str
@@ -67,6 +69,7 @@ class FrameFiles:
     right: Path | None = None
     depth: Path | None = None
     lidar: Path | None = None
+    disparity: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,11 @@ class Recording:
             log has scans.
         geodetic_origin: ``(lat_deg, lon_deg, alt_m)`` of the world origin, when known.
         notes: what the reader assumed or derived (shown in scenario descriptions).
+        bounds_xy: ``(2, 2) float64`` ``[[xmin, ymin], [xmax, ymax]]`` of the world
+            the drive was recorded in, when the log states it (the env's pose box);
+            ``None``: taken from the trajectory and the map.
+        rate_hz: the nominal frame rate the log states, Hz (``None``: the replay
+            takes the scenario's ``rate_hz``, checked against ``t_s``).
     """
 
     name: str
@@ -103,6 +111,8 @@ class Recording:
     vehicle_T_lidar: NDArray[np.float64] | None = None
     geodetic_origin: tuple[float, float, float] | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    bounds_xy: NDArray[np.float64] | None = None
+    rate_hz: float | None = None
 
     def __len__(self) -> int:
         return len(self.frames)
