@@ -263,8 +263,9 @@ class StereoLocEnv(gym.Env):
     def map_renderer(self) -> MapRenderer:
         """The renderer of the prior map (virtual depth at the cost grid)."""
         if self._map_renderer is None:
+            cost = self.scenario.cost
             self._map_renderer = MapRenderer(
-                self.source.map_model, self.rig, self.scenario.cost.downsample
+                self.source.map_model, self.rig, cost.downsample, point_size_px=cost.point_size_px
             )
         return self._map_renderer
 

@@ -83,6 +83,8 @@ class MapConfig:
         voxel_m: voxel edge of the maps built from a log (``"stereo"``,
             ``"lidar"``), metres: one point is kept per occupied voxel.
         mapping_stride: the ``"stereo"`` map uses every ``mapping_stride``-th frame.
+        mapping_min_views: the ``"stereo"`` map keeps the voxels seen by at least
+            this many of those frames (removes matching outliers).
 
     Map kinds built from a log (``world.kind = "log"``, see
     :mod:`stereoloc_gym.logs.mapping`): ``"stereo"``, the log's own stereo depth
@@ -101,6 +103,7 @@ class MapConfig:
     survey_up_deg: float = 25.0
     voxel_m: float = 0.2
     mapping_stride: int = 1
+    mapping_min_views: int = 1
 
 
 @dataclass(frozen=True)
@@ -302,6 +305,9 @@ class CostConfig:
             grid (stride-subsampled in raster order); 0 uses every used cell.
         backend: virtual depth backend: ``"pyrender"`` (the reference: renders the
             grid) or ``"fast"`` (Embree ray casting at the sampled cells only).
+        point_size_px: splat size of point maps in the virtual depth, cost-grid
+            pixels (the nearest splat wins, so big splats pull the virtual depth of
+            receding surfaces such as the road towards the camera).
     """
 
     downsample: int = 4
@@ -311,6 +317,7 @@ class CostConfig:
     truncation_m: float = 2.0
     sample_cells: int = 1024
     backend: Literal["pyrender", "fast"] = "pyrender"
+    point_size_px: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -630,6 +637,8 @@ def validate(s: Scenario) -> None:
         fail("map.voxel_m", "must be > 0")
     if s.map.mapping_stride < 1:
         fail("map.mapping_stride", "must be >= 1")
+    if s.map.mapping_min_views < 1:
+        fail("map.mapping_min_views", "must be >= 1")
     lo, hi = s.world.city.building_height_m
     if not 0 < lo <= hi:
         fail("world.city.building_height_m", "expected 0 < min <= max")
@@ -641,6 +650,8 @@ def validate(s: Scenario) -> None:
         fail("stereo.dropout", "must be in [0, 1)")
     if s.cost.downsample < 1:
         fail("cost.downsample", "must be >= 1")
+    if not s.cost.point_size_px > 0:
+        fail("cost.point_size_px", "must be > 0")
     if s.cost.sample_cells < 0:
         fail("cost.sample_cells", "must be >= 0 (0 = every used cell)")
     for i, (t0, t1) in enumerate(s.outages.intervals_s):

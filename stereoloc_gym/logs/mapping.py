@@ -29,6 +29,7 @@ from stereoloc_gym.scenario import StereoConfig
 from stereoloc_gym.source import GnssSample, SensorFrame
 from stereoloc_gym.stereo_pipeline import StereoPipeline
 from stereoloc_gym.world.survey import _thin as voxel_thin
+from stereoloc_gym.world.survey import _voxel_keys as voxel_keys
 
 F32 = NDArray[np.float32]
 
@@ -90,6 +91,7 @@ def stereo_mapping_pass(
     voxel_m: float,
     stride: int,
     max_range_m: float | None = None,
+    min_views: int = 1,
 ) -> F32:
     """A point map from the log's own stereo depth and ground-truth poses.
 
@@ -106,6 +108,8 @@ def stereo_mapping_pass(
         stride: use frames ``0, stride, 2 stride, ...`` (>= 1).
         max_range_m: keep points at most this far from the camera, metres
             (default: the rig's ``max_depth_m``).
+        min_views: keep only voxels that points of at least this many of the used
+            frames fall in (matching outliers seldom repeat from frame to frame).
 
     Returns:
         ``(M, 3) float32`` world points, metres, in voxel order.
@@ -118,6 +122,8 @@ def stereo_mapping_pass(
         raise ValueError(f"map.voxel_m must be > 0, got {voxel_m}")
     if stride < 1:
         raise ValueError(f"map.mapping_stride must be >= 1, got {stride}")
+    if min_views < 1:
+        raise ValueError(f"map.mapping_min_views must be >= 1, got {min_views}")
     rig = recording.rig
     rng_m = rig.max_depth_m if max_range_m is None else float(max_range_m)
     if not rng_m > 0:
@@ -149,8 +155,16 @@ def stereo_mapping_pass(
         T = recording.world_T_vehicle[k] @ rig.vehicle_T_camera
         p_w = p_cam @ T[:3, :3].T + T[:3, 3]
         chunks.append(voxel_thin(p_w.astype(np.float32), voxel_m))
-    pts = np.concatenate(chunks) if chunks else np.zeros((0, 3), np.float32)
-    return voxel_thin(pts.astype(np.float32), voxel_m)
+    if not chunks:
+        return np.zeros((0, 3), np.float32)
+    pts = np.concatenate(chunks).astype(np.float32)
+    if min_views > 1:
+        # each chunk holds one point per voxel: a key's count is its number of views
+        keys, inverse, views = np.unique(
+            voxel_keys(pts, voxel_m), return_inverse=True, return_counts=True
+        )
+        pts = pts[views[inverse.ravel()] >= min_views]
+    return voxel_thin(pts, voxel_m)
 
 
 def lidar_map(recording: Recording, *, voxel_m: float, max_range_m: float) -> F32:

@@ -157,7 +157,7 @@ def load_depth_file(path: Path) -> NDArray[np.float32]:
         if bad.any():
             v, u = np.argwhere(bad)[0]
             raise RecordingError(
-                f"{path}: depth at row {v}, column {u} is {d[v, u]!r}; expected finite "
+                f"{path}: depth at row {v}, column {u} is {float(d[v, u])!r}; expected finite "
                 "metres >= 0 (0 = invalid)"
             )
         return d
@@ -189,7 +189,7 @@ def load_disparity_file(path: Path) -> NDArray[np.float32]:
     if bad.any():
         v, u = np.argwhere(bad)[0]
         raise RecordingError(
-            f"{path}: disparity at row {v}, column {u} is {d[v, u]!r}; expected > 0 or NaN"
+            f"{path}: disparity at row {v}, column {u} is {float(d[v, u])!r}; expected > 0 or NaN"
         )
     return d
 
@@ -336,8 +336,8 @@ def _check_times(t: NDArray[np.float64], path: Path) -> None:
     if back.size:
         k = int(back[0]) + 1
         raise _fail(
-            path, f"line {k + 2} (frame {k}): t_s = {t[k]!r} is not after the previous "
-            f"frame's {t[k - 1]!r} (timestamps must increase)"
+            path, f"line {k + 2} (frame {k}): t_s = {float(t[k])!r} is not after the previous "
+            f"frame's {float(t[k - 1])!r} (timestamps must increase)"
         )  # fmt: skip
 
 
@@ -346,7 +346,9 @@ def _check_same_times(t: NDArray[np.float64], ref: NDArray[np.float64], path: Pa
     if off.size:
         k = int(off[0])
         raise _fail(
-            path, f"line {k + 2} (frame {k}): t_s = {t[k]!r} differs from poses.csv ({ref[k]!r})"
+            path,
+            f"line {k + 2} (frame {k}): t_s = {float(t[k])!r} differs from poses.csv "
+            f"({float(ref[k])!r})",
         )
 
 
@@ -449,12 +451,16 @@ def read_native(path: str | Path) -> Recording:
         bad = np.flatnonzero((G[:, 1] != 0) & (G[:, 1] != 1))
         if bad.size:
             k = int(bad[0])
-            raise _fail(gpath, f"line {k + 2} (frame {k}): valid = {G[k, 1]!r}, expected 0 or 1")
+            raise _fail(
+                gpath, f"line {k + 2} (frame {k}): valid = {float(G[k, 1])!r}, expected 0 or 1"
+            )
         valid = G[:, 1] == 1
         neg = np.flatnonzero(valid & (G[:, 8] < 0))
         if neg.size:
             k = int(neg[0])
-            raise _fail(gpath, f"line {k + 2} (frame {k}): sigma_m = {G[k, 8]!r} must be >= 0")
+            raise _fail(
+                gpath, f"line {k + 2} (frame {k}): sigma_m = {float(G[k, 8])!r} must be >= 0"
+            )
         keep = valid[:, None]
         gnss = RecordedGnss(
             valid=valid,

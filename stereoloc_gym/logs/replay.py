@@ -178,7 +178,7 @@ def _log_map(
     if map_cfg.kind == "stereo":
         pts = stereo_mapping_pass(
             rec, stereo_cfg, voxel_m=map_cfg.voxel_m, stride=map_cfg.mapping_stride,
-            max_range_m=map_cfg.max_range_m,
+            max_range_m=map_cfg.max_range_m, min_views=map_cfg.mapping_min_views,
         )  # fmt: skip
     elif map_cfg.kind == "lidar":
         pts = lidar_map(rec, voxel_m=map_cfg.voxel_m, max_range_m=map_cfg.max_range_m)
