@@ -1,0 +1,92 @@
+"""kitti06_clip: 21 real KITTI frames through gymnasium.make, MPML tracking, the bench runner.
+
+Real rectified pairs of KITTI odometry sequence 06, real SGBM, a stereo self-map from
+the same frames, the real ground truth. Measured (MPML, seed 0, 2-core CPU): mean
+translation error 0.57 m over the first 10 frames (5 GNSS bootstrap + 5 depth-only),
+1.19 m over all 21 (16 depth-only; the error grows along the street to ~1.8 m).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from stereoloc_gym.bench import expand_cells, load_suite, run_suite
+from stereoloc_gym.logs.replay import RecordedSource
+from stereoloc_gym.tracking import run_episode
+
+ID = "stereoloc_gym:StereoLoc-v0"
+
+
+@pytest.fixture(autouse=True)
+def _no_times_warning():
+    with warnings.catch_warnings():
+        # the shipped clip has no times.txt: the reader warns that it times at 10 Hz
+        warnings.filterwarnings("ignore", message=".*no times.txt.*")
+        yield
+
+
+def test_make_and_check_env():
+    env = gym.make(ID, scenario="kitti06_clip")
+    try:
+        u = env.unwrapped
+        assert isinstance(u.source, RecordedSource)
+        assert u.source.num_frames == 21 and (u.rig.width, u.rig.height) == (1226, 370)
+        assert u.source.map_model.kind == "points" and len(u.source.map_model.points_m) > 10000
+        assert "self-map" in u.scenario.description
+        check_env(u)
+        obs, info = env.reset(seed=0)
+        assert obs["depth_m"].shape == (370, 1226)
+        assert obs["mask"].mean() > 0.2  # SGBM finds depth on most of the real image
+    finally:
+        env.close()
+
+
+def test_mpml_tracks_against_the_real_ground_truth():
+    res = run_episode(ID, scenario="kitti06_clip", optimizer="mpml", seed=0, episode_frames=10)
+    modes = [r.mode for r in res.records]
+    assert modes == ["bootstrap"] * 5 + ["track"] * 5
+    assert not res.terminated
+    assert res.summary.mean_translation_m < 1.0  # measured 0.57 m
+    assert max(r.translation_m for r in res.records) < 1.5
+
+
+@pytest.mark.slow
+def test_mpml_whole_clip():
+    res = run_episode(ID, scenario="kitti06_clip", optimizer="mpml", seed=0)
+    assert len(res.records) == 21 and not res.terminated
+    assert res.summary.mean_translation_m < 1.6  # measured 1.19 m
+
+
+def test_real_suite_lists_kitti06_cells():
+    cells = expand_cells(load_suite("real"))
+    got = {(c.scenario, c.optimizer, c.seed) for c in cells}
+    assert got == {("kitti06_clip", o, s) for o in ("mpml", "pf", "pso") for s in (0, 1)}
+
+
+def test_bench_runner_runs_kitti06(tmp_path):
+    suite = tmp_path / "real_short.toml"
+    suite.write_text(
+        'name = "real_short"\nseeds = [0]\noptimizers = ["mpml", "pf", "pso"]\n'
+        "[overrides]\nepisode_frames = 7\ntracker.budget = 40\n"
+        '[[groups]]\nname = "kitti06"\ntable = "real"\nscenario = "kitti06_clip"\n'
+    )
+    out = run_suite(suite, tmp_path / "out", progress=False)
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(rows) == 3
+    for row in rows:
+        assert row["status"] == "ok", row.get("error")
+        err = row["summary"]["mean_translation_m"]
+        assert np.isfinite(err) and err < 3.0
+
+
+@pytest.mark.slow
+def test_bench_runner_whole_real_suite(tmp_path):
+    out = run_suite("real", tmp_path / "out", progress=False)
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
