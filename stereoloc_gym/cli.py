@@ -9,6 +9,8 @@ Commands::
     stereoloc episode --scenario S --optimizer O --seed K [--frames N] [--budget B]
                       [--set KEY=VALUE ...] [--json] [--gif PATH]
     stereoloc list [--json]
+    stereoloc export --scenario S --seed N --out DIR [--depth npy|png] [--frames N]
+                     [--set KEY=VALUE ...] [--overwrite]
 
 Exit codes: 0 success; 1 the run finished but some cells failed, or it failed while
 running; 2 bad input (unknown suite, scenario or optimizer, malformed files or
@@ -253,6 +255,33 @@ def cmd_episode(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    import stereoloc_gym  # noqa: F401
+    from stereoloc_gym.logs.export import export_episode
+    from stereoloc_gym.logs.recording import RecordingError
+    from stereoloc_gym.scenario import ScenarioError, load_scenario
+
+    overrides = parse_set(args.set or [])
+    if args.frames is not None:
+        overrides["episode_frames"] = args.frames
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise UsageError(f"{out} exists; pass --overwrite to replace it")
+    try:
+        load_scenario(args.scenario, **overrides)
+        env = gym.make("stereoloc_gym:StereoLoc-v0", scenario=args.scenario, **overrides)
+    except (ScenarioError, RecordingError) as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        path = export_episode(env, args.seed, out, depth=args.depth, overwrite=args.overwrite)
+    finally:
+        env.close()
+    print(path)
+    return EXIT_OK
+
+
 def cmd_list(args: argparse.Namespace) -> int:
     import optimizers
     from stereoloc_gym.bench import suite_names
@@ -322,6 +351,18 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="one JSON object on stdout")
     e.add_argument("--gif", metavar="PATH", help="write the rendered frames as a GIF")
     e.set_defaults(func=cmd_episode)
+
+    x = sub.add_parser("export", help="write one episode as a native log (for replay)")
+    x.add_argument("--scenario", required=True)
+    x.add_argument("--seed", type=int, default=0)
+    x.add_argument("--out", required=True, help="log directory to create")
+    x.add_argument("--depth", choices=("npy", "png"), default="npy",
+                   help="depth encoding: float32 metres (exact) or uint16 millimetres")  # fmt: skip
+    x.add_argument("--frames", type=_positive_int, help="episode_frames override")
+    x.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="scenario override, e.g. stereo.mode=noise_model (repeatable)")  # fmt: skip
+    x.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
+    x.set_defaults(func=cmd_export)
 
     ls = sub.add_parser("list", help="list scenarios, suites and optimizers")
     ls.add_argument("--json", action="store_true")

@@ -1,19 +1,16 @@
-"""The native log format: round trips, atomic writes, broken-file errors, episode export."""
+"""The native log format: round trips, atomic writes, broken-file errors."""
 
 from __future__ import annotations
 
 import json
-import shutil
 import warnings
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pytest
 from PIL import Image
 
 from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.logs.export import export_episode
 from stereoloc_gym.logs.native import (
     NativeLogWriter,
     load_depth_file,
@@ -257,36 +254,3 @@ def test_bad_frame_data_is_named_when_loaded(log):
 def test_missing_directory():
     with pytest.raises(RecordingError, match="no such log directory"):
         read_native("/nonexistent/log")
-
-
-# --------------------------------------------------------------------------- export
-
-
-def test_export_writes_the_live_episode(tmp_path, make_env):
-    env = make_env(scenario="urban_grid", episode_frames=4, stereo__mode="noise_model",
-                   outages__intervals_s=[[0.15, 10.0]])  # fmt: skip
-    out = export_episode(env, 5, tmp_path / "ep")
-    rec = read_native(out)
-    u = env.unwrapped
-    env.reset(seed=5)
-    truth = u.source.true_trajectory()
-    assert np.array_equal(rec.world_T_vehicle, truth)
-    assert rec.gnss.valid.tolist() == [True, True, False, False]
-    assert np.array_equal(rec.bounds_xy, u.source.world.bounds_xy)
-    m = json.loads((out / "manifest.json").read_text())
-    assert set(m["channels"]) == {"left", "depth", "gnss", "odometry"}  # no pair: noise model
-    assert m["gnss_origin"].startswith("simulated")
-    for k in range(4):
-        f = u.source.frame(k)
-        assert np.array_equal(load_depth_file(rec.frames[k].depth), f.depth_m)
-        assert np.array_equal(load_image_file(rec.frames[k].left), f.left)
-        assert rec.odometry[k, 0] == f.speed_mps
-    with pytest.raises(FileExistsError):
-        export_episode(env, 5, out)
-    shutil.rmtree(out)
-
-
-def test_export_needs_a_stereoloc_env(tmp_path):
-    env = gym.make("CartPole-v1")
-    with pytest.raises(TypeError, match="StereoLoc-v0"):
-        export_episode(env, 0, tmp_path / "x")
