@@ -475,7 +475,8 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
     """Run one cell (in any process); never raises for the cell's own errors.
 
     Args:
-        spec: :meth:`Cell.spec`.
+        spec: :meth:`Cell.spec`, optionally with ``"replay_dir"``: run the episode from
+            the replay cache there (:mod:`stereoloc_gym.logs.replay_cache`).
 
     Returns:
         ``{"cell_id", "status", "error", "summary", "records", "t_s", "est", "gt",
@@ -499,7 +500,13 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         from stereoloc_gym.tracking import run_episode
 
         check_optimizer_name(spec["optimizer"])
-        env = gym.make(ENV_ID, scenario=spec["scenario_ref"], **spec["overrides"])
+        if spec.get("replay_dir"):
+            from stereoloc_gym.logs.replay_cache import replay_env
+
+            env = replay_env(spec["scenario_ref"], spec["overrides"], int(spec["seed"]),
+                             spec["replay_dir"])  # fmt: skip
+        else:
+            env = gym.make(ENV_ID, scenario=spec["scenario_ref"], **spec["overrides"])
         try:
             result = run_episode(
                 env,
@@ -582,12 +589,18 @@ def _failed(cell: Cell, message: str) -> dict[str, Any]:
 OnResult = Callable[[Cell, dict[str, Any]], None]
 
 
-def _run_inline(cells: list[Cell], on_result: OnResult) -> None:
+def _spec(cell: Cell, replay_dir: str | None) -> dict[str, Any]:
+    return {**cell.spec(), "replay_dir": replay_dir}
+
+
+def _run_inline(cells: list[Cell], on_result: OnResult, replay_dir: str | None = None) -> None:
     for c in cells:
-        on_result(c, run_cell(c.spec()))
+        on_result(c, run_cell(_spec(c, replay_dir)))
 
 
-def _run_pool(cells: list[Cell], workers: int, on_result: OnResult) -> None:
+def _run_pool(
+    cells: list[Cell], workers: int, on_result: OnResult, replay_dir: str | None = None
+) -> None:
     """A ``spawn`` process pool; a dead worker process restarts the pool once per cell."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -602,7 +615,7 @@ def _run_pool(cells: list[Cell], workers: int, on_result: OnResult) -> None:
                                    initargs=(threads,))  # fmt: skip
         broken = False
         try:
-            futs = {pool.submit(run_cell, c.spec()): c for c in todo}
+            futs = {pool.submit(run_cell, _spec(c, replay_dir)): c for c in todo}
             todo = []
             pending = set(futs)
             while pending:
@@ -691,8 +704,14 @@ def run_suite(
     progress: bool = True,
     retry_failed: bool = False,
     cells: Iterable[str] | None = None,
+    replay: bool = True,
 ) -> Path:
     """Run a suite's unfinished cells and append them to ``out_dir/results.jsonl``.
+
+    With ``replay`` (the default, local executor), each (scenario content, seed) is
+    rendered once into ``out_dir/.replay/`` and every optimizer cell of it runs from
+    that log; the results equal live episodes bit for bit
+    (:mod:`stereoloc_gym.logs.replay_cache`). An edited scenario is rendered again.
 
     Args:
         suite: a :class:`Suite`, a shipped suite name or a path.
@@ -704,6 +723,9 @@ def run_suite(
         progress: draw a progress bar (tqdm, on stderr).
         retry_failed: remove failed rows first and run those cells again.
         cells: only these cell ids (default all).
+        replay: render each (scenario, seed) once and replay it for every optimizer;
+            ``False`` renders every cell live. Ray runs always render live (its
+            workers need not share a disk).
 
     Returns:
         The path of ``results.jsonl``. :data:`last_run` holds the counts.
@@ -731,6 +753,7 @@ def run_suite(
     stats = RunStats(total=len(all_cells))
     last_run = stats
     t_start = time.perf_counter()
+    replay_dir = str(out / ".replay") if replay and executor == "local" else None
     with lock_output_dir(out):
         state = prepare_resume(out, retry_failed=retry_failed)
         todo = [c for c in all_cells if c.cell_id not in state.done]
@@ -771,9 +794,9 @@ def run_suite(
             elif executor == "ray":
                 _run_ray(todo, workers, address, on_result)
             elif workers == 1 or len(todo) == 1:
-                _run_inline(todo, on_result)
+                _run_inline(todo, on_result, replay_dir)
             else:
-                _run_pool(todo, min(workers, len(todo)), on_result)
+                _run_pool(todo, min(workers, len(todo)), on_result, replay_dir)
         finally:
             if bar is not None:
                 bar.close()

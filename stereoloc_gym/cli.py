@@ -4,7 +4,7 @@ Commands::
 
     stereoloc bench --suite NAME [--out DIR] [--workers N] [--executor local|ray]
                     [--address A] [--retry-failed] [--no-progress] [--dry-run]
-                    [--leaderboard DIR]
+                    [--leaderboard DIR] [--no-replay]
     stereoloc leaderboard RESULTS [--out DIR]
     stereoloc episode --scenario S --optimizer O --seed K [--frames N] [--budget B]
                       [--set KEY=VALUE ...] [--json] [--gif PATH]
@@ -102,6 +102,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             address=args.address,
             progress=not args.no_progress,
             retry_failed=args.retry_failed,
+            replay=not args.no_replay,
         )
     except (bench.BenchError, OutputLockedError, ResultsFileError) as exc:
         raise UsageError(str(exc)) from None
@@ -333,6 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.add_argument("--dry-run", action="store_true", help="list the cells and their state")
     b.add_argument("--leaderboard", metavar="DIR", help="build the leaderboard in DIR after")
+    b.add_argument("--no-replay", action="store_true",
+                   help="render every cell live (default: render each scenario and seed once "
+                   "into OUT/.replay and replay it for every optimizer)")  # fmt: skip
     b.set_defaults(func=cmd_bench)
 
     lb = sub.add_parser("leaderboard", help="build the leaderboard page from results")

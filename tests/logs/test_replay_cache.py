@@ -1,0 +1,82 @@
+"""The bench runner's replay cache: one render per (scenario, seed), results as live."""
+
+from __future__ import annotations
+
+import json
+
+from stereoloc_gym.bench import run_suite
+from stereoloc_gym.logs.replay import RecordedSource
+from stereoloc_gym.logs.replay_cache import cached_episode_dir, replay_env, scenario_hash
+from stereoloc_gym.scenario import load_scenario
+
+OVERRIDES = {
+    "episode_frames": 6,
+    "stereo__mode": "noise_model",
+    "outages__intervals_s": [[0.25, 99.0]],
+    "tracker__bootstrap_frames": 3,
+    "tracker__budget": 20,
+    "cost__backend": "fast",
+    "world__city__blocks_x": 2,
+    "world__city__blocks_y": 2,
+}
+
+SUITE = """name = "tiny"
+seeds = [0]
+optimizers = ["mpml", "pso"]
+[overrides]
+episode_frames = 6
+stereo.mode = "noise_model"
+outages.intervals_s = [[0.25, 99.0]]
+tracker.bootstrap_frames = 3
+tracker.budget = 20
+cost.backend = "fast"
+world.city.blocks_x = 2
+world.city.blocks_y = 2
+[[groups]]
+name = "g"
+scenario = "urban_grid"
+"""
+
+VOLATILE = {"ms_per_frame", "ms_per_frame_tracked"}
+
+
+def _rows(path):
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    return {r["cell_id"]: r for r in rows}
+
+
+def test_replayed_suite_equals_live_suite(tmp_path):
+    suite = tmp_path / "tiny.toml"
+    suite.write_text(SUITE)
+    replayed = _rows(run_suite(suite, tmp_path / "a", progress=False))
+    live = _rows(run_suite(suite, tmp_path / "b", progress=False, replay=False))
+    assert replayed.keys() == live.keys() and len(live) == 2
+    for cid, row in live.items():
+        assert row["status"] == replayed[cid]["status"] == "ok"
+        a = {k: v for k, v in row["summary"].items() if k not in VOLATILE}
+        b = {k: v for k, v in replayed[cid]["summary"].items() if k not in VOLATILE}
+        assert a == b
+        est = f"trajectories/{cid}.est.tum"
+        assert (tmp_path / "a" / est).read_text() == (tmp_path / "b" / est).read_text()
+    cache = sorted(p.name for p in (tmp_path / "a" / ".replay").iterdir())
+    scn = load_scenario("urban_grid", **OVERRIDES)
+    assert cache == [f"urban_grid-{scenario_hash(scn)}-s0"]  # one render for both optimizers
+    assert not (tmp_path / "b" / ".replay").exists()
+
+
+def test_cache_entry_per_scenario_content_and_seed(tmp_path):
+    env = replay_env("urban_grid", OVERRIDES, 3, tmp_path)
+    try:
+        assert isinstance(env.unwrapped.source, RecordedSource)
+    finally:
+        env.close()
+    scn = load_scenario("urban_grid", **OVERRIDES)
+    path = cached_episode_dir(tmp_path, scn, 3)
+    stamp = (path / "manifest.json").stat().st_mtime_ns
+    replay_env("urban_grid", OVERRIDES, 3, tmp_path).close()  # reused, not rendered again
+    assert (path / "manifest.json").stat().st_mtime_ns == stamp
+    edited = load_scenario("urban_grid", **{**OVERRIDES, "route__seed": 9})
+    assert scenario_hash(edited) != scenario_hash(scn)
+    assert cached_episode_dir(tmp_path, scn, 4) != path
+    # the file path is not part of the content
+    assert scenario_hash(load_scenario(scn.source_file, **OVERRIDES)) == scenario_hash(scn)
