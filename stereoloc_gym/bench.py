@@ -6,7 +6,8 @@ and seeds, and every (group, optimizer, seed) is a *cell*: one
 :func:`~stereoloc_gym.tracking.run_episode`. :func:`run_suite` runs the cells that have
 no results row yet (a finished cell is never recomputed), in a ``spawn`` process pool
 or as Ray tasks, and only the parent process writes the output (through
-:mod:`stereoloc_gym.results_io`).
+:mod:`stereoloc_gym.results_io`). Local runs render each (scenario content, seed) once
+and replay it for every optimizer (:mod:`stereoloc_gym.logs.replay_cache`).
 
 Suite schema (unknown keys and wrong types are errors naming the file and key)::
 
