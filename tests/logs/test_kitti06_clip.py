@@ -1,9 +1,10 @@
 """kitti06_clip: 21 real KITTI frames through gymnasium.make, MPML tracking, the bench runner.
 
 Real rectified pairs of KITTI odometry sequence 06, real SGBM, a stereo self-map from
-the same frames, the real ground truth. Measured (MPML, seed 0, 2-core CPU): mean
-translation error 0.57 m over the first 10 frames (5 GNSS bootstrap + 5 depth-only),
-1.19 m over all 21 (16 depth-only; the error grows along the street to ~1.8 m).
+the same frames, the real ground truth. Measured (seed 0): MPML, mean translation
+error 0.44 m over the first 10 frames (5 GNSS bootstrap + 5 depth-only, max 0.63 m),
+1.19 m over all 21 (16 depth-only; it grows along the street to ~1.8 m); over all 21
+frames PF reaches 0.31 m and PSO diverges (> 10 m at frame 8).
 """
 
 from __future__ import annotations
@@ -52,8 +53,8 @@ def test_mpml_tracks_against_the_real_ground_truth():
     modes = [r.mode for r in res.records]
     assert modes == ["bootstrap"] * 5 + ["track"] * 5
     assert not res.terminated
-    assert res.summary.mean_translation_m < 1.0  # measured 0.57 m
-    assert max(r.translation_m for r in res.records) < 1.5
+    assert res.summary.mean_translation_m < 0.8  # measured 0.44 m
+    assert max(r.translation_m for r in res.records) < 1.2  # measured 0.63 m
 
 
 @pytest.mark.slow
