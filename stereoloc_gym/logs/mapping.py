@@ -18,12 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.logs.native import (
-    load_depth_file,
-    load_disparity_file,
-    load_image_file,
-    load_scan_file,
-)
+from stereoloc_gym.logs.native import load_disparity_file
 from stereoloc_gym.logs.recording import Recording, RecordingError
 from stereoloc_gym.scenario import StereoConfig
 from stereoloc_gym.source import GnssSample, SensorFrame
@@ -47,29 +42,25 @@ def frame_sensor_data(
         and disparity (px, NaN = invalid); ``None`` for what the log lacks.
 
     Raises:
-        RecordingError: naming the file, when it is unreadable or its size differs
-            from the rig's.
+        RecordingError: naming the file and the frame, when it is missing, unreadable
+            or of another size than the rig's.
     """
     f = recording.frames[k]
     rig = recording.rig
-    out: list = []
-    for p, load in (
-        (f.left, load_image_file),
-        (f.right, load_image_file),
-        (f.depth, load_depth_file),
-        (f.disparity, load_disparity_file),
-    ):
-        if p is None:
-            out.append(None)
-            continue
-        a = load(p)
-        if a.shape[:2] != (rig.height, rig.width):
+    disp = None
+    if f.disparity is not None:
+        disp = load_disparity_file(f.disparity)
+        if disp.shape != (rig.height, rig.width):
             raise RecordingError(
-                f"{p}: frame {f.frame_id} is {a.shape[1]}x{a.shape[0]}, the rig says "
-                f"{rig.width}x{rig.height}"
+                f"{f.disparity}: frame {f.frame_id} is {disp.shape[1]}x{disp.shape[0]}, the "
+                f"rig says {rig.width}x{rig.height}"
             )
-        out.append(a)
-    return out[0], out[1], out[2], out[3]
+    return (
+        recording.left_image(k) if f.left is not None else None,
+        recording.right_image(k) if f.right is not None else None,
+        recording.depth_m(k) if f.depth is not None else None,
+        disp,
+    )
 
 
 def _back_project(
@@ -196,7 +187,7 @@ def lidar_map(recording: Recording, *, voxel_m: float, max_range_m: float) -> F3
     for k, f in enumerate(recording.frames):
         if f.lidar is None:
             continue
-        xyz = load_scan_file(f.lidar)[:, :3].astype(np.float64)
+        xyz = recording.lidar_points(k)[:, :3].astype(np.float64)
         xyz = xyz[np.linalg.norm(xyz, axis=1) <= max_range_m]
         T = recording.world_T_vehicle[k] @ recording.vehicle_T_lidar
         chunks.append(voxel_thin((xyz @ T[:3, :3].T + T[:3, 3]).astype(np.float32), voxel_m))

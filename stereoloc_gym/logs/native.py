@@ -103,10 +103,7 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "NativeLogWriter",
-    "load_depth_file",
     "load_disparity_file",
-    "load_image_file",
-    "load_scan_file",
     "read_native",
     "write_native",
 ]
@@ -118,57 +115,6 @@ def frame_name(k: int) -> str:
 
 
 # --------------------------------------------------------------------------- loading
-
-
-def load_image_file(path: Path) -> NDArray[np.uint8]:
-    """A PNG image as ``(H, W, 3) uint8`` RGB (grey images are repeated on 3 channels).
-
-    Raises:
-        RecordingError: naming the file, when it cannot be decoded or is not 8-bit.
-    """
-    try:
-        with Image.open(path) as im:
-            a = np.asarray(im.convert("RGB") if im.mode not in ("L", "RGB") else im)
-    except (OSError, ValueError) as exc:
-        raise RecordingError(f"{path}: cannot read the image: {exc}") from None
-    if a.dtype != np.uint8:
-        raise RecordingError(f"{path}: expected an 8-bit image, got {a.dtype}")
-    if a.ndim == 2:
-        a = np.repeat(a[:, :, None], 3, axis=2)
-    return np.ascontiguousarray(a)
-
-
-def load_depth_file(path: Path) -> NDArray[np.float32]:
-    """A depth map as ``(H, W) float32`` metres, 0 where invalid.
-
-    ``.npy``: float32 metres (finite, >= 0); ``.png``: uint16 millimetres.
-
-    Raises:
-        RecordingError: naming the file, on a wrong dtype, shape or value.
-    """
-    if path.suffix == ".npy":
-        try:
-            d = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise RecordingError(f"{path}: cannot read the depth map: {exc}") from None
-        if d.dtype != np.float32 or d.ndim != 2:
-            raise RecordingError(f"{path}: expected (H, W) float32 depth, got {d.dtype} {d.shape}")
-        bad = ~np.isfinite(d) | (d < 0)
-        if bad.any():
-            v, u = np.argwhere(bad)[0]
-            raise RecordingError(
-                f"{path}: depth at row {v}, column {u} is {float(d[v, u])!r}; expected finite "
-                "metres >= 0 (0 = invalid)"
-            )
-        return d
-    try:
-        with Image.open(path) as im:
-            a = np.asarray(im)
-    except (OSError, ValueError) as exc:
-        raise RecordingError(f"{path}: cannot read the depth image: {exc}") from None
-    if a.dtype != np.uint16 or a.ndim != 2:
-        raise RecordingError(f"{path}: expected a 16-bit grey PNG in mm, got {a.dtype} {a.shape}")
-    return (a.astype(np.float32) * np.float32(1e-3)).astype(np.float32)
 
 
 def load_disparity_file(path: Path) -> NDArray[np.float32]:
@@ -850,11 +796,11 @@ def write_native(
             w.add_frame(
                 float(recording.t_s[k]),
                 recording.world_T_vehicle[k],
-                load_image_file(f.left),
-                right=load_image_file(f.right) if f.right is not None else None,
-                depth_m=load_depth_file(f.depth) if f.depth is not None else None,
+                recording.left_image(k),
+                right=recording.right_image(k) if f.right is not None else None,
+                depth_m=recording.depth_m(k) if f.depth is not None else None,
                 disparity_px=load_disparity_file(f.disparity) if f.disparity is not None else None,
-                lidar=load_scan_file(f.lidar) if f.lidar is not None else None,
+                lidar=recording.lidar_points(k) if f.lidar is not None else None,
                 gnss=(
                     (bool(g.valid[k]), g.position_m[k], g.rpy_rad[k], float(g.sigma_m[k]))
                     if g is not None
@@ -875,18 +821,3 @@ def _rate(recording: Recording) -> float:
     if len(recording.t_s) < 2:
         return 10.0
     return float(1.0 / np.median(np.diff(recording.t_s)))
-
-
-def load_scan_file(path: Path) -> NDArray[np.float32]:
-    """A KITTI-style ``.bin`` scan as ``(N, 4) float32`` x, y, z (m, lidar frame), reflectance.
-
-    Raises:
-        RecordingError: naming the file, when unreadable or not whole 4-float points.
-    """
-    try:
-        raw = np.fromfile(path, dtype=np.float32)
-    except OSError as exc:
-        raise RecordingError(f"{path}: cannot read the scan: {exc}") from None
-    if raw.size % 4:
-        raise RecordingError(f"{path}: {raw.size} floats, not whole (x, y, z, r) points")
-    return raw.reshape(-1, 4)

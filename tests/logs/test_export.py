@@ -11,7 +11,8 @@ import pytest
 
 from stereoloc_gym.cli import main
 from stereoloc_gym.logs.export import export_episode
-from stereoloc_gym.logs.native import load_depth_file, load_image_file, read_native
+from stereoloc_gym.logs.frames import load_depth, load_image
+from stereoloc_gym.logs.native import read_native
 
 ARGS = ["--scenario", "urban_grid", "--seed", "2", "--frames", "3",
         "--set", 'stereo.mode="noise_model"',
@@ -53,8 +54,8 @@ def test_export_writes_the_live_episode(tmp_path, make_env):
     assert m["gnss_origin"].startswith("simulated")
     for k in range(4):
         f = u.source.frame(k)
-        assert np.array_equal(load_depth_file(rec.frames[k].depth), f.depth_m)
-        assert np.array_equal(load_image_file(rec.frames[k].left), f.left)
+        assert np.array_equal(load_depth(rec.frames[k].depth), f.depth_m)
+        assert np.array_equal(load_image(rec.frames[k].left), f.left)
         assert rec.odometry[k, 0] == f.speed_mps
     with pytest.raises(FileExistsError):
         export_episode(env, 5, out)

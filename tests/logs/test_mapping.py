@@ -112,7 +112,7 @@ def test_lidar_map_errors(tmp_path):
     rec = _lidar_recording(tmp_path, with_scans=(True, False))
     assert len(lidar_map(rec, voxel_m=0.5, max_range_m=20)) > 100
     rec.frames[0].lidar.write_bytes(b"\0" * 10)
-    with pytest.raises(RecordingError, match=r"000000.bin: 2 floats, not whole"):
+    with pytest.raises(RecordingError, match=r"000000.bin has 10 bytes, not a multiple of 16"):
         lidar_map(rec, voxel_m=0.5, max_range_m=20)
     with pytest.raises(ValueError, match="map.voxel_m must be > 0"):
         lidar_map(rec, voxel_m=0.0, max_range_m=20)

@@ -11,11 +11,10 @@ import pytest
 from PIL import Image
 
 from stereoloc_gym.geometry import xyzrpy_to_matrix
+from stereoloc_gym.logs.frames import load_depth, load_image
 from stereoloc_gym.logs.native import (
     NativeLogWriter,
-    load_depth_file,
     load_disparity_file,
-    load_image_file,
     read_native,
     write_native,
 )
@@ -78,9 +77,9 @@ def test_round_trip_is_exact(log):
         assert rec.t_s[k] == t - t0
         assert np.array_equal(rec.world_T_vehicle[k], T)
         f = rec.frames[k]
-        assert np.array_equal(load_image_file(f.left), left)
-        assert np.array_equal(load_image_file(f.right), np.repeat(right[:, :, None], 3, 2))
-        assert np.array_equal(load_depth_file(f.depth), depth)
+        assert np.array_equal(load_image(f.left), left)
+        assert np.array_equal(load_image(f.right), np.repeat(right[:, :, None], 3, 2))
+        assert np.array_equal(load_depth(f.depth), depth)
         assert np.array_equal(load_disparity_file(f.disparity), disp, equal_nan=True)
         assert rec.gnss.valid[k] == gnss[0]
         if gnss[0]:
@@ -102,13 +101,13 @@ def test_write_native_of_a_read_log_round_trips(log, tmp_path):
     assert np.array_equal(a.gnss.position_m, b.gnss.position_m)
     assert a.notes == b.notes
     for fa, fb in zip(a.frames, b.frames, strict=True):
-        assert np.array_equal(load_depth_file(fa.depth), load_depth_file(fb.depth))
+        assert np.array_equal(load_depth(fa.depth), load_depth(fb.depth))
 
 
 def test_png_depth_is_millimetres(tmp_path):
     frames = _frames(np.random.default_rng(1))
     rec = read_native(_write(tmp_path / "d", frames, depth="png"))
-    d = load_depth_file(rec.frames[0].depth)
+    d = load_depth(rec.frames[0].depth)
     assert rec.frames[0].depth.suffix == ".png"
     assert np.abs(d - frames[0][4]).max() <= 0.0005 + 1e-5  # float32 at 60 m
 
@@ -124,7 +123,7 @@ def test_kitti_clip_converts_to_native(tmp_path):
     out = read_native(write_native(rec, tmp_path / "k06"))
     assert len(out) == 2 and out.rig.width == 1226 and out.rig.height == 370
     assert np.array_equal(out.world_T_vehicle, kitti.world_T_vehicle[3:5])
-    assert np.array_equal(load_image_file(out.frames[1].left), kitti.left_image(4))
+    assert np.array_equal(load_image(out.frames[1].left), kitti.left_image(4))
     assert out.gnss is None and out.odometry is None
 
 
@@ -244,8 +243,8 @@ def test_bad_frame_data_is_named_when_loaded(log):
     d = np.zeros((RIG.height, RIG.width), np.float32)
     d[4, 7] = np.nan
     np.save(rec.frames[1].depth, d)
-    with pytest.raises(RecordingError, match=r"depth/000001.npy: depth at row 4, column 7"):
-        load_depth_file(rec.frames[1].depth)
+    with pytest.raises(RecordingError, match=r"depth/000001.npy has 1 NaN.*row 4, column 7"):
+        load_depth(rec.frames[1].depth)
     np.save(rec.frames[2].disparity, -np.ones((RIG.height, RIG.width), np.float32))
     with pytest.raises(RecordingError, match=r"disparity/000002.npy: disparity at row 0"):
         load_disparity_file(rec.frames[2].disparity)
