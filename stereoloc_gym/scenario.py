@@ -119,7 +119,8 @@ class LogConfig:
             scenario file (empty: the reader's default).
         first_frame: first frame of the log used.
         num_frames: frames used from ``first_frame`` on; 0 takes all. The episode
-            plays the first ``episode_frames`` of them (more is an error).
+            plays the first ``episode_frames`` of them (more is an error; an
+            ``episode_frames`` of 0 plays them all).
         gnss: ``"recorded"`` replays the log's own GNSS readings (the outage script
             still applies on top); ``"simulate"`` draws them from the ground truth
             with the ``[gnss]`` receiver model (also when the log has none).
@@ -602,8 +603,8 @@ def validate(s: Scenario) -> None:
 
     if s.rate_hz <= 0:
         fail("rate_hz", "must be > 0")
-    if s.episode_frames < 2:
-        fail("episode_frames", "must be >= 2")
+    if s.episode_frames < 2 and not (s.world.kind == "log" and s.episode_frames == 0):
+        fail("episode_frames", 'must be >= 2 (or 0 = all frames of the log, world.kind = "log")')
     if s.world.kind == "mesh":
         if not s.world.mesh_file:
             fail("world.mesh_file", 'required when world.kind = "mesh"')

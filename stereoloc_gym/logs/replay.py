@@ -218,7 +218,7 @@ class RecordedSource:
     Args:
         recording: the drive (already clipped to the frames to replay).
         scenario: sets the map, the GNSS/odometry models, the outage script and
-            ``episode_frames`` (at most the recording's frames).
+            ``episode_frames`` (at most the recording's frames; 0 plays them all).
         map_model: use this map instead of the scenario's.
 
     Attributes:
@@ -240,15 +240,15 @@ class RecordedSource:
         self.rate_hz = float(recording.rate_hz or scenario.rate_hz)
         _check_rate(recording, self.rate_hz, where)
         n = len(recording)
+        if n < 2:
+            raise ScenarioError(f"{where}: the log {recording.name!r} has {n} frame; need >= 2")
         if scenario.episode_frames > n:
             raise ScenarioError(
                 f"{where}: episode_frames = {scenario.episode_frames} asks for more frames "
                 f"than the log {recording.name!r} gives ({n}, after log.first_frame and "
                 "log.num_frames)"
             )
-        if n < 2:
-            raise ScenarioError(f"{where}: the log {recording.name!r} has {n} frame; need >= 2")
-        self.num_frames = scenario.episode_frames
+        self.num_frames = scenario.episode_frames or n
         self._zones: dict[str, NDArray[np.float64]] = {}
         world_bounds = None
         if map_model is not None:

@@ -170,6 +170,10 @@ def test_native_log_scenario_runs_through_make(exported, tmp_path):
         env2.close()
         with pytest.raises(ScenarioError, match="episode_frames = 13 asks for more"):
             gym.make("stereoloc_gym:StereoLoc-v0", scenario=str(scn), episode_frames=13)
+        env3 = gym.make("stereoloc_gym:StereoLoc-v0", scenario=str(scn), episode_frames=0,
+                        log__first_frame=2)  # fmt: skip
+        assert env3.unwrapped.source.num_frames == 10  # 0: every frame of the clip
+        env3.close()
         with pytest.raises(ScenarioError, match="log.first_frame = 12 is outside"):
             gym.make("stereoloc_gym:StereoLoc-v0", scenario=str(scn), log__first_frame=12)
     finally:
@@ -201,6 +205,9 @@ def test_log_scenario_validation_names_the_key(tmp_path, overrides, message):
 
 def test_log_maps_need_a_log_world():
     from stereoloc_gym.scenario import load_scenario
+
+    with pytest.raises(ScenarioError, match="episode_frames: must be >= 2"):
+        load_scenario("urban_grid", episode_frames=0)  # 0 means "all" only for logs
 
     with pytest.raises(ScenarioError, match="map.kind: .stereo. maps are built from a log"):
         load_scenario("urban_grid", map__kind="stereo")
