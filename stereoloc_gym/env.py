@@ -73,6 +73,11 @@ class StereoLocEnv(gym.Env):
         when invalid: check ``valid``); ``odometry`` ``(2,)`` speed m/s and yaw rate
         rad/s; ``t_s`` ``(1,)``; with ``images=True`` also ``left``/``right``.
 
+    Attributes:
+        pose_bounds_xy: ``(2, 2)`` ``[[xmin, ymin], [xmax, ymax]]`` world extent the
+            action's pose box is built from (the source's ``bounds_xy``, else its
+            world's, else +-1 km).
+
     Info: after ``reset`` it describes frame 0; after ``step`` it describes the frame
     just scored: ``frame``, ``t_s``, ``gnss_valid``, ``errors`` (``translation_m``,
     ``rotation_deg``, ``feature_space``) and ``estimate`` (``(4, 4)``).
@@ -120,9 +125,8 @@ class StereoLocEnv(gym.Env):
             bounds = getattr(getattr(self.source, "world", None), "bounds_xy", None)
         if bounds is None:
             bounds = np.array([[-1000.0, -1000.0], [1000.0, 1000.0]])
-        #: ``(2, 2)`` world extent the action's pose box is built from
-        self._pose_bounds_xy = np.asarray(bounds, dtype=np.float64).copy()
-        self._pose_centre, self._pose_half = _pose_box(self._pose_bounds_xy)
+        self.pose_bounds_xy = np.asarray(bounds, dtype=np.float64).copy()
+        self._pose_centre, self._pose_half = _pose_box(self.pose_bounds_xy)
 
         H, W = rig.height, rig.width
         obs = {

@@ -73,7 +73,7 @@ def export_episode(
         f"stereo: {s.stereo.mode}"
         + (" (depth and disparity as the env's pipeline computed them)" if sgbm_pipeline else ""),
     ]
-    bounds = u._pose_bounds_xy
+    bounds = u.pose_bounds_xy
     with NativeLogWriter(
         out_dir,
         u.rig,
