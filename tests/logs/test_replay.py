@@ -141,14 +141,11 @@ def _log_scenario(tmp_path: Path, log: Path, extra: str = "", **top: str) -> Pat
     return p
 
 
-def test_native_log_scenario_runs_through_make(exported, tmp_path):
-    live, _, path = exported
-    if live.unwrapped.scenario.stereo.mode == "sgbm":
-        pytest.skip("one log scenario is enough (the noise-model export)")
-    import shutil
-
-    log = tmp_path / "logs" / "ep"
-    shutil.copytree(path, log)
+def test_native_log_scenario_runs_through_make(tmp_path):
+    live = gym.make("stereoloc_gym:StereoLoc-v0", scenario="urban_grid",
+                    stereo__mode="noise_model", **LIVE)  # fmt: skip
+    log = export_episode(live, SEED, tmp_path / "logs" / "ep")
+    live.close()
     scn = _log_scenario(tmp_path, log)
     env = gym.make("stereoloc_gym:StereoLoc-v0", scenario=str(scn))
     try:
