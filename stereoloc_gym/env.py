@@ -32,7 +32,7 @@ from stereoloc_gym.problem import LocalizationProblem, Prior
 from stereoloc_gym.render import MapRenderer
 from stereoloc_gym.rig import tracker_rig
 from stereoloc_gym.scenario import Scenario, load_scenario
-from stereoloc_gym.source import EpisodeSource, SensorFrame, SyntheticSource
+from stereoloc_gym.source import EpisodeSource, SensorFrame, make_source
 from stereoloc_gym.stereo_pipeline import ProcessedStereo, StereoPipeline
 
 #: Virtual depth backends of the cost.
@@ -61,7 +61,8 @@ class StereoLocEnv(gym.Env):
         render_mode: ``None`` or ``"rgb_array"``.
         images: include the left and right images in the observation.
         source: an :class:`~stereoloc_gym.source.EpisodeSource` to replay instead of
-            the scenario's synthetic world (the scenario still sets the cost, the
+            the scenario's own source (its synthetic world, or its log for
+            ``world.kind = "log"``) (the scenario still sets the cost, the
             stereo matcher and the divergence threshold).
         **overrides: scenario keys to override (``episode_frames=50``,
             ``stereo={"mode": "noise_model"}`` or ``stereo__mode="noise_model"``).
@@ -72,6 +73,11 @@ class StereoLocEnv(gym.Env):
         ``gnss`` ``{valid, position_m (3,), rpy_rad (3,), sigma_m (1,)}`` (zeros
         when invalid: check ``valid``); ``odometry`` ``(2,)`` speed m/s and yaw rate
         rad/s; ``t_s`` ``(1,)``; with ``images=True`` also ``left``/``right``.
+
+    Attributes:
+        pose_bounds_xy: ``(2, 2)`` ``[[xmin, ymin], [xmax, ymax]]`` world extent the
+            action's pose box is built from (the source's ``bounds_xy``, else its
+            world's, else +-1 km).
 
     Info: after ``reset`` it describes frame 0; after ``step`` it describes the frame
     just scored: ``frame``, ``t_s``, ``gnss_valid``, ``errors`` (``translation_m``,
@@ -110,17 +116,20 @@ class StereoLocEnv(gym.Env):
         self.cost_backend = backend or self.scenario.cost.backend
         self.backend = self.cost_backend
         self.images = images
-        self.source: EpisodeSource = source or SyntheticSource(self.scenario)
+        self.source: EpisodeSource = source or make_source(self.scenario)
         rig = self.source.rig
         self.rig = rig
         # the tracker's cost may use a calibrated vehicle_T_camera; the sensors never do
         self.tracker_rig = tracker_rig(self.scenario, rig)
         self.pipeline = StereoPipeline(self.scenario.stereo, rig)
         self._map_renderer: MapRenderer | None = None
-        bounds = getattr(getattr(self.source, "world", None), "bounds_xy", None)
+        bounds = getattr(self.source, "bounds_xy", None)
+        if bounds is None:
+            bounds = getattr(getattr(self.source, "world", None), "bounds_xy", None)
         if bounds is None:
             bounds = np.array([[-1000.0, -1000.0], [1000.0, 1000.0]])
-        self._pose_centre, self._pose_half = _pose_box(bounds)
+        self.pose_bounds_xy = np.asarray(bounds, dtype=np.float64).copy()
+        self._pose_centre, self._pose_half = _pose_box(self.pose_bounds_xy)
 
         H, W = rig.height, rig.width
         obs = {
@@ -261,8 +270,9 @@ class StereoLocEnv(gym.Env):
     def map_renderer(self) -> MapRenderer:
         """The renderer of the prior map (virtual depth at the cost grid)."""
         if self._map_renderer is None:
+            cost = self.scenario.cost
             self._map_renderer = MapRenderer(
-                self.source.map_model, self.rig, self.scenario.cost.downsample
+                self.source.map_model, self.rig, cost.downsample, point_size_px=cost.point_size_px
             )
         return self._map_renderer
 

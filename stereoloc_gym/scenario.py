@@ -52,7 +52,9 @@ class WorldConfig:
         kind: ``"procedural"`` (seeded city generator), ``"mesh"`` (a file) or
             ``"cityjson"`` (a CityJSON city model, see
             :mod:`stereoloc_gym.world.cityjson`; textured with the project's textures,
-            routes along its road surfaces unless ``route.waypoints_xy`` is given).
+            routes along its road surfaces unless ``route.waypoints_xy`` is given), or
+            ``"log"`` (a recorded drive, see :class:`LogConfig`: the episode replays
+            its frames and there is no world to render).
         seed: seed of the generator (and of a city model's textures); the world is
             fixed per scenario, not per episode.
         mesh_file: OBJ/PLY/GLB path for ``kind = "mesh"``, relative to the scenario file.
@@ -62,7 +64,7 @@ class WorldConfig:
         city: generator parameters.
     """
 
-    kind: Literal["procedural", "mesh", "cityjson"] = "procedural"
+    kind: Literal["procedural", "mesh", "cityjson", "log"] = "procedural"
     seed: int = 0
     mesh_file: str = ""
     cityjson_file: str = ""
@@ -92,9 +94,21 @@ class MapConfig:
         survey_height_m: survey sensor height above the ground, metres.
         survey_up_deg: how far above the horizon the survey sensor sees, degrees
             (like a 360-degree lidar's upper field of view; it sees as far below).
+        voxel_m: voxel edge of the maps built from a log (``"stereo"``,
+            ``"lidar"``), metres: one point is kept per occupied voxel.
+        mapping_stride: the ``"stereo"`` map uses every ``mapping_stride``-th frame.
+        mapping_min_views: the ``"stereo"`` map keeps the voxels seen by at least
+            this many of those frames (removes matching outliers).
+
+    Map kinds built from a log (``world.kind = "log"``, see
+    :mod:`stereoloc_gym.logs.mapping`): ``"stereo"``, the log's own stereo depth
+    (matched and pruned like the env's observations) back-projected with the
+    ground-truth poses, up to ``max_range_m`` from the camera: a *self-map*, made
+    from the very frames the episode replays; ``"lidar"``, the log's lidar scans
+    accumulated with the ground-truth poses, up to ``max_range_m`` from the lidar.
     """
 
-    kind: Literal["mesh", "points", "file"] = "mesh"
+    kind: Literal["mesh", "points", "file", "stereo", "lidar"] = "mesh"
     file: str = ""
     offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     points_per_m2: float = 20.0
@@ -103,6 +117,37 @@ class MapConfig:
     survey_step_m: float = 4.0
     survey_height_m: float = 2.3
     survey_up_deg: float = 25.0
+    voxel_m: float = 0.2
+    mapping_stride: int = 1
+    mapping_min_views: int = 1
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    """A recorded drive replayed by the episode (``world.kind = "log"``).
+
+    Attributes:
+        format: ``"kitti_odometry"`` (a KITTI odometry sequence directory),
+            ``"kitti_raw"`` (a KITTI raw drive directory) or ``"native"`` (the
+            project's own log format, see :mod:`stereoloc_gym.logs.native`).
+        path: the log directory, relative to the scenario file.
+        poses_file: ground-truth poses for ``"kitti_odometry"``, relative to the
+            scenario file (empty: the reader's default).
+        first_frame: first frame of the log used.
+        num_frames: frames used from ``first_frame`` on; 0 takes all. The episode
+            plays the first ``episode_frames`` of them (more is an error; an
+            ``episode_frames`` of 0 plays them all).
+        gnss: ``"recorded"`` replays the log's own GNSS readings (the outage script
+            still applies on top); ``"simulate"`` draws them from the ground truth
+            with the ``[gnss]`` receiver model (also when the log has none).
+    """
+
+    format: Literal["kitti_odometry", "kitti_raw", "native"] = "native"
+    path: str = ""
+    poses_file: str = ""
+    first_frame: int = 0
+    num_frames: int = 0
+    gnss: Literal["recorded", "simulate"] = "recorded"
 
 
 @dataclass(frozen=True)
@@ -287,6 +332,9 @@ class CostConfig:
             grid (stride-subsampled in raster order); 0 uses every used cell.
         backend: virtual depth backend: ``"pyrender"`` (the reference: renders the
             grid) or ``"fast"`` (Embree ray casting at the sampled cells only).
+        point_size_px: splat size of point maps in the virtual depth, cost-grid
+            pixels (the nearest splat wins, so big splats pull the virtual depth of
+            receding surfaces such as the road towards the camera).
     """
 
     downsample: int = 4
@@ -296,6 +344,7 @@ class CostConfig:
     truncation_m: float = 2.0
     sample_cells: int = 1024
     backend: Literal["pyrender", "fast"] = "pyrender"
+    point_size_px: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -380,6 +429,7 @@ class Scenario:
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
     cost: CostConfig = field(default_factory=CostConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    log: LogConfig = field(default_factory=LogConfig)
     source_file: str = ""
 
 
@@ -579,8 +629,8 @@ def validate(s: Scenario) -> None:
 
     if s.rate_hz <= 0:
         fail("rate_hz", "must be > 0")
-    if s.episode_frames < 2:
-        fail("episode_frames", "must be >= 2")
+    if s.episode_frames < 2 and not (s.world.kind == "log" and s.episode_frames == 0):
+        fail("episode_frames", 'must be >= 2 (or 0 = all frames of the log, world.kind = "log")')
     if s.world.kind == "mesh":
         if not s.world.mesh_file:
             fail("world.mesh_file", 'required when world.kind = "mesh"')
@@ -603,6 +653,31 @@ def validate(s: Scenario) -> None:
         path = resolve_relative(s, s.map.file)
         if not path.is_file():
             fail("map.file", f"file {str(path)!r} does not exist")
+    if s.world.kind == "log":
+        if not s.log.path:
+            fail("log.path", 'required when world.kind = "log"')
+        log_dir = resolve_log_path(s)
+        if not log_dir.is_dir():
+            fail("log.path", f"directory {str(log_dir)!r} does not exist")
+        if s.log.poses_file:
+            poses = resolve_relative(s, s.log.poses_file)
+            if not poses.is_file():
+                fail("log.poses_file", f"file {str(poses)!r} does not exist")
+        if s.map.kind in ("mesh", "points"):
+            fail("map.kind", f'a log world has no mesh to give a {s.map.kind!r} map; use '
+                 '"stereo" (a self-map from the log) or "lidar"')  # fmt: skip
+    elif s.map.kind in ("stereo", "lidar"):
+        fail("map.kind", f'{s.map.kind!r} maps are built from a log: needs world.kind = "log"')
+    if s.log.first_frame < 0:
+        fail("log.first_frame", "must be >= 0")
+    if s.log.num_frames < 0:
+        fail("log.num_frames", "must be >= 0 (0 = all frames)")
+    if not s.map.voxel_m > 0:
+        fail("map.voxel_m", "must be > 0")
+    if s.map.mapping_stride < 1:
+        fail("map.mapping_stride", "must be >= 1")
+    if s.map.mapping_min_views < 1:
+        fail("map.mapping_min_views", "must be >= 1")
     lo, hi = s.world.city.building_height_m
     if not 0 < lo <= hi:
         fail("world.city.building_height_m", "expected 0 < min <= max")
@@ -614,6 +689,8 @@ def validate(s: Scenario) -> None:
         fail("stereo.dropout", "must be in [0, 1)")
     if s.cost.downsample < 1:
         fail("cost.downsample", "must be >= 1")
+    if not s.cost.point_size_px > 0:
+        fail("cost.point_size_px", "must be > 0")
     if s.cost.sample_cells < 0:
         fail("cost.sample_cells", "must be >= 0 (0 = every used cell)")
     for i, (t0, t1) in enumerate(s.outages.intervals_s):
@@ -669,3 +746,13 @@ def resolve_world_path(s: Scenario) -> Path | None:
     if s.world.kind == "cityjson":
         return resolve_relative(s, s.world.cityjson_file)
     return None
+
+
+def resolve_log_path(s: Scenario) -> Path:
+    """Path of ``log.path`` (relative to the scenario file)."""
+    return resolve_relative(s, s.log.path)
+
+
+def resolve_log_poses_file(s: Scenario) -> Path | None:
+    """Path of ``log.poses_file`` (relative to the scenario file), ``None`` if unset."""
+    return resolve_relative(s, s.log.poses_file) if s.log.poses_file else None

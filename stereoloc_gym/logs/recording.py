@@ -24,7 +24,13 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.rig import StereoRig
 
-_WHAT = {"left": "left image", "right": "right image", "depth": "depth map", "lidar": "lidar scan"}
+_WHAT = {
+    "left": "left image",
+    "right": "right image",
+    "depth": "depth map",
+    "lidar": "lidar scan",
+    "disparity": "disparity map",
+}
 
 
 class RecordingError(ValueError):
@@ -62,6 +68,8 @@ class FrameFiles:
         depth: stereo depth (``.npy`` float32 metres, or 16-bit PNG in millimetres).
         lidar: a scan (KITTI ``.bin``: ``(N, 4) float32`` x, y, z, reflectance in the
             lidar frame).
+        disparity: stereo disparity (``.npy`` float32 pixels, NaN where invalid), when
+            the log keeps the matcher's own output (the replay then uses it as is).
     """
 
     frame_id: str
@@ -69,6 +77,7 @@ class FrameFiles:
     right: Path | None = None
     depth: Path | None = None
     lidar: Path | None = None
+    disparity: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -93,6 +102,11 @@ class Recording:
         notes: what the reader assumed or derived (shown in scenario descriptions).
         start_time_ns: absolute time of ``t_s = 0``, nanoseconds since the Unix epoch
             (UTC), when the log has absolute timestamps.
+        bounds_xy: ``(2, 2) float64`` ``[[xmin, ymin], [xmax, ymax]]`` of the world
+            the drive was recorded in, when the log states it (the env's pose box);
+            ``None``: taken from the trajectory and the map.
+        rate_hz: the nominal frame rate the log states, Hz (``None``: the replay
+            takes the scenario's ``rate_hz``, checked against ``t_s``).
     """
 
     name: str
@@ -108,6 +122,8 @@ class Recording:
     geodetic_origin: tuple[float, float, float] | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
     start_time_ns: int | None = None
+    bounds_xy: NDArray[np.float64] | None = None
+    rate_hz: float | None = None
 
     def __len__(self) -> int:
         return len(self.frames)
