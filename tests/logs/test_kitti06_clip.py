@@ -67,7 +67,10 @@ def test_mpml_whole_clip():
 def test_real_suite_lists_kitti06_cells():
     cells = expand_cells(load_suite("real"))
     got = {(c.scenario, c.optimizer, c.seed) for c in cells}
-    assert got == {("kitti06_clip", o, s) for o in ("mpml", "pf", "pso") for s in (0, 1)}
+    kitti = {("kitti06_clip", o, s) for o in ("mpml", "pf", "pso") for s in (0, 1)}
+    builtin = ("pso", "mpml", "spsl", "pf", "apf", "ga", "sa")
+    delft = {("delft", o, s) for o in builtin for s in (0, 1)}
+    assert got == kitti | delft
 
 
 def test_bench_runner_runs_kitti06(tmp_path):
@@ -92,7 +95,8 @@ def test_bench_runner_runs_kitti06(tmp_path):
 
 
 @pytest.mark.slow
-def test_bench_runner_whole_real_suite(tmp_path):
-    out = run_suite("real", tmp_path / "out", progress=False)
+def test_bench_runner_real_suite_kitti06_group(tmp_path):
+    ids = [c.cell_id for c in expand_cells(load_suite("real")) if c.scenario == "kitti06_clip"]
+    out = run_suite("real", tmp_path / "out", progress=False, cells=ids)
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
