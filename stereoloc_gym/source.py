@@ -166,6 +166,16 @@ def build_map(
     return MapModel(kind="points", points_m=sample_point_map(world, map_cfg, rng))
 
 
+def scenario_world_and_map(scenario: Scenario) -> tuple[World, MapModel]:
+    """The static world and the prior map of a scenario whose world is not a log
+    (both cached), with every file the scenario names resolved against it."""
+    world_file = resolve_world_path(scenario)
+    mesh = str(world_file) if world_file is not None else ""
+    map_file = str(resolve_relative(scenario, scenario.map.file)) if scenario.map.file else ""
+    world = build_world(scenario.world, mesh)
+    return world, build_map(scenario.world, scenario.map, mesh, map_file)
+
+
 def _child_rngs(rng: np.random.Generator, n: int) -> list[np.random.Generator]:
     seeds = rng.integers(0, 2**63 - 1, size=n)
     return [np.random.default_rng(int(s)) for s in seeds]
@@ -188,11 +198,7 @@ class SyntheticSource:
         self.rate_hz = scenario.rate_hz
         self.num_frames = scenario.episode_frames
         self.rig = StereoRig.from_config(scenario.rig)
-        world_file = resolve_world_path(scenario)
-        mesh = str(world_file) if world_file is not None else ""
-        map_file = str(resolve_relative(scenario, scenario.map.file)) if scenario.map.file else ""
-        self.world = build_world(scenario.world, mesh)
-        self.map_model = build_map(scenario.world, scenario.map, mesh, map_file)
+        self.world, self.map_model = scenario_world_and_map(scenario)
         self._backend = backend
         self._renderer: WorldRenderer | None = None
         self.trajectory: Trajectory | None = None

@@ -43,9 +43,8 @@ from stereoloc_gym.scenario import (
     StereoConfig,
     resolve_log_path,
     resolve_log_poses_file,
-    resolve_mesh_path,
 )
-from stereoloc_gym.source import GnssSample, SensorFrame, _child_rngs, build_map, build_world
+from stereoloc_gym.source import GnssSample, SensorFrame, _child_rngs, scenario_world_and_map
 from stereoloc_gym.world.types import Trajectory
 
 __all__ = [
@@ -256,11 +255,9 @@ class RecordedSource:
         elif scenario.world.kind == "log":
             self.map_model = log_map(scenario)
         else:
-            mesh = str(resolve_mesh_path(scenario)) if scenario.world.kind == "mesh" else ""
-            world = build_world(scenario.world, mesh)
+            world, self.map_model = scenario_world_and_map(scenario)
             self._zones = world.zones
             world_bounds = world.bounds_xy
-            self.map_model = build_map(scenario.world, scenario.map, mesh)
         self.bounds_xy = self._bounds(world_bounds)
         self._traj = trajectory_from_poses(
             recording.t_s[: self.num_frames], recording.world_T_vehicle[: self.num_frames]

@@ -6,8 +6,9 @@ renders and matches each (scenario content, seed) once, as a native log
 runs every cell from that log (:class:`~stereoloc_gym.logs.replay.RecordedSource`).
 The replay reproduces the live observations bit for bit, so the results are those
 of live episodes. The cache key is the SHA-1 of the loaded scenario's content (all
-keys after overrides, not its path): an edited scenario gets a new entry and is
-rendered again. Scenarios that already replay a log (``world.kind = "log"``) run
+keys after overrides, not its path), of the files it reads its world and map from,
+and of the package version: an edited scenario, mesh or city model gets a new entry
+and is rendered again. Scenarios that already replay a log (``world.kind = "log"``) run
 directly.
 """
 
@@ -29,14 +30,27 @@ __all__ = ["cached_episode_dir", "replay_env", "scenario_hash"]
 
 
 def scenario_hash(scenario: Any) -> str:
-    """12 hex digits of the SHA-1 of a scenario's content (its path excluded).
+    """12 hex digits of the SHA-1 of a scenario's content (its path excluded), the
+    bytes of its world and map files, and the package version.
 
     Args:
         scenario: a loaded :class:`~stereoloc_gym.scenario.Scenario`.
     """
+    from stereoloc_gym import __version__
+    from stereoloc_gym.scenario import resolve_relative, resolve_world_path
+
     d = dataclasses.asdict(scenario)
     d.pop("source_file", None)
-    blob = json.dumps({"log_format": FORMAT_VERSION, "scenario": d}, sort_keys=True)
+    files = {}
+    world_file = resolve_world_path(scenario)
+    map_file = resolve_relative(scenario, scenario.map.file) if scenario.map.file else None
+    for key, path in (("world", world_file), ("map", map_file)):
+        if path is not None and path.is_file():
+            files[key] = hashlib.sha1(path.read_bytes()).hexdigest()
+    blob = json.dumps(
+        {"log_format": FORMAT_VERSION, "package": __version__, "scenario": d, "files": files},
+        sort_keys=True,
+    )
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 

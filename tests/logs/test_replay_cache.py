@@ -80,3 +80,31 @@ def test_cache_entry_per_scenario_content_and_seed(tmp_path):
     assert cached_episode_dir(tmp_path, scn, 4) != path
     # the file path is not part of the content
     assert scenario_hash(load_scenario(scn.source_file, **OVERRIDES)) == scenario_hash(scn)
+
+
+def test_key_follows_the_world_file_and_a_city_model_replays(tmp_path):
+    """The key covers the bytes of the file the world is read from; a CityJSON world
+    (delft) goes through the cache like a procedural one."""
+    import shutil
+
+    from stereoloc_gym.scenario import resolve_world_path
+
+    delft = load_scenario("delft")
+    local = tmp_path / "delft.toml"
+    shutil.copy(delft.source_file, local)
+    (tmp_path / "data" / "cityjson").mkdir(parents=True)
+    model = tmp_path / "data" / "cityjson" / "delft.city.json"
+    shutil.copy(resolve_world_path(delft), model)
+    before = scenario_hash(load_scenario(local))
+    assert before == scenario_hash(delft)  # same content, other path
+    model.write_text(model.read_text() + "\n")
+    assert scenario_hash(load_scenario(local)) != before
+
+    over = {"episode_frames": 3, "stereo__mode": "noise_model", "tracker__budget": 10}
+    env = replay_env("delft", over, 0, tmp_path / "cache")
+    try:
+        assert isinstance(env.unwrapped.source, RecordedSource)
+        obs, _ = env.reset(seed=0)
+        assert obs["mask"].any()
+    finally:
+        env.close()
