@@ -331,7 +331,9 @@ def make_calibration_task(
         if backend == "fast":
             from stereoloc_gym.raycast import RayCaster
 
-            caster = RayCaster(source.map_model, renderer.small_rig)
+            # one scene of the whole map: the training frames lie far apart, and a tiled
+            # window would be rebuilt at every frame switch (the result is the same)
+            caster = RayCaster(source.map_model, renderer.small_rig, tile_m=None)
         pipeline = StereoPipeline(scn.stereo, rig)
         grid = (renderer.small_rig.height, renderer.small_rig.width)
         out: list[CalibrationFrame] = []
