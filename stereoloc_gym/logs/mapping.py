@@ -23,8 +23,7 @@ from stereoloc_gym.logs.recording import Recording, RecordingError
 from stereoloc_gym.scenario import StereoConfig
 from stereoloc_gym.source import GnssSample, SensorFrame
 from stereoloc_gym.stereo_pipeline import StereoPipeline
-from stereoloc_gym.world.survey import _thin as voxel_thin
-from stereoloc_gym.world.survey import _voxel_keys as voxel_keys
+from stereoloc_gym.world.survey import voxel_keys, voxel_thin
 
 F32 = NDArray[np.float32]
 

@@ -206,18 +206,18 @@ def _scan_points(
     return rays_w[ok] * depth[ok][:, None] + position_m.astype(np.float32)
 
 
-def _voxel_keys(p: NDArray[np.float32], voxel_m: float) -> NDArray[np.int64]:
+def voxel_keys(p: NDArray[np.float32], voxel_m: float) -> NDArray[np.int64]:
     """One int64 key per point from its voxel index (grid shifted by half a voxel)."""
     ijk = np.floor(p * np.float32(1.0 / voxel_m) + np.float32(0.5)).astype(np.int64)
     ijk += 1 << 20
     return (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
 
 
-def _thin(p: NDArray[np.float32], voxel_m: float) -> NDArray[np.float32]:
+def voxel_thin(p: NDArray[np.float32], voxel_m: float) -> NDArray[np.float32]:
     """The first point of every occupied voxel, in voxel-key order."""
     if len(p) == 0:
         return p
-    _, first = np.unique(_voxel_keys(p, voxel_m), return_index=True)
+    _, first = np.unique(voxel_keys(p, voxel_m), return_index=True)
     return p[first]
 
 
@@ -272,12 +272,12 @@ def survey_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> 
             for pos in stops:
                 depth = renderer.depth(survey_camera_poses(pos))
                 scan = _scan_points(depth, rays_w, ray_len, pos, cfg.max_range_m)
-                pts.append(_thin(scan, voxel))
+                pts.append(voxel_thin(scan, voxel))
         finally:
             renderer.close()
-        per_street.append(_thin(np.concatenate(pts), voxel))
+        per_street.append(voxel_thin(np.concatenate(pts), voxel))
     if not per_street:
         return np.zeros((0, 3), np.float32)
-    p = _thin(np.concatenate(per_street), voxel).astype(np.float64)
+    p = voxel_thin(np.concatenate(per_street), voxel).astype(np.float64)
     p = p + rng.normal(0.0, cfg.noise_m, p.shape)
     return p.astype(np.float32)

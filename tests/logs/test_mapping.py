@@ -13,7 +13,7 @@ from stereoloc_gym.logs.native import NativeLogWriter, read_native
 from stereoloc_gym.logs.recording import FrameFiles, Recording, RecordingError
 from stereoloc_gym.rig import ALIGNED_T_OPTICAL, StereoRig
 from stereoloc_gym.scenario import StereoConfig
-from stereoloc_gym.world.survey import _voxel_keys
+from stereoloc_gym.world.survey import voxel_keys
 
 VEHICLE_T_LIDAR = xyzrpy_to_matrix([0.5, 0.0, 1.0, 0.0, 0.0, 0.0])
 POSES = np.array(
@@ -89,7 +89,7 @@ def test_lidar_map_of_a_known_plane_and_box(tmp_path):
     d = np.linalg.norm(m[:, None, :] - lidar_xyz[None], axis=2).min(axis=1)
     assert d.max() <= rng + 1e-3
     # one point per voxel, and the ground is covered densely within range
-    keys = _voxel_keys(m, voxel)
+    keys = voxel_keys(m, voxel)
     assert len(np.unique(keys)) == len(m)
     ground = m[np.abs(m[:, 2]) < 1e-4]
     near0 = np.linalg.norm(ground[:, :2] - lidar_xyz[0, :2], axis=1) < 20.0
@@ -145,7 +145,7 @@ def test_stereo_mapping_pass_back_projects_with_the_poses(tmp_path):
     voxel = 0.1
     both = stereo_mapping_pass(rec, cfg, voxel_m=voxel, stride=1)
     assert np.abs(both[:, 0] - WALL_X).max() < 1e-3  # on the wall
-    assert len(np.unique(_voxel_keys(both, voxel))) == len(both)
+    assert len(np.unique(voxel_keys(both, voxel))) == len(both)
     # the image spans u in [0, 63] about cx = 31.5: y = -(u - cx) / fx * z
     z0 = WALL_X - 1.0
     half0 = 31.5 / 30.0 * z0
