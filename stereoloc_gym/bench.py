@@ -627,6 +627,11 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def _worker_init(threads: int) -> None:
+    """Share the cores among the worker processes: OpenCV's and numba's threads (the
+    fast backends' default thread count follows numba's)."""
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     try:
         import cv2
 

@@ -194,7 +194,7 @@ class PointCaster:
         znear_m, zfar_m: the reference camera's clip planes (default 0.2 m and
             ``4 * max_depth_m``).
         clip_centre: drop points whose centre projects outside the viewport.
-        threads: numba threads (default: CPU count, at most 4).
+        threads: numba threads (default: :func:`~stereoloc_gym.raycast.default_threads`).
         tile_m: tile edge of the active buffer, metres; ``None``: every point.
         view_radius_m, view_angle_deg: bounds of the cached view cull.
 

@@ -18,9 +18,10 @@ rebuilt when the vehicle crosses into another tile. Per-frame cost therefore doe
 not grow with the size of the map, and the result is exactly that of a scene of
 the whole map (``tile_m=None``).
 
-Embree releases the GIL while it traces, so a batch is split over a small pool of
-threads (``threads``, default: the CPU count, at most 4); each ray's result does
-not depend on the split, so results are identical for any thread count.
+**Tracing** (:mod:`stereoloc_gym.embree`): one compiled loop builds the rays and
+traces them in packets of 8 (``rtcIntersect8``), split over ``threads`` numba
+threads (default: numba's thread count, at most 4) at packet boundaries, so results
+are identical for any thread count, and equal to one ``rtcIntersect1`` per ray.
 
 Only mesh maps; point maps have their own backend (:mod:`stereoloc_gym.pointcast`).
 """
@@ -28,12 +29,12 @@ Only mesh maps; point maps have their own backend (:mod:`stereoloc_gym.pointcast
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from stereoloc_gym import embree
 from stereoloc_gym.cost import VIRTUAL_RANGE_FACTOR
 from stereoloc_gym.render import MapModel, MapRenderer
 from stereoloc_gym.rig import StereoRig
@@ -43,32 +44,16 @@ from stereoloc_gym.tiles import TileIndex, TileWindow
 _MIN_RAYS_PER_SPLIT = 2048
 
 
-@numba.njit(cache=True)
-def _world_rays(
-    poses: NDArray[np.float64], rays_t: NDArray[np.float64]
-) -> tuple[NDArray[np.float32], NDArray[np.float32]]:  # pragma: no cover - compiled
-    """Origins and directions ``(N * M, 3) float32`` of camera rays ``(3, M)`` for ``(N, 4, 4)``."""
-    n, m = poses.shape[0], rays_t.shape[1]
-    org = np.empty((n * m, 3), np.float32)
-    dirs = np.empty((n * m, 3), np.float32)
-    for c in range(n):
-        T = poses[c]
-        for j in range(m):
-            a, b, z = rays_t[0, j], rays_t[1, j], rays_t[2, j]
-            k = c * m + j
-            for i in range(3):
-                dirs[k, i] = T[i, 0] * a + T[i, 1] * b + T[i, 2] * z
-                org[k, i] = T[i, 3]
-    return org, dirs
-
-
 class FastBackendError(ValueError):
     """The fast backend cannot serve this map or is not installed."""
 
 
 def default_threads(threads: int | None) -> int:
-    """Threads for a batch: ``threads``, else the CPU count capped at 4 (at least 1)."""
-    return max(1, min(4, os.cpu_count() or 1) if threads is None else int(threads))
+    """Threads for a batch: ``threads``, else numba's thread count (the CPU count
+    unless ``NUMBA_NUM_THREADS`` or ``numba.set_num_threads`` says less) capped at 4."""
+    if threads is not None:
+        return max(1, int(threads))
+    return max(1, min(4, numba.get_num_threads(), os.cpu_count() or 1))
 
 
 def cell_rays(rig: StereoRig, cells: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -121,7 +106,7 @@ class RayCaster:
     Args:
         map_model: a mesh map.
         small_rig: the rig of the cost grid (``rig.scaled(downsample)``).
-        threads: threads tracing a batch (default: CPU count, at most 4).
+        threads: threads tracing a batch (default: :func:`default_threads`).
         tile_m: tile edge of the active submap, metres; ``None`` puts the whole map
             in one scene.
         range_m: z-depth at which rays end (default ``VIRTUAL_RANGE_FACTOR *
@@ -142,11 +127,9 @@ class RayCaster:
         range_m: float | None = None,
     ) -> None:
         try:
-            from embreex import rtcore_scene
-            from embreex.mesh_construction import TriangleMesh
-        except ImportError as exc:  # pragma: no cover - embreex is a dependency
-            raise FastBackendError("the fast backend needs embreex (pip install embreex)") from exc
-        self._scene_cls, self._mesh_cls = rtcore_scene.EmbreeScene, TriangleMesh
+            embree.device()
+        except embree.EmbreeError as exc:
+            raise FastBackendError(f"the fast backend cannot use Embree: {exc}") from exc
         self._tris = map_triangles(map_model)
         self.triangles = len(self._tris)
         self.rig = small_rig
@@ -156,13 +139,13 @@ class RayCaster:
         if not self.range_m > 0:
             raise ValueError(f"range_m must be > 0, got {range_m!r}")
         self.threads = default_threads(threads)
-        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self._buffers = embree.PacketBuffers(self.threads)
         self._window: TileWindow | None = None
         if tile_m is not None:
             xy = self._tris[:, :, :2].astype(np.float64)
             index = TileIndex(xy.min(axis=1), xy.max(axis=1), tile_m)
             self._window = TileWindow(index, self.range_m * longest_ray(small_rig))
-        self._scene = None
+        self._scene: embree.TriangleScene | None = None
         self.active_triangles = 0
         self.rebuilds = 0
         self._cells: NDArray[np.int64] | None = None
@@ -171,26 +154,11 @@ class RayCaster:
             self._build(self._tris)
 
     def _build(self, tris: NDArray[np.float32]) -> None:
-        self._scene = self._scene_cls()
-        if len(tris):
-            self._mesh = self._mesh_cls(self._scene, np.ascontiguousarray(tris))
+        if self._scene is not None:
+            self._scene.close()
+        self._scene = embree.TriangleScene(tris)
         self.active_triangles = len(tris)
         self.rebuilds += 1
-
-    def _trace(self, origins: NDArray[np.float32], dirs: NDArray[np.float32]) -> NDArray:
-        """``(R,) float32`` ray parameter of the first hit before ``range_m``, else ``range_m``."""
-        r = self.range_m
-
-        def run(a: int, b: int) -> NDArray:
-            far = np.full(b - a, r, np.float32)
-            return np.asarray(self._scene.run(origins[a:b], dirs[a:b], dists=far, query="DISTANCE"))
-
-        n = len(origins)
-        if self._pool is None or n < 2 * _MIN_RAYS_PER_SPLIT:
-            return run(0, n)
-        bounds = np.linspace(0, n, self.threads + 1).astype(int)
-        parts = self._pool.map(run, bounds[:-1], bounds[1:])
-        return np.concatenate(list(parts))
 
     def cell_rays(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
         """``(M, 3)`` camera-frame ray directions with unit z through cell centres."""
@@ -228,9 +196,10 @@ class RayCaster:
             self._build(self._tris[self._window.items])
         if self.active_triangles == 0:
             return np.zeros((n, m), np.float32)
-        origins, dirs = _world_rays(np.ascontiguousarray(poses), self._rays_of(cells))
-        t = self._trace(origins, dirs).reshape(n, m)
-        return np.where(t < self.range_m, t, np.float32(0.0))
+        threads = self.threads if n * m >= _MIN_RAYS_PER_SPLIT else 1
+        return embree.trace_z_depth(
+            self._scene, poses, self._rays_of(cells), self.range_m, self._buffers, threads
+        )
 
 
 def fast_backend_for(
@@ -240,7 +209,7 @@ def fast_backend_for(
 
     Args:
         renderer: the reference :class:`~stereoloc_gym.render.MapRenderer` of the cost.
-        threads: threads per batch (default: CPU count, at most 4).
+        threads: threads per batch (default: :func:`default_threads`).
         tile_m: tile edge of the active submap, metres (``None``: the whole map).
 
     Returns:
