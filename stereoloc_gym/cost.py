@@ -38,6 +38,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -147,19 +148,101 @@ def depth_cost(
     z = np.asarray(virtual_depth_m, dtype=np.float32)
     if z.ndim != 2 or z.shape[1] != len(observed.cells):
         raise ValueError(f"virtual depth must be (N, {len(observed.cells)}), got {z.shape}")
-    fb = fx * baseline_m
-    d_obs = observed.cell_disparity_px[None, :]
-    empty = (z <= 0.0) | (z > VIRTUAL_RANGE_FACTOR * max_depth_m)
-    if cfg.comparison == "disparity":
-        tau = cfg.truncation_px
-        d_virt = np.where(empty, 0.0, fb / np.where(empty, 1.0, z))
-        r = np.minimum(np.abs(d_obs - d_virt), tau)
-    elif cfg.comparison == "depth":
-        tau = cfg.truncation_m
-        z_obs = fb / d_obs
-        r = np.where(empty, tau, np.minimum(np.abs(z_obs - z), tau))
-    else:
+    if cfg.comparison not in ("disparity", "depth"):
         raise ValueError(f"unknown cost comparison {cfg.comparison!r}")
-    if map_kind == "points":
-        r = np.where(z <= 0.0, 0.5 * tau, r)
-    return r.mean(axis=1, dtype=np.float64)
+    depth = cfg.comparison == "depth"
+    fb = fx * baseline_m
+    tau = cfg.truncation_m if depth else cfg.truncation_px
+    # The dtypes numpy gives ``fb / z`` and ``min(|.|, tau)`` (a Python float adapts to
+    # float32, a numpy float64 widens), so the compiled loop rounds as numpy would.
+    v_type = (fb / np.ones(1, np.float32)).dtype.type
+    r_type = np.minimum(np.ones(1, v_type), tau).dtype.type
+    return _cost_rows(
+        np.ascontiguousarray(observed.cell_disparity_px, dtype=np.float32),
+        np.ascontiguousarray(z),
+        v_type(fb),
+        np.float32(VIRTUAL_RANGE_FACTOR * max_depth_m),
+        r_type(tau),
+        r_type(0.5 * tau),
+        depth,
+        map_kind == "points",
+        # numpy sums a float32 row in float64 through its cast buffer, block by block
+        int(np.getbufsize()) if r_type is np.float32 else max(1, z.shape[1]),
+    )
+
+
+@numba.njit(cache=True)
+def _pairwise_sum(a: NDArray[np.float64], lo: int, n: int) -> float:  # pragma: no cover
+    """numpy's pairwise summation of ``a[lo:lo + n]`` (the same grouping, so the same
+    rounding as ``np.add.reduce``)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            k = lo + i
+            r0 += a[k]
+            r1 += a[k + 1]
+            r2 += a[k + 2]
+            r3 += a[k + 3]
+            r4 += a[k + 4]
+            r5 += a[k + 5]
+            r6 += a[k + 6]
+            r7 += a[k + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
+
+
+@numba.njit(cache=True)
+def _cost_rows(  # pragma: no cover - compiled
+    d_obs: NDArray[np.float32],
+    z: NDArray[np.float32],
+    fb: float,
+    far_m: np.float32,
+    tau: float,
+    half_tau: float,
+    depth: bool,
+    points: bool,
+    bufsize: int,
+) -> NDArray[np.float64]:
+    """The truncated mean residual of each row of ``z``, as numpy computes it.
+
+    ``empty = (z <= 0) | (z > far_m)``; ``"disparity"``: ``r = min(|d_obs - fb / z|,
+    tau)`` with ``fb / z = 0`` where empty; ``"depth"``: ``r = min(|fb / d_obs - z|,
+    tau)``, ``tau`` where empty; points: ``r = half_tau`` where ``z <= 0``; then
+    ``r.mean(axis=1, dtype=float64)``: the residuals in the scalars' dtypes, summed in
+    float64 pairwise (in blocks of numpy's buffer size where they are cast). The result
+    equals the numpy expression bit for bit (tested), in one pass without temporaries.
+    """
+    n, m = z.shape
+    zero = fb - fb
+    out = np.empty(n)
+    row = np.empty(m)
+    for c in range(n):
+        for j in range(m):
+            zz = z[c, j]
+            empty = zz <= 0 or zz > far_m
+            if depth:
+                r = tau if empty else min(abs(fb / d_obs[j] - zz), tau)
+            else:
+                r = min(abs(d_obs[j] - (zero if empty else fb / zz)), tau)
+            if points and zz <= 0:
+                r = half_tau
+            row[j] = np.float64(r)
+        s = 0.0
+        for lo in range(0, m, bufsize):
+            s += _pairwise_sum(row, lo, min(bufsize, m - lo))
+        out[c] = s / m
+    return out

@@ -300,7 +300,8 @@ def trace_z_depth(
     if scene.triangles == 0 or out.size == 0:
         return out
     chunks = max(1, min(int(threads), buffers.chunks, -(-rays.shape[1] // PACKET)))
-    numba.set_num_threads(min(chunks, numba.config.NUMBA_NUM_THREADS))
+    if numba.get_num_threads() != chunks:
+        numba.set_num_threads(min(chunks, numba.config.NUMBA_NUM_THREADS))
     _trace(
         intersect8_address(), scene.handle, poses, rays, np.float32(range_m), out,
         buffers.ray, buffers.ray_u, buffers.valid, buffers.args, chunks,
@@ -310,4 +311,6 @@ def trace_z_depth(
 
 def intersect8_address() -> int:
     """Address of the loaded library's ``rtcIntersect8``."""
-    return int(ctypes.cast(library().rtcIntersect8, ctypes.c_void_p).value or 0)
+    if "intersect8" not in _state:
+        _state["intersect8"] = int(ctypes.cast(library().rtcIntersect8, ctypes.c_void_p).value or 0)
+    return _state["intersect8"]  # type: ignore[return-value]

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -62,20 +63,43 @@ class Prior:
         return self.gnss_world_T_vehicle.copy()
 
 
+@numba.njit(cache=True)
+def _pose_defects(T: NDArray[np.float64]) -> NDArray[np.int8]:  # pragma: no cover - compiled
+    """Per pose: 0 a rigid transform, 1 a non-finite entry, 2 not rigid (``R R^T`` off
+    the identity by more than 1e-6, or a last row other than ``[0, 0, 0, 1]``)."""
+    out = np.zeros(T.shape[0], np.int8)
+    for n in range(T.shape[0]):
+        finite = True
+        for i in range(4):
+            for j in range(4):
+                if not np.isfinite(T[n, i, j]):
+                    finite = False
+        if not finite:
+            out[n] = 1
+            continue
+        err = 0.0
+        for i in range(3):
+            for j in range(3):
+                s = T[n, i, 0] * T[n, j, 0] + T[n, i, 1] * T[n, j, 1] + T[n, i, 2] * T[n, j, 2]
+                err = max(err, abs(s - (1.0 if i == j else 0.0)))
+        last = max(abs(T[n, 3, 0]), abs(T[n, 3, 1]), abs(T[n, 3, 2]), abs(T[n, 3, 3] - 1.0))
+        if not (err <= 1e-6 and last <= 1e-9):
+            out[n] = 2
+    return out
+
+
 def _check_poses(world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
     T = np.asarray(world_T_vehicle, dtype=np.float64)
     if T.ndim == 2:
         T = T[None]
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"cost() takes (N, 4, 4) poses, got shape {np.shape(world_T_vehicle)}")
-    bad = ~np.isfinite(T).all(axis=(1, 2))
-    if bad.any():
-        raise ValueError(f"cost() got non-finite poses at batch indices {np.flatnonzero(bad)[:10]}")
-    R = T[:, :3, :3]
-    err = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2))
-    rigid = (err <= 1e-6) & (np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) <= 1e-9)
-    if not rigid.all():
-        i = int(np.flatnonzero(~rigid)[0])
+    defects = _pose_defects(T)
+    if defects.any():
+        bad = np.flatnonzero(defects == 1)
+        if len(bad):
+            raise ValueError(f"cost() got non-finite poses at batch indices {bad[:10]}")
+        i = int(np.flatnonzero(defects)[0])
         raise ValueError(f"cost() got a non-rigid transform at batch index {i}")
     return T
 

@@ -149,6 +149,7 @@ class RayCaster:
         self.active_triangles = 0
         self.rebuilds = 0
         self._cells: NDArray[np.int64] | None = None
+        self._cells_arg: object = None
         self._rays_t: NDArray[np.float64] = np.zeros((3, 0))
         if self._window is None:
             self._build(self._tris)
@@ -188,7 +189,11 @@ class RayCaster:
             ``range_m``.
         """
         poses = np.asarray(world_T_camera, dtype=np.float64).reshape(-1, 4, 4)
-        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        if not (cells is self._cells or cells is self._cells_arg):
+            self._cells_arg = cells  # the caller's array: the same object every call
+            cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        else:
+            cells = self._cells
         n, m = len(poses), len(cells)
         if n == 0 or m == 0:
             return np.zeros((n, m), np.float32)
