@@ -11,6 +11,8 @@ have_lib 'libEGL.so.1' || need+=(libegl1)
 [ -e /usr/lib/x86_64-linux-gnu/dri/swrast_dri.so ] || ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1 \
   || ls /usr/lib/*/libEGL_mesa.so.0 >/dev/null 2>&1 || need+=(libgl1-mesa-dri libegl-mesa0)
 have_lib 'libGL.so.1' || need+=(libgl1)
+# numba's OpenMP threading layer: the fast cost backends' threads start with little latency
+have_lib 'libgomp.so.1' || need+=(libgomp1)
 python3 -c 'import ensurepip' >/dev/null 2>&1 || need+=(python3-venv)
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing system packages: ${need[*]}"

@@ -28,7 +28,9 @@ Only mesh maps; point maps have their own backend (:mod:`stereoloc_gym.pointcast
 
 from __future__ import annotations
 
+import hashlib
 import os
+from collections import OrderedDict
 
 import numba
 import numpy as np
@@ -111,11 +113,13 @@ class RayCaster:
             in one scene.
         range_m: z-depth at which rays end (default ``VIRTUAL_RANGE_FACTOR *
             small_rig.max_depth_m``).
+        scene_cache: tiled scenes kept (least recently used dropped first), so that
+            batches alternating between far-apart places do not rebuild each time.
 
     Attributes:
         triangles: triangles in the map.
         active_triangles: triangles in the current Embree scene.
-        rebuilds: how many times the scene was (re)built.
+        rebuilds: how many Embree scenes were built.
     """
 
     def __init__(
@@ -125,7 +129,10 @@ class RayCaster:
         threads: int | None = None,
         tile_m: float | None = 100.0,
         range_m: float | None = None,
+        scene_cache: int = 4,
     ) -> None:
+        if int(scene_cache) < 1:
+            raise ValueError(f"scene_cache must be >= 1, got {scene_cache!r}")
         try:
             embree.device()
         except embree.EmbreeError as exc:
@@ -146,6 +153,8 @@ class RayCaster:
             index = TileIndex(xy.min(axis=1), xy.max(axis=1), tile_m)
             self._window = TileWindow(index, self.range_m * longest_ray(small_rig))
         self._scene: embree.TriangleScene | None = None
+        self._scenes: OrderedDict[bytes, embree.TriangleScene] = OrderedDict()
+        self.scene_cache = int(scene_cache)
         self.active_triangles = 0
         self.rebuilds = 0
         self._cells: NDArray[np.int64] | None = None
@@ -155,11 +164,22 @@ class RayCaster:
             self._build(self._tris)
 
     def _build(self, tris: NDArray[np.float32]) -> None:
-        if self._scene is not None:
-            self._scene.close()
         self._scene = embree.TriangleScene(tris)
         self.active_triangles = len(tris)
         self.rebuilds += 1
+
+    def _activate(self, items: NDArray[np.int64]) -> None:
+        """Make the scene of the active triangles ``items`` current: one of the last
+        ``scene_cache`` scenes if it holds the same triangles, else a new build."""
+        key = hashlib.blake2b(items.tobytes(), digest_size=16).digest()
+        scene = self._scenes.get(key)
+        if scene is None:
+            self._build(self._tris[items])
+            scene = self._scenes[key] = self._scene  # type: ignore[assignment]
+            while len(self._scenes) > self.scene_cache:
+                self._scenes.popitem(last=False)[1].close()
+        self._scenes.move_to_end(key)
+        self._scene, self.active_triangles = scene, scene.triangles
 
     def cell_rays(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
         """``(M, 3)`` camera-frame ray directions with unit z through cell centres."""
@@ -198,7 +218,7 @@ class RayCaster:
         if n == 0 or m == 0:
             return np.zeros((n, m), np.float32)
         if self._window is not None and self._window.update(poses[:, :2, 3]):
-            self._build(self._tris[self._window.items])
+            self._activate(self._window.items)
         if self.active_triangles == 0:
             return np.zeros((n, m), np.float32)
         threads = self.threads if n * m >= _MIN_RAYS_PER_SPLIT else 1

@@ -88,6 +88,14 @@ class _OffscreenRenderer(pyrender.OffscreenRenderer):
         finally:
             _SINGLE_SAMPLE[0] = False
 
+    def gl_renderer(self) -> str:
+        """This context's ``GL_RENDERER`` string (``llvmpipe (LLVM ...)`` on Mesa's
+        software renderer, the GPU's name under a GPU driver)."""
+        from OpenGL.GL import GL_RENDERER, glGetString
+
+        self._platform.make_current()
+        return glGetString(GL_RENDERER).decode(errors="replace")
+
     def _sorted_mesh_nodes(self, scene: pyrender.Scene) -> list[pyrender.Node]:
         """pyrender's order (opaque far-to-near, then transparent) with ties broken by
         node name (every node here gets a unique, ordered name) instead of set
@@ -452,6 +460,13 @@ class MapRenderer:
         return CameraView(
             color=np.ascontiguousarray(rgb[..., :3]), depth_m=depth.astype(np.float32)
         )
+
+    def gl_renderer(self) -> str:
+        """The OpenGL renderer drawing the virtual depth (see
+        :meth:`_OffscreenRenderer.gl_renderer`)."""
+        if self._renderer is None:
+            raise RuntimeError("the map renderer is closed")
+        return self._renderer.gl_renderer()
 
     def close(self) -> None:
         """Release the OpenGL contexts."""

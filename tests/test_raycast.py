@@ -121,6 +121,29 @@ def test_tiled_scene_equals_whole_map_near_tile_borders(frame):
     assert whole.rebuilds == 1
 
 
+def test_alternating_far_apart_batches_reuse_cached_scenes(frame):
+    """Two places 100+ m apart asked in turn: two builds, then the cached scenes, with
+    the whole map's answers; a cache of one rebuilds at every switch."""
+    u, problems = frame
+    p, _ = problems[0]
+    truth = u.source.true_trajectory()
+    far = int(np.argmax(np.linalg.norm(truth[:, :2, 3] - truth[0, :2, 3], axis=1)))
+    assert np.linalg.norm(truth[far, :2, 3] - truth[0, :2, 3]) > 20.0
+    rig = u.map_renderer.small_rig
+    whole = RayCaster(u.source.map_model, rig, tile_m=None, threads=1)
+    cached = RayCaster(u.source.map_model, rig, tile_m=10.0, threads=1)
+    single = RayCaster(u.source.map_model, rig, tile_m=10.0, threads=1, scene_cache=1)
+    for i in range(6):
+        cams = _candidates(truth[0 if i % 2 == 0 else far], 4, i) @ u.rig.vehicle_T_camera
+        want = whole.depth_at_cells(cams, p.observed.cells)
+        assert np.array_equal(cached.depth_at_cells(cams, p.observed.cells), want)
+        assert np.array_equal(single.depth_at_cells(cams, p.observed.cells), want)
+    assert cached.rebuilds == 2
+    assert single.rebuilds == 6
+    with pytest.raises(ValueError, match="scene_cache"):
+        RayCaster(u.source.map_model, rig, scene_cache=0)
+
+
 def test_ray_caster_does_not_modify_its_inputs(frame):
     u, problems = frame
     p, T = problems[0]

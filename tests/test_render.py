@@ -117,3 +117,13 @@ def test_renders_are_bit_for_bit_repeatable():
 def test_unknown_backend_is_refused_by_name():
     with pytest.raises(ValueError, match="'optix'.*pyrender"):
         check_backend("optix")
+
+
+def test_map_renderer_names_its_gl_renderer_and_refuses_once_closed():
+    rig, _, _, parts = _scene()
+    r = MapRenderer(MapModel(kind="mesh", parts=parts), rig, factor=4)
+    name = r.gl_renderer()
+    assert isinstance(name, str) and len(name) > 3  # "llvmpipe (LLVM ...)" on Mesa
+    r.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        r.gl_renderer()

@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import gymnasium as gym
+import numba
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
@@ -281,7 +282,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     cores = len(os.sched_getaffinity(0))
     cells = len(frames[0].problem.observed.cells)
     print(f"# cost backends on urban_grid: {len(frames)} tracked frames, {cells} sampled cells, "
-          f"{cores} CPU cores, load average {os.getloadavg()[0]:.1f}\n")  # fmt: skip
+          f"{cores} CPU cores, load average {os.getloadavg()[0]:.1f}, "
+          f"numba threading layer {numba.threading_layer()}; reference rendered by "
+          f"{env.unwrapped.map_renderer.gl_renderer()}\n")  # fmt: skip
     if "mpml" in parts:
         t = bench_mpml(env, frames, ("pyrender", "fast"))
         wall = {b: statistics.median(w for w, _ in v) for b, v in t.items()}
