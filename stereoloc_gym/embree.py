@@ -9,9 +9,11 @@ per ``rtcIntersect1`` call behind a Python-level batch; measured on the same 256
 cost rays of ``urban_grid``, packets on two threads take about half its time (see
 the README's "Fast candidate scoring").
 
-Each ray's result depends only on that ray and on the rays sharing its packet, and
-packets are always the same :data:`PACKET` consecutive cells, so splitting a batch
-over threads at packet boundaries gives bit-identical results for any thread count.
+Scenes are built robust (``RTC_SCENE_FLAG_ROBUST``, watertight intersection, as
+``embreex`` builds them): a hit's distance is then that of ``rtcIntersect1`` on the
+same ray bit for bit, whatever the packet or the BVH (tested). Packets are always the
+same :data:`PACKET` consecutive cells and a batch is split over threads only at
+packet boundaries, so results are identical for any thread count in any case.
 
 The ray and hit layouts are those of Embree 4's ``rtcore_ray.h`` (``RTCRayHit8``,
 structure of arrays); :func:`device` refuses a library of another major version.
