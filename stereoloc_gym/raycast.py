@@ -158,7 +158,6 @@ class RayCaster:
         self.active_triangles = 0
         self.rebuilds = 0
         self._cells: NDArray[np.int64] | None = None
-        self._cells_arg: object = None
         self._rays_t: NDArray[np.float64] = np.zeros((3, 0))
         if self._window is None:
             self._build(self._tris)
@@ -186,13 +185,13 @@ class RayCaster:
         return cell_rays(self.rig, cells)
 
     def _rays_of(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
-        """``(3, M)`` cell rays, cached for the frame's cells (the same array every call)."""
+        """``(3, M)`` cell rays, cached while the cells stay equal (compared by value, so
+        a caller's array changed in place is seen)."""
         if self._cells is None or not (
-            cells is self._cells
-            or (cells.shape == self._cells.shape and np.array_equal(cells, self._cells))
+            cells.shape == self._cells.shape and np.array_equal(cells, self._cells)
         ):
             self._rays_t = np.ascontiguousarray(self.cell_rays(cells).T)
-            self._cells = cells
+            self._cells = cells.copy()
         return self._rays_t
 
     def depth_at_cells(
@@ -209,11 +208,7 @@ class RayCaster:
             ``range_m``.
         """
         poses = np.asarray(world_T_camera, dtype=np.float64).reshape(-1, 4, 4)
-        if not (cells is self._cells or cells is self._cells_arg):
-            self._cells_arg = cells  # the caller's array: the same object every call
-            cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-        else:
-            cells = self._cells
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
         n, m = len(poses), len(cells)
         if n == 0 or m == 0:
             return np.zeros((n, m), np.float32)

@@ -154,6 +154,20 @@ def test_ray_caster_does_not_modify_its_inputs(frame):
     assert np.array_equal(cams, c0) and np.array_equal(cells, k0)
 
 
+def test_cells_edited_in_place_are_seen(frame):
+    """The cached cell rays follow the cells' values, not the array object."""
+    u, problems = frame
+    p, T = problems[0]
+    cams = _candidates(T, 2, 6) @ u.rig.vehicle_T_camera
+    rc = RayCaster(u.source.map_model, u.map_renderer.small_rig, threads=1)
+    cells = p.observed.cells.copy()
+    rc.depth_at_cells(cams, cells)
+    cells[:] = cells[::-1]
+    got = rc.depth_at_cells(cams, cells)
+    fresh = RayCaster(u.source.map_model, u.map_renderer.small_rig, threads=1)
+    assert np.array_equal(got, fresh.depth_at_cells(cams, cells))
+
+
 def test_backend_is_selectable_per_call_and_validated():
     env = gym.make(
         "stereoloc_gym:StereoLoc-v0",
