@@ -285,8 +285,7 @@ class PointCaster:
     ) -> tuple[NDArray[np.int32], NDArray[np.int32], int]:
         """Splat blocks of the sampled cells, cached for the frame's cells."""
         if self._cells is None or not (
-            cells is self._cells
-            or (cells.shape == self._cells.shape and np.array_equal(cells, self._cells))
+            cells.shape == self._cells.shape and np.array_equal(cells, self._cells)
         ):
             h, w = self.rig.height, self.rig.width
             bad = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
@@ -294,7 +293,7 @@ class PointCaster:
                 i = int(np.flatnonzero(bad)[0])
                 raise ValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
             self._blocks = splat_blocks(cells, (h, w), self._side)
-            self._cells = cells
+            self._cells = cells.copy()  # by value: a caller's array edited in place is seen
         assert self._blocks is not None
         return self._blocks
 

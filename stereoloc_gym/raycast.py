@@ -190,6 +190,11 @@ class RayCaster:
         if self._cells is None or not (
             cells.shape == self._cells.shape and np.array_equal(cells, self._cells)
         ):
+            h, w = self.rig.height, self.rig.width
+            bad = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
             self._rays_t = np.ascontiguousarray(self.cell_rays(cells).T)
             self._cells = cells.copy()
         return self._rays_t

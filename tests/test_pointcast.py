@@ -124,3 +124,17 @@ def test_point_caster_validates_its_map_and_cells(world):
     bad[5] = (ref.small_rig.height, 0)
     with pytest.raises(ValueError, match="cell 5 "):
         fast.depth_at_cells(truth[:1] @ u.rig.vehicle_T_camera, bad)
+
+
+def test_point_cells_edited_in_place_are_seen(world):
+    """The cached splat blocks follow the cells' values, not the array object."""
+    u, pmap, ref, truth, cells = world
+    cams = _candidates(truth[10], 2, 8) @ u.rig.vehicle_T_camera
+    fast = PointCaster(pmap, ref.small_rig, threads=1)
+    mine = cells.copy()
+    fast.depth_at_cells(cams, mine)
+    mine[:] = mine[::-1]
+    got = fast.depth_at_cells(cams, mine)
+    assert np.array_equal(
+        got, PointCaster(pmap, ref.small_rig, threads=1).depth_at_cells(cams, mine)
+    )

@@ -168,6 +168,16 @@ def test_cells_edited_in_place_are_seen(frame):
     assert np.array_equal(got, fresh.depth_at_cells(cams, cells))
 
 
+def test_cells_outside_the_grid_are_named(frame):
+    u, problems = frame
+    p, T = problems[0]
+    rig = u.map_renderer.small_rig
+    cells = p.observed.cells.copy()
+    cells[3] = [rig.height, 0]
+    with pytest.raises(ValueError, match=r"cell 3 .* outside the"):
+        u.ray_caster.depth_at_cells(T[None] @ u.rig.vehicle_T_camera, cells)
+
+
 def test_backend_is_selectable_per_call_and_validated():
     env = gym.make(
         "stereoloc_gym:StereoLoc-v0",
