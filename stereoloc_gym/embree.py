@@ -12,8 +12,10 @@ the README's "Fast candidate scoring").
 Scenes are built robust (``RTC_SCENE_FLAG_ROBUST``, watertight intersection, as
 ``embreex`` builds them): a hit's distance is then that of ``rtcIntersect1`` on the
 same ray bit for bit, whatever the packet or the BVH (tested). Packets are always the
-same :data:`PACKET` consecutive cells and a batch is split over threads only at
-packet boundaries, so results are identical for any thread count in any case.
+same :data:`PACKET` consecutive cells and the threads take whole packets in turn
+(thread ``k`` of ``T`` the packets ``k, k + T, ...``: the image's upper cells cost
+more than its lower ones, so contiguous halves would leave one thread idle), so
+results are identical for any thread count in any case.
 
 The ray and hit layouts are those of Embree 4's ``rtcore_ray.h`` (``RTCRayHit8``,
 structure of arrays); :func:`device` refuses a library of another major version.
@@ -240,7 +242,7 @@ def _trace(fn, scene, poses, rays_t, range_m, out, ray, ray_u, valid, args, chun
     for ch in numba.prange(chunks):
         rb, ru, vb = ray[ch], ray_u[ch], valid[ch]
         r_addr, v_addr, a_addr = rb.ctypes.data, vb.ctypes.data, args.ctypes.data
-        for pk in range(packets * ch // chunks, packets * (ch + 1) // chunks):
+        for pk in range(ch, packets, chunks):  # interleaved: balanced across the image
             j0 = pk * W
             cnt = min(W, m - j0)
             for c in range(n):
@@ -281,9 +283,9 @@ def trace_z_depth(
 ) -> NDArray[np.float32]:
     """Z-depth of camera rays for a batch of poses.
 
-    The packets (:data:`PACKET` consecutive rays) are split into ``threads``
-    contiguous chunks traced in parallel (numba); a packet's rays do not depend on
-    the split, so the result is the same for any thread count.
+    The packets (:data:`PACKET` consecutive rays) are dealt to ``threads`` chunks in
+    turn and traced in parallel (numba); a packet's rays do not depend on the split,
+    so the result is the same for any thread count.
 
     Args:
         scene: the scene to trace.

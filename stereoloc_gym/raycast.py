@@ -20,7 +20,7 @@ the whole map (``tile_m=None``).
 
 **Tracing** (:mod:`stereoloc_gym.embree`): one compiled loop builds the rays and
 traces them in packets of 8 (``rtcIntersect8``), split over ``threads`` numba
-threads (default: numba's thread count, at most 4) at packet boundaries, so results
+threads (default: numba's thread count, at most 4) packet by packet, so results
 are identical for any thread count, and equal to one ``rtcIntersect1`` per ray.
 
 Only mesh maps; point maps have their own backend (:mod:`stereoloc_gym.pointcast`).
