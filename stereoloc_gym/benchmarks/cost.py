@@ -261,6 +261,14 @@ def bench_maps(env: gym.Env, frames: Sequence[Frame], quick: bool, reference: bo
     return rows
 
 
+def _threading_layer() -> str:
+    """numba's threading layer (``omp`` where libgomp is installed, else ``workqueue``)."""
+    try:
+        return str(numba.threading_layer())
+    except ValueError:  # no parallel kernel has run yet
+        return "not started"
+
+
 def _fmt(v: float | None, spec: str = ".1f") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -283,7 +291,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cells = len(frames[0].problem.observed.cells)
     print(f"# cost backends on urban_grid: {len(frames)} tracked frames, {cells} sampled cells, "
           f"{cores} CPU cores, load average {os.getloadavg()[0]:.1f}, "
-          f"numba threading layer {numba.threading_layer()}; reference rendered by "
+          f"numba threading layer {_threading_layer()}; reference rendered by "
           f"{env.unwrapped.map_renderer.gl_renderer()}\n")  # fmt: skip
     if "mpml" in parts:
         t = bench_mpml(env, frames, ("pyrender", "fast"))
