@@ -38,7 +38,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.raycast import FastBackendError, default_threads
+from stereoloc_gym.raycast import FastBackendError, check_cells, default_threads
 from stereoloc_gym.render import MapModel
 from stereoloc_gym.rig import StereoRig
 from stereoloc_gym.tiles import TileIndex, TileWindow
@@ -284,15 +284,9 @@ class PointCaster:
         self, cells: NDArray[np.int64]
     ) -> tuple[NDArray[np.int32], NDArray[np.int32], int]:
         """Splat blocks of the sampled cells, cached for the frame's cells."""
-        if self._cells is None or not (
-            cells.shape == self._cells.shape and np.array_equal(cells, self._cells)
-        ):
-            h, w = self.rig.height, self.rig.width
-            bad = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
-            if bad.any():
-                i = int(np.flatnonzero(bad)[0])
-                raise ValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
-            self._blocks = splat_blocks(cells, (h, w), self._side)
+        if self._cells is None or not np.array_equal(cells, self._cells):
+            check_cells(self.rig, cells)
+            self._blocks = splat_blocks(cells, (self.rig.height, self.rig.width), self._side)
             self._cells = cells.copy()  # by value: a caller's array edited in place is seen
         assert self._blocks is not None
         return self._blocks

@@ -74,6 +74,15 @@ def cell_rays(rig: StereoRig, cells: NDArray[np.int64]) -> NDArray[np.float64]:
     )
 
 
+def check_cells(rig: StereoRig, cells: NDArray[np.int64]) -> None:
+    """Refuse ``(M, 2)`` ``(row, col)`` cells outside ``rig``'s grid, naming the first."""
+    h, w = rig.height, rig.width
+    bad = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
+
+
 def longest_ray(rig: StereoRig) -> float:
     """Largest ``|d|`` of a unit-z cell ray of ``rig`` (at a corner of the grid)."""
     du = max(rig.cx, rig.width - 1 - rig.cx) / rig.fx
@@ -155,17 +164,20 @@ class RayCaster:
         self._scene: embree.TriangleScene | None = None
         self._scenes: OrderedDict[bytes, embree.TriangleScene] = OrderedDict()
         self.scene_cache = int(scene_cache)
-        self.active_triangles = 0
         self.rebuilds = 0
         self._cells: NDArray[np.int64] | None = None
         self._rays_t: NDArray[np.float64] = np.zeros((3, 0))
         if self._window is None:
-            self._build(self._tris)
+            self._scene = self._build(self._tris)
 
-    def _build(self, tris: NDArray[np.float32]) -> None:
-        self._scene = embree.TriangleScene(tris)
-        self.active_triangles = len(tris)
+    @property
+    def active_triangles(self) -> int:
+        """Triangles in the current Embree scene (0 before the first batch when tiled)."""
+        return 0 if self._scene is None else self._scene.triangles
+
+    def _build(self, tris: NDArray[np.float32]) -> embree.TriangleScene:
         self.rebuilds += 1
+        return embree.TriangleScene(tris)
 
     def _activate(self, items: NDArray[np.int64]) -> None:
         """Make the scene of the active triangles ``items`` current: one of the last
@@ -173,12 +185,11 @@ class RayCaster:
         key = hashlib.blake2b(items.tobytes(), digest_size=16).digest()
         scene = self._scenes.get(key)
         if scene is None:
-            self._build(self._tris[items])
-            scene = self._scenes[key] = self._scene  # type: ignore[assignment]
+            scene = self._scenes[key] = self._build(self._tris[items])
             while len(self._scenes) > self.scene_cache:
                 self._scenes.popitem(last=False)[1].close()
         self._scenes.move_to_end(key)
-        self._scene, self.active_triangles = scene, scene.triangles
+        self._scene = scene
 
     def cell_rays(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
         """``(M, 3)`` camera-frame ray directions with unit z through cell centres."""
@@ -187,14 +198,8 @@ class RayCaster:
     def _rays_of(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
         """``(3, M)`` cell rays, cached while the cells stay equal (compared by value, so
         a caller's array changed in place is seen)."""
-        if self._cells is None or not (
-            cells.shape == self._cells.shape and np.array_equal(cells, self._cells)
-        ):
-            h, w = self.rig.height, self.rig.width
-            bad = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
-            if bad.any():
-                i = int(np.flatnonzero(bad)[0])
-                raise ValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
+        if self._cells is None or not np.array_equal(cells, self._cells):
+            check_cells(self.rig, cells)
             self._rays_t = np.ascontiguousarray(self.cell_rays(cells).T)
             self._cells = cells.copy()
         return self._rays_t
