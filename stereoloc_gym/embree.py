@@ -108,8 +108,9 @@ def library() -> ctypes.CDLL:
         if "lib" not in _state:
             env = os.environ.get("EMBREE_LIBRARY")
             found = [env] if env else _library_candidates()
-            if not found and ctypes.util.find_library("embree4"):
-                found = [str(ctypes.util.find_library("embree4"))]
+            system = None if found else ctypes.util.find_library("embree4")
+            if system:
+                found = [system]
             if not found:
                 raise EmbreeError(
                     "Embree 4's shared library was not found: install embreex>=4.3 "
