@@ -319,3 +319,55 @@ def intersect8_address() -> int:
     if "intersect8" not in _state:
         _state["intersect8"] = int(ctypes.cast(library().rtcIntersect8, ctypes.c_void_p).value or 0)
     return _state["intersect8"]  # type: ignore[return-value]
+
+
+@numba.njit(cache=True)
+def _world_rays(
+    poses: NDArray[np.float64], rays_t: NDArray[np.float64]
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:  # pragma: no cover - compiled
+    """float32 origins and directions ``(N * M, 3)``, rounded as :func:`_trace` rounds them."""
+    n, m = poses.shape[0], rays_t.shape[1]
+    org = np.empty((n * m, 3), np.float32)
+    dirs = np.empty((n * m, 3), np.float32)
+    for c in range(n):
+        T = poses[c]
+        for j in range(m):
+            a, b, z = rays_t[0, j], rays_t[1, j], rays_t[2, j]
+            for i in range(3):
+                dirs[c * m + j, i] = T[i, 0] * a + T[i, 1] * b + T[i, 2] * z
+                org[c * m + j, i] = T[i, 3]
+    return org, dirs
+
+
+def reference_scene(triangles: NDArray[np.float32]) -> object:
+    """An ``embreex`` scene of ``(T, 3, 3)`` triangles, for :func:`reference_z_depth`."""
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, np.ascontiguousarray(triangles, dtype=np.float32))
+    return scene
+
+
+def reference_z_depth(
+    scene: object,
+    world_T_camera: NDArray[np.float64],
+    rays_t: NDArray[np.float64],
+    range_m: float,
+) -> NDArray[np.float32]:
+    """:func:`trace_z_depth` through ``embreex``: one ``rtcIntersect1`` per ray (the
+    binding the fast backend used before), on the same float32 rays; the reference of
+    the packet tracer's tests and benchmark.
+
+    Args:
+        scene: a :func:`reference_scene`.
+        world_T_camera, rays_t, range_m: as :func:`trace_z_depth`.
+
+    Returns:
+        ``(N, M) float32`` z-depth of the first hit before ``range_m``, else 0.
+    """
+    poses = np.ascontiguousarray(world_T_camera, dtype=np.float64)
+    org, dirs = _world_rays(poses, np.ascontiguousarray(rays_t, dtype=np.float64))
+    far = np.full(len(org), range_m, np.float32)
+    t = np.asarray(scene.run(org, dirs, dists=far, query="DISTANCE"))  # type: ignore[attr-defined]
+    return np.where(t < range_m, t, np.float32(0.0)).reshape(len(poses), -1)

@@ -7,12 +7,9 @@ import os
 import subprocess
 import sys
 
-import numba
 import numpy as np
 import pytest
 import trimesh
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 
 from stereoloc_gym import embree
 from stereoloc_gym.geometry import perturb
@@ -41,31 +38,9 @@ def _rays(m, seed):
     return rays
 
 
-@numba.njit(cache=True)
-def _world_rays(poses, rays_t):
-    """float32 origins and directions, computed as the kernel does (compiled: the same
-    rounding, where numpy's order of operations differs in the last bit)."""
-    n, m = poses.shape[0], rays_t.shape[1]
-    org = np.empty((n * m, 3), np.float32)
-    dirs = np.empty((n * m, 3), np.float32)
-    for c in range(n):
-        T = poses[c]
-        for j in range(m):
-            a, b, z = rays_t[0, j], rays_t[1, j], rays_t[2, j]
-            for i in range(3):
-                dirs[c * m + j, i] = T[i, 0] * a + T[i, 1] * b + T[i, 2] * z
-                org[c * m + j, i] = T[i, 3]
-    return org, dirs
-
-
 def _single_rays(tris, poses, rays_t, range_m):
-    """The reference: embreex, one ``rtcIntersect1`` per ray, rays built in numpy."""
-    scene = rtcore_scene.EmbreeScene()
-    TriangleMesh(scene, np.ascontiguousarray(tris))
-    org, dirs = _world_rays(np.ascontiguousarray(poses), np.ascontiguousarray(rays_t))
-    far = np.full(len(org), range_m, np.float32)
-    t = np.asarray(scene.run(org, dirs, dists=far, query="DISTANCE")).reshape(len(poses), -1)
-    return np.where(t < range_m, t, np.float32(0.0))
+    """The reference: embreex, one ``rtcIntersect1`` per ray."""
+    return embree.reference_z_depth(embree.reference_scene(tris), poses, rays_t, range_m)
 
 
 def _street_pose(tris):

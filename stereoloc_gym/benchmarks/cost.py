@@ -11,8 +11,11 @@ b. scaling of the fast backend with the number of sampled cells (256/1024/4096),
    (~1M triangles; the vehicle's neighbourhood is the same), each also as a point
    cloud sampled on the same surfaces, with the resident memory they take.
 
+c. the mesh tracer alone on the same rays of one frame: embreex's ``rtcIntersect1``
+   per ray against the packet tracer on 1 and 2 threads, with their equality.
+
 ``--quick`` runs fewer frames and leaves out the 1M maps and the reference on the
-map-size table; ``--parts`` picks parts (``mpml,cells,candidates,maps``).
+map-size table; ``--parts`` picks parts (``mpml,cells,candidates,maps,tracer``).
 """
 
 from __future__ import annotations
@@ -33,13 +36,14 @@ import trimesh
 from numpy.typing import NDArray
 
 from optimizers import checked_solve, make_optimizer
+from stereoloc_gym import embree
 from stereoloc_gym.geometry import perturb
 from stereoloc_gym.problem import LocalizationProblem
 from stereoloc_gym.raycast import fast_backend_for
 from stereoloc_gym.render import MapModel, MapRenderer
 from stereoloc_gym.tracking import Tracker, make_frame_task
 
-PARTS = ("mpml", "cells", "candidates", "maps")
+PARTS = ("mpml", "cells", "candidates", "maps", "tracer")
 
 
 @dataclass
@@ -145,6 +149,45 @@ def stride_cells(used: NDArray[np.bool_], n: int) -> NDArray[np.int64]:
     if len(cells) < n:
         cells = np.argwhere(np.ones_like(used))
     return cells[np.floor(np.arange(n) * (len(cells) / n)).astype(int)]
+
+
+def bench_tracer(env: gym.Env, frames: Sequence[Frame], repeats: int = 5) -> list[tuple]:
+    """The same rays (250 candidates of a frame x its cells, in MPML's batches of 5)
+    through embreex's ``rtcIntersect1`` per ray and through the packet tracer on 1 and 2
+    threads: ``[(tracer, median ms, ns per ray, equal to embreex)]``."""
+    u = env.unwrapped
+    rc = u.ray_caster
+    f = frames[0]
+    cams = _cams(u, f, 250, 1)
+    cells = f.problem.observed.cells
+    rc.depth_at_cells(cams[:5], cells)  # the frame's tiles are active
+    tris = rc._tris[rc._window.items] if rc._window is not None else rc._tris
+    rays_t, range_m = rc._rays_of(cells), rc.range_m
+    ref_scene = embree.reference_scene(tris)
+    scene, buffers = embree.TriangleScene(tris), embree.PacketBuffers(2)
+
+    def single() -> NDArray[np.float32]:
+        return np.concatenate([
+            embree.reference_z_depth(ref_scene, cams[i : i + 5], rays_t, range_m)
+            for i in range(0, len(cams), 5)
+        ])  # fmt: skip
+
+    def packets(threads: int) -> NDArray[np.float32]:
+        return np.concatenate([
+            embree.trace_z_depth(scene, cams[i : i + 5], rays_t, range_m, buffers, threads)
+            for i in range(0, len(cams), 5)
+        ])  # fmt: skip
+
+    ref = single()
+    rows = []
+    rays = len(cams) * len(cells)
+    for name, fn in (("embreex, rtcIntersect1 per ray, 1 thread", single),
+                     ("packets of 8, 1 thread", lambda: packets(1)),
+                     ("packets of 8, 2 threads", lambda: packets(2))):  # fmt: skip
+        same = bool(np.array_equal(fn(), ref))
+        ms = statistics.median(_ms(fn) for _ in range(repeats))
+        rows.append((name, ms, 1e6 * ms / rays, same))
+    return rows
 
 
 def bench_cells(env: gym.Env, frames: Sequence[Frame]) -> list[tuple[int, float]]:
@@ -327,6 +370,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         ):
             cols = [name, f"{size:,}", f"{active:,}", f"{f_ms:.1f}", _fmt(r_ms)]
             print("| " + " | ".join([*cols, f"{f_mem:.0f}", f"{r_mem:.0f}", f"{b_s:.1f}"]) + " |")
+        print()
+    if "tracer" in parts:
+        print("## (c) the mesh tracer on the same rays (250 candidates x the cells)\n")
+        print("| tracer | ms | ns per ray | equal to embreex |\n|---|---:|---:|---|")
+        for name, ms, ns, same in bench_tracer(env, frames):
+            print(f"| {name} | {ms:.1f} | {ns:.0f} | {'yes' if same else 'NO'} |")
         print()
     env.close()
     return 0

@@ -50,3 +50,11 @@ def test_benchmark_script_prints_its_tables(capsys):
     assert "| 1000 |" in out
     with pytest.raises(SystemExit):
         main(["--parts", "nonsense"])
+
+
+def test_tracer_table_compares_the_packet_tracer_with_embreex(capsys):
+    assert main(["--quick", "--frames", "1", "--parts", "tracer"]) == 0
+    out = capsys.readouterr().out
+    rows = [ln for ln in out.splitlines() if ln.startswith(("| embreex", "| packets"))]
+    assert len(rows) == 3
+    assert all(ln.rstrip().endswith("| yes |") for ln in rows), rows
