@@ -3,7 +3,7 @@
 Optimizers minimise a batched cost over a box in R^d (:class:`FrameTask`) within a
 budget of evaluations and return a :class:`FrameResult`. Build one by name::
 
-    from optimizers import make_optimizer
+    from stereoloc_gym.optimizers import make_optimizer
     opt = make_optimizer("mpml", np.random.default_rng(0))
     result = checked_solve(opt, task)
 
@@ -13,8 +13,8 @@ Third-party optimizers register through the entry-point group
 ``stereoloc_gym.optimizers`` (:mod:`optimizers.registry`).
 """
 
-from optimizers import external, ga, mpml, particle, pso, sa  # noqa: F401  (registration)
-from optimizers.base import (
+from stereoloc_gym.optimizers import external, ga, mpml, particle, pso, sa  # noqa: F401  (registration)
+from stereoloc_gym.optimizers.base import (
     AskTellOptimizer,
     FrameResult,
     FrameTask,
@@ -24,7 +24,7 @@ from optimizers.base import (
     clip_reverse,
     resample_out_of_box,
 )
-from optimizers.registry import (
+from stereoloc_gym.optimizers.registry import (
     ENTRY_POINT_GROUP,
     PluginLoadError,
     UnknownOptimizerError,

@@ -21,9 +21,14 @@ import warnings
 from typing import Any, ClassVar
 
 import numpy as np
-
-from optimizers.base import FloatArray, FrameResult, FrameTask, Optimizer, require_budget
-from optimizers.registry import register, register_prefix
+from stereoloc_gym.optimizers.base import (
+    FloatArray,
+    FrameResult,
+    FrameTask,
+    Optimizer,
+    require_budget,
+)
+from stereoloc_gym.optimizers.registry import register, register_prefix
 
 _EXTRA_HINT = "install the optional extra: pip install 'stereoloc-gym[ng]'"
 

@@ -14,9 +14,13 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-
-from optimizers.base import AskTellOptimizer, FloatArray, FrameTask, resample_out_of_box
-from optimizers.registry import register
+from stereoloc_gym.optimizers.base import (
+    AskTellOptimizer,
+    FloatArray,
+    FrameTask,
+    resample_out_of_box,
+)
+from stereoloc_gym.optimizers.registry import register
 
 
 def blx_alpha(

@@ -16,11 +16,16 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-
-from optimizers.base import FloatArray, FrameResult, FrameTask, Optimizer, require_budget
-from optimizers.base import task_anchor as _anchor
-from optimizers.pso import Swarm, uniform_velocities
-from optimizers.registry import register
+from stereoloc_gym.optimizers.base import (
+    FloatArray,
+    FrameResult,
+    FrameTask,
+    Optimizer,
+    require_budget,
+)
+from stereoloc_gym.optimizers.base import task_anchor as _anchor
+from stereoloc_gym.optimizers.pso import Swarm, uniform_velocities
+from stereoloc_gym.optimizers.registry import register
 
 
 def gaussian_swarm(

@@ -18,8 +18,7 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-
-from optimizers.base import (
+from stereoloc_gym.optimizers.base import (
     FloatArray,
     FrameResult,
     FrameTask,
@@ -27,7 +26,7 @@ from optimizers.base import (
     require_budget,
     task_anchor,
 )
-from optimizers.registry import register
+from stereoloc_gym.optimizers.registry import register
 
 
 def systematic_resample(

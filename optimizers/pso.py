@@ -13,9 +13,8 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-
-from optimizers.base import AskTellOptimizer, FloatArray, FrameTask, clip_reverse
-from optimizers.registry import register
+from stereoloc_gym.optimizers.base import AskTellOptimizer, FloatArray, FrameTask, clip_reverse
+from stereoloc_gym.optimizers.registry import register
 
 
 class Swarm:

@@ -26,8 +26,7 @@ from importlib import metadata
 from typing import Any, TypeVar
 
 import numpy as np
-
-from optimizers.base import Optimizer
+from stereoloc_gym.optimizers.base import Optimizer
 
 ENTRY_POINT_GROUP = "stereoloc_gym.optimizers"
 """Entry-point group third-party optimizers register under."""

@@ -16,15 +16,14 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-
-from optimizers.base import (
+from stereoloc_gym.optimizers.base import (
     AskTellOptimizer,
     FloatArray,
     FrameTask,
     resample_out_of_box,
     task_anchor,
 )
-from optimizers.registry import register
+from stereoloc_gym.optimizers.registry import register
 
 
 @register("sa")

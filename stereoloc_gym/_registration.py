@@ -5,8 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 
 ENV_IDS = {
-    "StereoLoc-v0": "stereoloc_gym.env:StereoLocEnv",
-    "StereoLocTrack-v0": "stereoloc_gym.track_env:StereoLocTrackEnv",
+    "StereoLoc-v0": "stereoloc_gym.envs.stereoloc:StereoLocEnv",
+    "StereoLocTrack-v0": "stereoloc_gym.envs.track:StereoLocTrackEnv",
 }
 
 

@@ -83,8 +83,8 @@ def _print_table(pairs: Sequence[tuple[str, Any]]) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from stereoloc_gym import bench
-    from stereoloc_gym.results_io import OutputLockedError, ResultsFileError, read_results
+    from stereoloc_gym.bench import runner as bench
+    from stereoloc_gym.bench.results import OutputLockedError, ResultsFileError, read_results
 
     try:
         suite = bench.load_suite(args.suite)
@@ -133,7 +133,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def _dry_run(suite: Any, out: Path) -> int:
     import warnings
 
-    from stereoloc_gym.results_io import ResultsFileError, read_results, results_path
+    from stereoloc_gym.bench.results import ResultsFileError, read_results, results_path
 
     rp = results_path(out)
     done: dict[str, str] = {}
@@ -154,7 +154,7 @@ def _dry_run(suite: Any, out: Path) -> int:
 
 def _leaderboard(results: Path, out_dir: Path) -> int:
     try:
-        from stereoloc_gym.leaderboard import build_leaderboard
+        from stereoloc_gym.leaderboard.build import build_leaderboard
     except ImportError as exc:
         _err(f"the leaderboard is not available ({exc})")
         return EXIT_FAILED
@@ -164,7 +164,7 @@ def _leaderboard(results: Path, out_dir: Path) -> int:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    from stereoloc_gym.results_io import RESULTS_FILE
+    from stereoloc_gym.bench.results import RESULTS_FILE
 
     results = Path(args.results)
     if results.is_dir():
@@ -212,9 +212,10 @@ def cmd_episode(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     import stereoloc_gym  # noqa: F401
-    from stereoloc_gym.bench import check_optimizer_name
-    from stereoloc_gym.scenario import ScenarioError, load_scenario
-    from stereoloc_gym.tracking import run_episode
+    from stereoloc_gym.bench.names import check_optimizer_name
+    from stereoloc_gym.config.loading import load_scenario
+    from stereoloc_gym.config.schema import ScenarioError
+    from stereoloc_gym.envs.episode import run_episode
 
     overrides = parse_set(args.set or [])
     if args.frames is not None:
@@ -245,7 +246,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
         gif = write_gif(args.gif, grab.frames, fps=env.unwrapped.scenario.rate_hz)
         d["gif"] = str(gif)
     if args.json:
-        from stereoloc_gym.results_io import dumps_line
+        from stereoloc_gym.bench.results import dumps_line
 
         sys.stdout.write(dumps_line(d))
         return EXIT_OK
@@ -263,14 +264,15 @@ def cmd_episode(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     import stereoloc_gym  # noqa: F401  (EGL before any GL import)
-    from stereoloc_gym.bench import check_optimizer_name
-    from stereoloc_gym.calibration import (
+    from stereoloc_gym.bench.names import check_optimizer_name
+    from stereoloc_gym.calibration.offline import (
         CalibrationError,
         calibrate_scenario,
         task_json,
         write_calibration_file,
     )
-    from stereoloc_gym.scenario import ScenarioError, load_scenario
+    from stereoloc_gym.config.loading import load_scenario
+    from stereoloc_gym.config.schema import ScenarioError
 
     overrides = parse_set(args.set or [])
     try:
@@ -294,7 +296,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if args.out:
         d["file"] = str(write_calibration_file(args.out, res, task))
     if args.json:
-        from stereoloc_gym.results_io import dumps_line
+        from stereoloc_gym.bench.results import dumps_line
 
         sys.stdout.write(dumps_line(d))
         return EXIT_OK
@@ -313,9 +315,10 @@ def cmd_export(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     import stereoloc_gym  # noqa: F401
-    from stereoloc_gym.logs.export import export_episode
-    from stereoloc_gym.logs.recording import RecordingError
-    from stereoloc_gym.scenario import ScenarioError, load_scenario
+    from stereoloc_gym.config.loading import load_scenario
+    from stereoloc_gym.config.schema import ScenarioError
+    from stereoloc_gym.envs.export import export_episode
+    from stereoloc_gym.recordings.types import RecordingError
 
     overrides = parse_set(args.set or [])
     if args.frames is not None:
@@ -337,9 +340,9 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    import optimizers
-    from stereoloc_gym.bench import suite_names
-    from stereoloc_gym.scenario import scenario_names
+    from stereoloc_gym import optimizers
+    from stereoloc_gym.bench.suites import suite_names
+    from stereoloc_gym.config.paths import scenario_names
 
     names = {
         "scenarios": scenario_names(),

@@ -12,9 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from stereoloc_gym import bench
-from stereoloc_gym.bench import SuiteError, check_suite, load_suite, make_cell_id, run_suite
-from stereoloc_gym.results_io import read_results, read_steps, read_tum, trajectory_paths
+from stereoloc_gym.bench import runner as bench
+from stereoloc_gym.bench import suites
+from stereoloc_gym.bench.results import read_results, read_steps, read_tum, trajectory_paths
+from stereoloc_gym.bench.runner import run_suite
+from stereoloc_gym.bench.suites import SuiteError, check_suite, load_suite, make_cell_id
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -125,7 +127,7 @@ def test_cell_ids_stable_and_distinct():
 
 
 def test_scenario_path_relative_to_suite_file(tmp_path):
-    from stereoloc_gym.scenario import resolve_scenario_path
+    from stereoloc_gym.config.paths import resolve_scenario_path
 
     (tmp_path / "scn").mkdir()
     (tmp_path / "scn" / "mine.toml").write_text(resolve_scenario_path("urban_grid").read_text())
@@ -141,7 +143,7 @@ def test_scenario_path_relative_to_suite_file(tmp_path):
 
 
 def test_shipped_suites_load_expand_and_check():
-    assert {"quick", "paper", "stress"} <= set(bench.suite_names())
+    assert {"quick", "paper", "stress"} <= set(suites.suite_names())
     for name in ("quick", "paper", "stress"):
         s = load_suite(name)
         cells = s.cells()
@@ -150,7 +152,7 @@ def test_shipped_suites_load_expand_and_check():
 
 
 def test_quick_suite_shape():
-    import optimizers
+    from stereoloc_gym import optimizers
 
     cells = load_suite("quick").cells()
     builtin = {"pso", "mpml", "spsl", "pf", "apf", "ga", "sa"}
@@ -471,16 +473,16 @@ def test_calibration_cell_ids_do_not_move_tracking_ids():
 
 def test_select_groups(tmp_path):
     suite = load_suite(tiny_suite(tmp_path, seeds=(0,), optimizers=("pso",), extra=CALIB_GROUP))
-    only = bench.select_groups(suite, ["ca*"])
+    only = suites.select_groups(suite, ["ca*"])
     assert [g.name for g in only.groups] == ["cal"]
     ids = {c.cell_id for c in suite.cells()}
     assert {c.cell_id for c in only.cells()} <= ids
     with pytest.raises(SuiteError, match="no group matches 'nope'; groups: g, cal"):
-        bench.select_groups(suite, ["nope"])
+        suites.select_groups(suite, ["nope"])
 
 
 def test_calibration_cells_run_and_reach_the_leaderboard(tmp_path):
-    from stereoloc_gym.leaderboard import build_leaderboard
+    from stereoloc_gym.leaderboard.build import build_leaderboard
 
     text = 'name = "cal"\nseeds = [0]\noptimizers = ["pso"]\n' + TINY_OVERRIDES + CALIB_GROUP
     suite = _write(tmp_path, text)

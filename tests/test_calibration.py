@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from stereoloc_gym.optimizers import FrameResult, FrameTask, Optimizer, OptimizerError
 
-from optimizers import FrameResult, FrameTask, Optimizer, OptimizerError
-from stereoloc_gym.calibration import (
+from stereoloc_gym.calibration.offline import (
     CalibrationError,
     aligned_to_camera,
     calibrate,
@@ -23,7 +23,7 @@ from stereoloc_gym.calibration import (
     select_training_frames,
     write_calibration_file,
 )
-from stereoloc_gym.rig import read_calibration_file
+from stereoloc_gym.core.rig import read_calibration_file
 
 SURVEY_GNSS = {
     "gnss__sigma_m": 0.005,

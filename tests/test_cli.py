@@ -30,7 +30,7 @@ def test_list_names_everything(capsys):
         assert f"  {name}\n" in out
     assert main(["list", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    import optimizers
+    from stereoloc_gym import optimizers
 
     assert d["optimizers"] == optimizers.available()  # plugins included
     assert {"quick", "paper", "stress"} <= set(d["suites"])
@@ -111,7 +111,7 @@ def test_episode_gif(tmp_path, capsys):
 def test_leaderboard_command(tmp_path, capsys):
     """`stereoloc leaderboard` hands the results file to build_leaderboard."""
     pytest.importorskip("stereoloc_gym.leaderboard")
-    import stereoloc_gym.leaderboard as lb
+    import stereoloc_gym.leaderboard.build as lb
 
     calls = []
 
@@ -137,7 +137,7 @@ CALIBRATE = ["calibrate", "--scenario", "urban_grid", "--optimizer", "sa", "--bu
 
 
 def test_calibrate_json_and_file(tmp_path, capsys):
-    from stereoloc_gym.rig import read_calibration_file
+    from stereoloc_gym.core.rig import read_calibration_file
 
     out = tmp_path / "calib.json"
     assert main([*CALIBRATE, "--json", "--out", str(out)]) == 0
@@ -147,7 +147,7 @@ def test_calibrate_json_and_file(tmp_path, capsys):
     assert d["file"] == str(out)
     assert read_calibration_file(out) == tuple(d["vehicle_T_camera_xyzrpy"])
     # the file is what a scenario's rig.calibration_file takes
-    from stereoloc_gym.scenario import load_scenario
+    from stereoloc_gym.config.loading import load_scenario
 
     assert load_scenario("urban_grid", rig__calibration_file=str(out)).rig.calibration_file
     assert main([*CALIBRATE, "--no-prune"]) == 0

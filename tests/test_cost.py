@@ -5,8 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereoloc_gym.cost import VIRTUAL_RANGE_FACTOR, CostError, ObservedGrid, depth_cost
-from stereoloc_gym.scenario import CostConfig
+from stereoloc_gym.config.schema import CostConfig
+from stereoloc_gym.localization.cost import (
+    VIRTUAL_RANGE_FACTOR,
+    CostError,
+    ObservedGrid,
+    depth_cost,
+)
 
 
 def numpy_cost(d_obs, z, fb, max_depth_m, cfg, map_kind):

@@ -11,13 +11,15 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from stereoloc_gym.optimizers import registry
 
-from optimizers import registry
-from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.scenario import ScenarioError, load_scenario
-from stereoloc_gym.source import SyntheticSource, build_map
-from stereoloc_gym.tracking import run_episode
-from stereoloc_gym.world.pointcloud_io import write_point_cloud
+from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.config.schema import ScenarioError
+from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+from stereoloc_gym.envs.episode import run_episode
+from stereoloc_gym.maps.pointcloud_io import write_point_cloud
+from stereoloc_gym.sources.scene import build_map
+from stereoloc_gym.sources.synthetic import SyntheticSource
 
 #: GNSS lost after the 5 bootstrap frames, for the rest of a short episode.
 GNSS_OFF_AFTER_BOOTSTRAP = {"outages": {"intervals_s": [[0.5, 100.0]]}}

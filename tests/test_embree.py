@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from stereoloc_gym import embree
-from stereoloc_gym.geometry import perturb
-from stereoloc_gym.scenario import CityConfig
+from stereoloc_gym.config.schema import CityConfig
+from stereoloc_gym.core.geometry import perturb
+from stereoloc_gym.fast import embree
 from stereoloc_gym.world.city import generate_city
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from stereoloc_gym.geometry import perturb
-from stereoloc_gym.scenario import scenario_names
+from stereoloc_gym.config.paths import scenario_names
+from stereoloc_gym.core.geometry import perturb
 
 SHIPPED = ["urban_grid", "urban_canyon", "tunnel", "dynamic_traffic", "missing_gps"]
 

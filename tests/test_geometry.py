@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stereoloc_gym import geometry as g
+from stereoloc_gym.core import geometry as g
 
 
 def test_xyzrpy_round_trip_batched_equals_single():

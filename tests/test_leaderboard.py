@@ -25,15 +25,10 @@ import pytest
 from PIL import Image
 from scipy.stats import mannwhitneyu
 
-from stereoloc_gym.leaderboard import (
-    MARK,
-    build_leaderboard,
-    compare_to_best,
-    holm,
-    min_two_sided_p,
-    optimizer_stats,
-)
-from stereoloc_gym.results_io import dumps_line
+from stereoloc_gym.bench.results import dumps_line
+from stereoloc_gym.leaderboard.build import build_leaderboard
+from stereoloc_gym.leaderboard.group_tables import MARK
+from stereoloc_gym.leaderboard.stats import compare_to_best, holm, min_two_sided_p, optimizer_stats
 
 DATA = Path(__file__).parent / "data" / "leaderboard"
 RESULTS = DATA / "results.jsonl"

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from stereoloc_gym.leaderboard import build_leaderboard
-from stereoloc_gym.leaderboard_calib import calibration_table, is_calibration
-from stereoloc_gym.results_io import dumps_line
+from stereoloc_gym.bench.results import dumps_line
+from stereoloc_gym.leaderboard.build import build_leaderboard
+from stereoloc_gym.leaderboard.calibration import calibration_table, is_calibration
 
 OLD = Path(__file__).parent / "data" / "leaderboard" / "results.jsonl"
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from stereoloc_gym.scenario import ScenarioError
+from stereoloc_gym.config.schema import ScenarioError
 
 
 def _street_mesh() -> trimesh.Trimesh:

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from stereoloc_gym.geometry import matrix_to_feature7, perturb, xyzrpy_to_matrix
-from stereoloc_gym.metrics import (
+from stereoloc_gym.core.geometry import matrix_to_feature7, perturb, xyzrpy_to_matrix
+from stereoloc_gym.core.metrics import (
     EpisodeSummary,
     StepErrors,
     StepErrorsBatch,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stereoloc_gym.analysis import format_table, survey
+from stereoloc_gym.localization.analysis import format_table, survey
 
 
 def test_cost_constrains_every_direction_at_sampled_poses(capsys):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import perturb
-from stereoloc_gym.render import dynamic_label_mask
+from stereoloc_gym.core.geometry import perturb
+from stereoloc_gym.render.renderer import dynamic_label_mask
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_cost_lowest_at_true_pose(episode, delta):
 
 
 def test_problem_counts_evaluations_and_refuses_bad_poses(episode):
-    from stereoloc_gym.problem import BudgetExceededError
+    from stereoloc_gym.localization.problem import BudgetExceededError
 
     env, frames = episode
     problem = env.unwrapped.problem(max_evaluations=3)

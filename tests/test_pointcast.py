@@ -8,12 +8,14 @@ import pytest
 import trimesh
 from scipy.stats import spearmanr
 
-from stereoloc_gym.cost import ObservedGrid, depth_cost
-from stereoloc_gym.geometry import perturb
-from stereoloc_gym.pointcast import PointCaster
-from stereoloc_gym.raycast import FastBackendError, fast_backend_for
-from stereoloc_gym.render import MapModel, MapRenderer
-from stereoloc_gym.scenario import CostConfig
+from stereoloc_gym.config.schema import CostConfig
+from stereoloc_gym.core.geometry import perturb
+from stereoloc_gym.fast.common import FastBackendError
+from stereoloc_gym.fast.pointcast import PointCaster
+from stereoloc_gym.fast.select import fast_backend_for
+from stereoloc_gym.localization.cost import ObservedGrid, depth_cost
+from stereoloc_gym.maps.model import MapModel
+from stereoloc_gym.render.renderer import MapRenderer
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from stereoloc_gym.render import dynamic_label_mask
+from stereoloc_gym.render.renderer import dynamic_label_mask
 from stereoloc_gym.world.types import Label
 
 

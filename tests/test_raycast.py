@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from stereoloc_gym.cost import VIRTUAL_RANGE_FACTOR
-from stereoloc_gym.geometry import perturb
-from stereoloc_gym.raycast import FastBackendError, RayCaster, cell_rays, longest_ray
-from stereoloc_gym.render import MapModel
+from stereoloc_gym.core.geometry import perturb
+from stereoloc_gym.fast.common import FastBackendError
+from stereoloc_gym.fast.raycast import RayCaster, cell_rays, longest_ray
+from stereoloc_gym.localization.cost import VIRTUAL_RANGE_FACTOR
+from stereoloc_gym.maps.model import MapModel
 
 
 @pytest.fixture(scope="module")

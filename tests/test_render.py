@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from stereoloc_gym.render import MapModel, MapRenderer, WorldRenderer, check_backend
-from stereoloc_gym.rig import StereoRig
-from stereoloc_gym.scenario import RigConfig, load_scenario
-from stereoloc_gym.source import build_map, build_world
+from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.config.schema import RigConfig
+from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.maps.model import MapModel
+from stereoloc_gym.render.renderer import MapRenderer, WorldRenderer, check_backend
+from stereoloc_gym.sources.scene import build_map, build_world
 from stereoloc_gym.world.types import Label, MeshPart
 
 

@@ -8,8 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.results_io import (
+from stereoloc_gym.bench.results import (
     ROW_KEYS,
     OutputLockedError,
     PartialLineWarning,
@@ -24,6 +23,7 @@ from stereoloc_gym.results_io import (
     trajectory_paths,
     write_tum,
 )
+from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 
 
 def _row(cid: str, status: str = "ok", **extra) -> dict:

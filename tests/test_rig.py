@@ -7,15 +7,16 @@ import json
 import numpy as np
 import pytest
 
-from stereoloc_gym.rig import (
+from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.config.rigs import tracker_rig
+from stereoloc_gym.config.schema import ScenarioError
+from stereoloc_gym.core.rig import (
     CALIBRATION_FORMAT,
     CalibrationFileError,
     StereoRig,
     aligned_xyzrpy_deg_to_camera,
     read_calibration_file,
-    tracker_rig,
 )
-from stereoloc_gym.scenario import ScenarioError, load_scenario
 
 ENV = {"episode_frames": 3, "stereo": {"mode": "noise_model"}, "backend": "fast"}
 PITCHED = [1.0, 0.0, -0.1, 0.0, 1.0, 0.0]  # the default transform, pitched by 1 deg

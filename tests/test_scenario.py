@@ -6,7 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from stereoloc_gym.scenario import ScenarioError, load_scenario, scenario_names
+from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.config.paths import scenario_names
+from stereoloc_gym.config.schema import ScenarioError
 
 SHIPPED = {"urban_grid", "urban_canyon", "tunnel", "dynamic_traffic", "missing_gps"}
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import matrix_to_xyzrpy, wrap_angle, xyzrpy_to_matrix
-from stereoloc_gym.scenario import GnssConfig, OdometryConfig, OutageConfig
-from stereoloc_gym.sensors import (
+from stereoloc_gym.config.schema import GnssConfig, OdometryConfig, OutageConfig
+from stereoloc_gym.core.geometry import matrix_to_xyzrpy, wrap_angle, xyzrpy_to_matrix
+from stereoloc_gym.sensing.sensors import (
     GnssReadings,
     Odometry,
     dead_reckon,

@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 
 import stereoloc_gym  # noqa: F401  (sets PYOPENGL_PLATFORM before pyrender)
-from stereoloc_gym.geometry import opengl_T_opencv
-from stereoloc_gym.scenario import StereoConfig
-from stereoloc_gym.stereo import (
+from stereoloc_gym.config.schema import StereoConfig
+from stereoloc_gym.core.geometry import opengl_T_opencv
+from stereoloc_gym.sensing.stereo import (
     PruneResult,
     SgbmMatcher,
     StereoResult,

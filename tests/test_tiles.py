@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereoloc_gym.tiles import TileIndex, TileWindow
+from stereoloc_gym.fast.tiles import TileIndex, TileWindow
 
 
 def _boxes(n, seed):

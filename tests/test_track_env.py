@@ -9,11 +9,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from stereoloc_gym.optimizers import FrameResult, FrameTask, Optimizer, OptimizerError, register
+from stereoloc_gym.optimizers import registry as reg
 
-from optimizers import FrameResult, FrameTask, Optimizer, OptimizerError, register
-from optimizers import registry as reg
 from stereoloc_gym._registration import ENV_IDS
-from stereoloc_gym.tracking import run_episode
+from stereoloc_gym.envs.episode import run_episode
 
 TRACK = "stereoloc_gym:StereoLocTrack-v0"
 FAST = dict(scenario="urban_grid", stereo__mode="noise_model", tracker__budget=10)
@@ -22,7 +22,7 @@ PLUGIN_PKG = Path(__file__).parent / "optimizers" / "plugin_pkg"
 
 
 def test_registered():
-    assert ENV_IDS["StereoLocTrack-v0"] == "stereoloc_gym.track_env:StereoLocTrackEnv"
+    assert ENV_IDS["StereoLocTrack-v0"] == "stereoloc_gym.envs.track:StereoLocTrackEnv"
     assert "StereoLocTrack-v0" in gym.registry
 
 

@@ -9,21 +9,17 @@ import time
 
 import numpy as np
 import pytest
+from stereoloc_gym.optimizers import make_optimizer
 
-from optimizers import make_optimizer
-from stereoloc_gym.geometry import perturb, relative_delta, xyzrpy_to_matrix
-from stereoloc_gym.scenario import ScenarioError, TrackerConfig, load_scenario
-from stereoloc_gym.sensors import outage_mask
-from stereoloc_gym.tracking import (
-    BootstrapError,
-    BootstrapPolicy,
-    PoseKalman,
-    Tracker,
-    constant_velocity_prediction,
-    make_frame_task,
-    run_episode,
-    search_limits,
-)
+from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.config.schema import ScenarioError, TrackerConfig
+from stereoloc_gym.core.geometry import perturb, relative_delta, xyzrpy_to_matrix
+from stereoloc_gym.envs.episode import run_episode
+from stereoloc_gym.sensing.sensors import outage_mask
+from stereoloc_gym.tracking.kalman import PoseKalman
+from stereoloc_gym.tracking.policy import BootstrapError, BootstrapPolicy
+from stereoloc_gym.tracking.task import constant_velocity_prediction, make_frame_task, search_limits
+from stereoloc_gym.tracking.tracker import Tracker
 
 BUILTINS = ["pso", "mpml", "spsl", "pf", "apf", "ga", "sa"]
 #: GNSS lost after bootstrap (frame 5 on at 10 Hz) for the rest of a short episode.
@@ -135,7 +131,7 @@ class _FakeProblem:
     """Just what make_frame_task reads: a prior, a budget and a pose cost."""
 
     def __init__(self, target):
-        from stereoloc_gym.problem import Prior
+        from stereoloc_gym.localization.problem import Prior
 
         self.prior = Prior(
             frame=7, t_s=0.7, dt_s=0.1, previous_estimates=np.zeros((0, 4, 4)),

@@ -1,33 +1,14 @@
-"""Recorded drives: readers of KITTI and of the project's own log format, and the
-episode source that replays them (see :mod:`stereoloc_gym.logs.recording`). The GNSS
-noise fit to real fixes is :mod:`stereoloc_gym.logs.gnss_fit` (not imported here, so
-that ``python -m stereoloc_gym.logs.gnss_fit`` runs it cleanly)."""
+"""Deprecated alias of :mod:`stereoloc_gym.recordings`.
 
-from stereoloc_gym.logs.frames import load_depth, load_image, read_velodyne_bin
-from stereoloc_gym.logs.kitti import (
-    NOMINAL_VEHICLE_T_CAM0,
-    oxts_to_poses,
-    read_kitti_odometry,
-    read_kitti_poses,
-    read_kitti_raw,
-    read_kitti_timestamps,
-    sensor_timestamps,
+``stereoloc_gym.logs`` was the module's path in 0.1; this alias goes in 0.2.
+"""
+
+import warnings
+
+from stereoloc_gym.recordings import *  # noqa: F401, F403
+
+warnings.warn(
+    "stereoloc_gym.logs moved to stereoloc_gym.recordings",
+    DeprecationWarning,
+    stacklevel=2,
 )
-from stereoloc_gym.logs.recording import FrameFiles, RecordedGnss, Recording, RecordingError
-
-__all__ = [
-    "NOMINAL_VEHICLE_T_CAM0",
-    "FrameFiles",
-    "RecordedGnss",
-    "Recording",
-    "RecordingError",
-    "load_depth",
-    "load_image",
-    "oxts_to_poses",
-    "read_kitti_odometry",
-    "read_kitti_poses",
-    "read_kitti_raw",
-    "read_kitti_timestamps",
-    "read_velodyne_bin",
-    "sensor_timestamps",
-]

@@ -1,26 +1,14 @@
-"""KITTI readers in one place: the odometry layout (:mod:`.kitti_odometry`), the raw
-layout (:mod:`.kitti_raw`, OXTS records in :mod:`.oxts`) and the shared file parsers
-(:mod:`.kitti_files`)."""
+"""Deprecated alias of :mod:`stereoloc_gym.recordings.kitti`.
 
-from stereoloc_gym.logs.frames import read_velodyne_bin
-from stereoloc_gym.logs.kitti_files import read_kitti_gps, read_kitti_poses, read_kitti_timestamps
-from stereoloc_gym.logs.kitti_odometry import (
-    NOMINAL_VEHICLE_T_CAM0,
-    kitti_sequence_antenna_track,
-    read_kitti_odometry,
+``stereoloc_gym.logs.kitti`` was the module's path in 0.1; this alias goes in 0.2.
+"""
+
+import warnings
+
+from stereoloc_gym.recordings.kitti import *  # noqa: F401, F403
+
+warnings.warn(
+    "stereoloc_gym.logs.kitti moved to stereoloc_gym.recordings.kitti",
+    DeprecationWarning,
+    stacklevel=2,
 )
-from stereoloc_gym.logs.kitti_raw import read_kitti_raw, sensor_timestamps
-from stereoloc_gym.logs.oxts import oxts_to_poses
-
-__all__ = [
-    "NOMINAL_VEHICLE_T_CAM0",
-    "kitti_sequence_antenna_track",
-    "oxts_to_poses",
-    "read_kitti_gps",
-    "read_kitti_odometry",
-    "read_kitti_poses",
-    "read_kitti_raw",
-    "read_kitti_timestamps",
-    "read_velodyne_bin",
-    "sensor_timestamps",
-]

@@ -25,7 +25,7 @@ import trimesh
 from numpy.typing import NDArray
 from PIL import Image
 
-from stereoloc_gym.scenario import CityConfig
+from stereoloc_gym.config.schema import CityConfig
 from stereoloc_gym.world import textures as tex
 from stereoloc_gym.world.types import Label, MeshPart, Streets, World
 

@@ -24,7 +24,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from stereoloc_gym.scenario import ClutterConfig
+from stereoloc_gym.config.schema import ClutterConfig
 from stereoloc_gym.world import city
 from stereoloc_gym.world import textures as tex
 from stereoloc_gym.world.route import ANTENNA_HEIGHT_M

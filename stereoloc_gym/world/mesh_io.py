@@ -14,9 +14,7 @@ from typing import Literal
 
 import numpy as np
 import trimesh
-from numpy.typing import NDArray
 
-from stereoloc_gym.scenario import MapConfig
 from stereoloc_gym.world.types import Label, MeshPart, World
 
 SUPPORTED_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
@@ -74,25 +72,3 @@ def load_mesh_world(path: Path, up: Literal["z", "y"] = "z") -> World:
     )
 
 
-def sample_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> NDArray[np.float32]:
-    """A point-cloud map of the static world from a simulated mobile-mapping survey.
-
-    A survey vehicle scans the static world from every street (360-degree depth
-    renders every ``cfg.survey_step_m`` metres, range ``cfg.max_range_m``); the
-    visible surfaces are thinned to about ``cfg.points_per_m2`` and get isotropic
-    Gaussian noise of ``cfg.noise_m``. See :func:`stereoloc_gym.world.survey.survey_point_map`.
-
-    Args:
-        world: the world to survey; it needs a street graph.
-        cfg: density (points/m^2), noise (m, 1-sigma), range (m), survey stops.
-        rng: source of randomness (the noise).
-
-    Returns:
-        ``(M, 3) float32`` points in the world frame, metres.
-
-    Raises:
-        ValueError: the world has no street graph (use ``map.kind = "mesh"``).
-    """
-    from stereoloc_gym.world.survey import survey_point_map  # imports the renderer
-
-    return survey_point_map(world, cfg, rng)

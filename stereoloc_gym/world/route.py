@@ -20,9 +20,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.rig import ANTENNA_HEIGHT_M
-from stereoloc_gym.scenario import RouteConfig
+from stereoloc_gym.config.schema import RouteConfig
+from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+from stereoloc_gym.core.rig import ANTENNA_HEIGHT_M
 from stereoloc_gym.world.types import Streets, Trajectory, World
 
 F64 = NDArray[np.float64]

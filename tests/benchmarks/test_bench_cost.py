@@ -11,10 +11,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from stereoloc_gym.optimizers import checked_solve, make_optimizer
 
-from optimizers import checked_solve, make_optimizer
-from stereoloc_gym.benchmarks.cost import collect_frames, main
-from stereoloc_gym.tracking import make_frame_task
+from stereoloc_gym.bench.cost_benchmark import collect_frames, main
+from stereoloc_gym.tracking.task import make_frame_task
 
 
 @pytest.fixture(scope="module")

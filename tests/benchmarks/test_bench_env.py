@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import perturb
+from stereoloc_gym.core.geometry import perturb
 
 
 @pytest.fixture(scope="module", params=["sgbm", "noise_model"])

@@ -9,10 +9,10 @@ from __future__ import annotations
 import gymnasium as gym
 import pytest
 
-from stereoloc_gym.env import StereoLocEnv
-from stereoloc_gym.logs.export import export_episode
-from stereoloc_gym.logs.native import read_native
-from stereoloc_gym.logs.replay import RecordedSource
+from stereoloc_gym.envs.export import export_episode
+from stereoloc_gym.envs.stereoloc import StereoLocEnv
+from stereoloc_gym.recordings.native import read_native
+from stereoloc_gym.sources.recorded import RecordedSource
 
 FRAMES = 12
 

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stereoloc_gym.logs import (
+from stereoloc_gym.recordings import (
     RecordingError,
     load_depth,
     load_image,

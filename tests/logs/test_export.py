@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from stereoloc_gym.cli import main
-from stereoloc_gym.logs.export import export_episode
-from stereoloc_gym.logs.frames import load_depth, load_image
-from stereoloc_gym.logs.native import read_native
+from stereoloc_gym.envs.export import export_episode
+from stereoloc_gym.recordings.frames import load_depth, load_image
+from stereoloc_gym.recordings.native import read_native
 
 ARGS = ["--scenario", "urban_grid", "--seed", "2", "--frames", "3",
         "--set", 'stereo.mode="noise_model"',

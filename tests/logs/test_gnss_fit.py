@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.logs import RecordingError
-from stereoloc_gym.logs.gnss_fit import autocovariance, fit_gnss_noise, main, rigid_align
-from stereoloc_gym.logs.kitti_files import read_kitti_gps
-from stereoloc_gym.logs.kitti_odometry import kitti_sequence_antenna_track
+from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+from stereoloc_gym.recordings import RecordingError
+from stereoloc_gym.recordings.gnss_fit import autocovariance, fit_gnss_noise, main, rigid_align
+from stereoloc_gym.recordings.kitti_files import read_kitti_gps
+from stereoloc_gym.recordings.kitti_odometry import kitti_sequence_antenna_track
 
 DATA = Path(str(importlib.resources.files("stereoloc_gym.scenarios") / "data"))
 GPS = DATA / "kitti_gps" / "KittiGps_converted.txt"

@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from stereoloc_gym.bench import expand_cells, load_suite, run_suite
-from stereoloc_gym.logs.replay import RecordedSource
-from stereoloc_gym.tracking import run_episode
+from stereoloc_gym.bench.runner import run_suite
+from stereoloc_gym.bench.suites import expand_cells, load_suite
+from stereoloc_gym.envs.episode import run_episode
+from stereoloc_gym.sources.recorded import RecordedSource
 
 ID = "stereoloc_gym:StereoLoc-v0"
 

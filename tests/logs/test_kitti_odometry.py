@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import invert
-from stereoloc_gym.logs import (
+from stereoloc_gym.core.geometry import invert
+from stereoloc_gym.recordings import (
     NOMINAL_VEHICLE_T_CAM0,
     Recording,
     RecordingError,
@@ -19,8 +19,8 @@ from stereoloc_gym.logs import (
     read_kitti_odometry,
     read_kitti_poses,
 )
-from stereoloc_gym.logs.kitti_files import calib_matrix, read_calib_file, rigid_from_rt
-from stereoloc_gym.logs.kitti_odometry import VELO_T_IMU_2011_09_26
+from stereoloc_gym.recordings.kitti_files import calib_matrix, read_calib_file, rigid_from_rt
+from stereoloc_gym.recordings.kitti_odometry import VELO_T_IMU_2011_09_26
 
 DATA = Path(str(importlib.resources.files("stereoloc_gym.scenarios") / "data"))
 SEQ06 = DATA / "kitti_odometry" / "sequences" / "06"

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import matrix_to_xyzrpy
-from stereoloc_gym.logs import (
+from stereoloc_gym.core.geometry import matrix_to_xyzrpy
+from stereoloc_gym.recordings import (
     NOMINAL_VEHICLE_T_CAM0,
     RecordingError,
     oxts_to_poses,
@@ -20,7 +20,7 @@ from stereoloc_gym.logs import (
     read_velodyne_bin,
     sensor_timestamps,
 )
-from stereoloc_gym.logs.oxts import read_oxts_dataformat
+from stereoloc_gym.recordings.oxts import read_oxts_dataformat
 
 DATA = Path(str(importlib.resources.files("stereoloc_gym.scenarios") / "data"))
 DATE = DATA / "kitti_raw" / "2011_09_26"

@@ -7,13 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import invert, xyzrpy_to_matrix
-from stereoloc_gym.logs.mapping import lidar_map, stereo_mapping_pass
-from stereoloc_gym.logs.native import NativeLogWriter, read_native
-from stereoloc_gym.logs.recording import FrameFiles, Recording, RecordingError
-from stereoloc_gym.rig import ALIGNED_T_OPTICAL, StereoRig
-from stereoloc_gym.scenario import StereoConfig
-from stereoloc_gym.world.survey import voxel_keys
+from stereoloc_gym.config.schema import StereoConfig
+from stereoloc_gym.core.geometry import invert, xyzrpy_to_matrix
+from stereoloc_gym.core.rig import ALIGNED_T_OPTICAL, StereoRig
+from stereoloc_gym.maps.voxels import voxel_keys
+from stereoloc_gym.recordings.native import NativeLogWriter, read_native
+from stereoloc_gym.recordings.recording import Recording
+from stereoloc_gym.recordings.types import FrameFiles, RecordingError
+from stereoloc_gym.sources.log_maps import lidar_map, stereo_mapping_pass
 
 VEHICLE_T_LIDAR = xyzrpy_to_matrix([0.5, 0.0, 1.0, 0.0, 0.0, 0.0])
 POSES = np.array(

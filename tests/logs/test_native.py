@@ -10,17 +10,17 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.logs.frames import load_depth, load_image
-from stereoloc_gym.logs.native import (
+from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.recordings.frames import load_depth, load_image
+from stereoloc_gym.recordings.native import (
     NativeLogWriter,
     load_disparity_file,
     read_native,
     write_native,
 )
-from stereoloc_gym.logs.recording import RecordingError
-from stereoloc_gym.logs.replay import clip_recording, load_log
-from stereoloc_gym.rig import StereoRig
+from stereoloc_gym.recordings.types import RecordingError
+from stereoloc_gym.sources.recorded import clip_recording, load_log
 
 RIG = StereoRig(
     width=48, height=20, fx=40.0, fy=41.0, cx=23.5, cy=9.5, baseline_m=0.5,
@@ -113,7 +113,8 @@ def test_png_depth_is_millimetres(tmp_path):
 
 
 def test_kitti_clip_converts_to_native(tmp_path):
-    from stereoloc_gym.scenario import load_scenario, resolve_log_path, resolve_log_poses_file
+    from stereoloc_gym.config.loading import load_scenario
+    from stereoloc_gym.config.paths import resolve_log_path, resolve_log_poses_file
 
     s = load_scenario("kitti06_clip")
     with warnings.catch_warnings():

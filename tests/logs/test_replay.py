@@ -9,13 +9,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from stereoloc_gym.env import StereoLocEnv
-from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.logs.export import export_episode
-from stereoloc_gym.logs.native import read_native
-from stereoloc_gym.logs.replay import RecordedSource, clip_recording, trajectory_from_poses
-from stereoloc_gym.scenario import LogConfig, OutageConfig, ScenarioError
-from stereoloc_gym.tracking import run_episode
+from stereoloc_gym.config.schema import LogConfig, OutageConfig, ScenarioError
+from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+from stereoloc_gym.envs.episode import run_episode
+from stereoloc_gym.envs.export import export_episode
+from stereoloc_gym.envs.stereoloc import StereoLocEnv
+from stereoloc_gym.recordings.native import read_native
+from stereoloc_gym.sources.recorded import RecordedSource, clip_recording, trajectory_from_poses
 
 #: 12 frames: 5 of GNSS to bootstrap, then depth-only tracking.
 LIVE = {
@@ -191,7 +191,7 @@ def test_native_log_scenario_runs_through_make(tmp_path):
     ],
 )
 def test_log_scenario_validation_names_the_key(tmp_path, overrides, message):
-    from stereoloc_gym.scenario import load_scenario
+    from stereoloc_gym.config.loading import load_scenario
 
     log = tmp_path / "logs" / "ep"
     log.mkdir(parents=True)
@@ -201,7 +201,7 @@ def test_log_scenario_validation_names_the_key(tmp_path, overrides, message):
 
 
 def test_log_maps_need_a_log_world():
-    from stereoloc_gym.scenario import load_scenario
+    from stereoloc_gym.config.loading import load_scenario
 
     with pytest.raises(ScenarioError, match="episode_frames: must be >= 2"):
         load_scenario("urban_grid", episode_frames=0)  # 0 means "all" only for logs

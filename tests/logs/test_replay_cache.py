@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import json
 
-from stereoloc_gym.bench import run_suite
-from stereoloc_gym.logs.replay import RecordedSource
-from stereoloc_gym.logs.replay_cache import cached_episode_dir, replay_env, scenario_hash
-from stereoloc_gym.scenario import load_scenario
+from stereoloc_gym.bench.replay_cache import cached_episode_dir, replay_env, scenario_hash
+from stereoloc_gym.bench.runner import run_suite
+from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.sources.recorded import RecordedSource
 
 OVERRIDES = {
     "episode_frames": 6,
@@ -87,7 +87,7 @@ def test_key_follows_the_world_file_and_a_city_model_replays(tmp_path):
     (delft) goes through the cache like a procedural one."""
     import shutil
 
-    from stereoloc_gym.scenario import resolve_world_path
+    from stereoloc_gym.config.paths import resolve_world_path
 
     delft = load_scenario("delft")
     local = tmp_path / "delft.toml"

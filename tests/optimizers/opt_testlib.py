@@ -8,8 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-
-from optimizers import FrameResult, FrameTask, checked_solve, make_optimizer
+from stereoloc_gym.optimizers import FrameResult, FrameTask, checked_solve, make_optimizer
 
 DIM = 6
 LOW = np.full(DIM, -5.0)

@@ -9,8 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import HIGH, LOW, make_task, sphere
-
-from optimizers import (
+from stereoloc_gym.optimizers import (
     AskTellOptimizer,
     FrameResult,
     FrameTask,
@@ -20,7 +19,7 @@ from optimizers import (
     clip_reverse,
     resample_out_of_box,
 )
-from optimizers.base import require_budget, task_anchor
+from stereoloc_gym.optimizers.base import require_budget, task_anchor
 
 
 class ReturnsNaN(Optimizer):

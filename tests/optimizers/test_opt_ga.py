@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import FUNCTIONS, SEEDS_TARGET, median_cost, median_random, solve, sphere
-
-from optimizers import make_optimizer
-from optimizers.ga import blx_alpha, sbx
+from stereoloc_gym.optimizers import make_optimizer
+from stereoloc_gym.optimizers.ga import blx_alpha, sbx
 
 
 def test_reaches_target_on_sphere() -> None:

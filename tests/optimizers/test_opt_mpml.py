@@ -10,9 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import DIM, FUNCTIONS, OPTIMUM, SEEDS_TARGET, sphere
-
-from optimizers import FrameTask, checked_solve, make_optimizer
-from optimizers.mpml import MPML, SPSL, gaussian_swarm
+from stereoloc_gym.optimizers import FrameTask, checked_solve, make_optimizer
+from stereoloc_gym.optimizers.mpml import MPML, SPSL, gaussian_swarm
 
 
 def _local_task(fn, seed: int, budget: int = 250, **kw) -> FrameTask:

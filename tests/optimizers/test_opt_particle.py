@@ -5,9 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import DIM, HIGH, LOW, make_task, sphere
-
-from optimizers import FrameTask, checked_solve, make_optimizer
-from optimizers.particle import anneal_beta, ess_ratio, mad_temperature, systematic_resample
+from stereoloc_gym.optimizers import FrameTask, checked_solve, make_optimizer
+from stereoloc_gym.optimizers.particle import (
+    anneal_beta,
+    ess_ratio,
+    mad_temperature,
+    systematic_resample,
+)
 
 MOTION = np.array([0.3, -0.2, 0.25, 0.05, -0.05, 0.1])
 START = np.array([-2.0, 2.0, -2.0, 0.5, 0.5, -1.0])

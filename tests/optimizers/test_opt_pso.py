@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import SEEDS_TARGET, make_task, median_cost, solve, sphere
-
-from optimizers import make_optimizer
-from optimizers.pso import PSO, Swarm
+from stereoloc_gym.optimizers import make_optimizer
+from stereoloc_gym.optimizers.pso import PSO, Swarm
 
 
 def test_reaches_target_on_sphere() -> None:

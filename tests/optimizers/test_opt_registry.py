@@ -9,8 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from opt_testlib import BUILTINS, OPTIMUM, make_task, sphere
-
-from optimizers import (
+from stereoloc_gym.optimizers import (
     FrameResult,
     FrameTask,
     Optimizer,
@@ -22,7 +21,7 @@ from optimizers import (
     refresh_plugins,
     register,
 )
-from optimizers import registry as reg
+from stereoloc_gym.optimizers import registry as reg
 
 
 class _Dummy(Optimizer):

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from stereoloc_gym.scenario import CityConfig, MapConfig
+from stereoloc_gym.config.schema import CityConfig, MapConfig
+from stereoloc_gym.sources.survey import sample_point_map
 from stereoloc_gym.world import textures as tex
 from stereoloc_gym.world.city import SIDEWALK_HEIGHT_M, generate_city
-from stereoloc_gym.world.mesh_io import load_mesh_world, sample_point_map
+from stereoloc_gym.world.mesh_io import load_mesh_world
 from stereoloc_gym.world.types import Label
 
 SMALL = CityConfig(blocks_x=2, blocks_y=2, block_size_m=60.0, tunnel_length_m=80.0)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from stereoloc_gym.scenario import RouteConfig
+from stereoloc_gym.config.schema import RouteConfig
 from stereoloc_gym.world import city_model as cm
 from stereoloc_gym.world.cityjson import load_cityjson
 from stereoloc_gym.world.route import generate_route, route_length_m

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereoloc_gym.scenario import CityConfig, ClutterConfig, RouteConfig
+from stereoloc_gym.config.schema import CityConfig, ClutterConfig, RouteConfig
 from stereoloc_gym.world.city import generate_city
 from stereoloc_gym.world.clutter import HIDDEN_Z_M, MIN_GAP_M, generate_clutter
 from stereoloc_gym.world.route import generate_route

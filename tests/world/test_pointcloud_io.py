@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from stereoloc_gym.world.pointcloud_io import PointCloudError, read_point_cloud, write_point_cloud
+from stereoloc_gym.maps.pointcloud_io import PointCloudError, read_point_cloud, write_point_cloud
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereoloc_gym.geometry import matrix_to_xyzrpy
-from stereoloc_gym.scenario import CityConfig, RouteConfig
+from stereoloc_gym.config.schema import CityConfig, RouteConfig
+from stereoloc_gym.core.geometry import matrix_to_xyzrpy
 from stereoloc_gym.world.city import generate_city
 from stereoloc_gym.world.route import (
     ANTENNA_HEIGHT_M,
@@ -152,7 +152,7 @@ def test_waypoints_for_mesh_worlds():
 
 @pytest.fixture(scope="module")
 def tunnel_scenario():
-    from stereoloc_gym.scenario import load_scenario
+    from stereoloc_gym.config.loading import load_scenario
 
     s = load_scenario("tunnel")
     return s, generate_city(s.world.city, s.world.seed)
@@ -164,7 +164,7 @@ def _in_zone(poly: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def test_tunnel_scenario_drives_through_the_tunnel(tunnel_scenario):
-    from stereoloc_gym.sensors import outage_mask
+    from stereoloc_gym.sensing.sensors import outage_mask
 
     s, world = tunnel_scenario
     assert s.route.through_zone == "tunnel" and s.outages.intervals_s == ()

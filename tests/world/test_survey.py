@@ -7,17 +7,18 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from stereoloc_gym.geometry import xyzrpy_to_matrix
-from stereoloc_gym.render import MapModel, MapRenderer
-from stereoloc_gym.rig import ANTENNA_HEIGHT_M, StereoRig
-from stereoloc_gym.scenario import CityConfig, MapConfig, RigConfig
-from stereoloc_gym.world.city import generate_city
-from stereoloc_gym.world.mesh_io import sample_point_map
-from stereoloc_gym.world.survey import (
+from stereoloc_gym.config.schema import CityConfig, MapConfig, RigConfig
+from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+from stereoloc_gym.core.rig import ANTENNA_HEIGHT_M, StereoRig
+from stereoloc_gym.maps.model import MapModel
+from stereoloc_gym.render.renderer import MapRenderer
+from stereoloc_gym.sources.survey import (
     depth_sample_offset_px,
+    sample_point_map,
     survey_rig,
     survey_stops,
 )
+from stereoloc_gym.world.city import generate_city
 from stereoloc_gym.world.types import Label, World
 
 CFG = MapConfig(kind="points", points_per_m2=10.0, noise_m=0.02, survey_step_m=5.0)

@@ -22,7 +22,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[2]))
-from stereoloc_gym.results_io import dumps_line, format_tum  # noqa: E402
+from stereoloc_gym.bench.results import dumps_line, format_tum  # noqa: E402
 
 FRAMES = 20
 DT = 0.1
@@ -177,7 +177,7 @@ def write(root: Path = HERE) -> None:
 def golden(root: Path = HERE) -> None:
     import tempfile
 
-    from stereoloc_gym.leaderboard import build_leaderboard
+    from stereoloc_gym.leaderboard.build import build_leaderboard
 
     exp = root / "expected"
     exp.mkdir(exist_ok=True)

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-
-from optimizers.base import FrameResult, FrameTask, Optimizer, task_anchor
+from stereoloc_gym.optimizers.base import FrameResult, FrameTask, Optimizer, task_anchor
 
 
 class MyTracker(Optimizer):

@@ -1,0 +1,101 @@
+"""Render once, replay many: the benchmark runner's episode cache.
+
+Every optimizer cell of a (scenario, seed) sees the same sensor data, so the runner
+renders and matches each (scenario content, seed) once, as a native log
+(:func:`~stereoloc_gym.logs.export.export_episode`) under a cache directory, and
+runs every cell from that log (:class:`~stereoloc_gym.logs.replay.RecordedSource`).
+The replay reproduces the live observations bit for bit, so the results are those
+of live episodes. The cache key is the SHA-1 of the loaded scenario's content (all
+keys after overrides, not its path), of the files it reads its world and map from,
+and of the package version: an edited scenario, mesh or city model gets a new entry
+and is rendered again. Scenarios that already replay a log (``world.kind = "log"``) run
+directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from stereoloc_gym.recordings.native import FORMAT_VERSION
+
+ENV_ID = "stereoloc_gym:StereoLoc-v0"
+
+__all__ = ["cached_episode_dir", "replay_env", "scenario_hash"]
+
+
+def scenario_hash(scenario: Any) -> str:
+    """12 hex digits of the SHA-1 of a scenario's content (its path excluded), the
+    bytes of its world and map files, and the package version.
+
+    Args:
+        scenario: a loaded :class:`~stereoloc_gym.scenario.Scenario`.
+    """
+    from stereoloc_gym import __version__
+    from stereoloc_gym.config.paths import resolve_relative, resolve_world_path
+
+    d = dataclasses.asdict(scenario)
+    d.pop("source_file", None)
+    files = {}
+    world_file = resolve_world_path(scenario)
+    map_file = resolve_relative(scenario, scenario.map.file) if scenario.map.file else None
+    for key, path in (("world", world_file), ("map", map_file)):
+        if path is not None and path.is_file():
+            files[key] = hashlib.sha1(path.read_bytes()).hexdigest()
+    blob = json.dumps(
+        {"log_format": FORMAT_VERSION, "package": __version__, "scenario": d, "files": files},
+        sort_keys=True,
+    )
+    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def cached_episode_dir(cache_dir: str | Path, scenario: Any, seed: int) -> Path:
+    """Where the episode of ``(scenario, seed)`` is cached: ``<cache>/<name>-<hash>-s<seed>``."""
+    return Path(cache_dir) / f"{scenario.name}-{scenario_hash(scenario)}-s{int(seed)}"
+
+
+def replay_env(
+    scenario: str, overrides: dict[str, Any], seed: int, cache_dir: str | Path
+) -> gym.Env:
+    """A ``StereoLoc-v0`` env for one cell that replays the cached episode.
+
+    The episode is exported first when the cache has no entry for it (concurrent
+    workers may both export; the first to finish wins, the other uses its log).
+
+    Args:
+        scenario: shipped scenario name or path.
+        overrides: scenario overrides of the cell.
+        seed: the episode seed the cell will reset with.
+        cache_dir: the cache directory.
+
+    Returns:
+        The env (the caller closes it); a plain ``gymnasium.make`` env for scenarios
+        that replay a log already.
+
+    Raises:
+        ScenarioError: the scenario or an override is malformed.
+    """
+    from stereoloc_gym.config.loading import load_scenario
+    from stereoloc_gym.envs.export import export_episode
+    from stereoloc_gym.envs.stereoloc import StereoLocEnv
+    from stereoloc_gym.recordings.native import read_native
+    from stereoloc_gym.sources.recorded import RecordedSource
+
+    scn = load_scenario(scenario, **overrides)
+    if scn.world.kind == "log":
+        return gym.make(ENV_ID, scenario=scenario, **overrides)
+    path = cached_episode_dir(cache_dir, scn, seed)
+    if not (path / "manifest.json").is_file():
+        live = gym.make(ENV_ID, scenario=scn)
+        try:
+            export_episode(live, seed, path)
+        except FileExistsError:
+            pass  # another worker exported it meanwhile
+        finally:
+            live.close()
+    return StereoLocEnv(scn, source=RecordedSource(read_native(path), scn))

@@ -1,0 +1,269 @@
+"""Benchmark suites: TOML suite files, cells, executors and resumable runs.
+
+A *suite* (``scenarios/suites/NAME.toml``, shipped in ``stereoloc_gym.scenarios``, or a
+path) lists *groups*; each group crosses one scenario (with overrides) with optimizers
+and seeds, and every (group, optimizer, seed) is a *cell*: one
+:func:`~stereoloc_gym.tracking.run_episode`. :func:`run_suite` runs the cells that have
+no results row yet (a finished cell is never recomputed), in a ``spawn`` process pool
+or as Ray tasks, and only the parent process writes the output (through
+:mod:`stereoloc_gym.results_io`). Local runs render each (scenario content, seed) once
+and replay it for every optimizer (:mod:`stereoloc_gym.logs.replay_cache`).
+
+Suite schema (unknown keys and wrong types are errors naming the file and key)::
+
+    name = "quick"                       # required, str
+    description = "..."                  # str
+    seeds = [0, 1]                       # list of int: default seeds of every group
+    optimizers = ["pso", "mpml"]         # list of str: default optimizers
+    overrides = { episode_frames = 40 }  # table: scenario overrides of every group
+    optimizer_params = {}                # table: optimizer parameters of every group
+
+    [[groups]]                           # one or more
+    name = "d1s1"                        # str, default: the table tags joined by "+"
+    table = "table3"                     # str or list of str: leaderboard table tags
+    dataset = "D1"                       # str: data set / sequence label
+    scenario = "urban_grid"              # required: shipped name or path (relative
+                                         #   to the suite file)
+    optimizers = ["mpml", "pf"]          # optional, replaces the suite's
+    seeds = [0, 1, 2]                    # optional, replaces the suite's
+    optimizer_params = { }               # optional, merged over the suite's
+    [groups.overrides]                   # optional, deep-merged over the suite's
+    episode_frames = 300
+    stereo.prune = false                 # nested tables or flat "stereo__prune" keys
+
+**Calibration groups** (the off-line phase, :mod:`stereoloc_gym.calibration`): a group
+with ``task = "calibration"`` makes each (optimizer, seed) cell one calibration of
+``vehicle_T_camera`` on a training set drawn from the group's scenario (with its
+overrides; ``stereo.prune`` says whether the training depth is pruned); the seed is
+the optimizer's trial seed, the training set comes from ``calibration.training_seed``,
+so the trials of a group share it::
+
+    [[groups]]
+    name = "t1-calib-pruned"
+    task = "calibration"                 # "tracking" (the default) or "calibration"
+    table = ["table1"]
+    scenario = "urban_grid"
+    optimizers = ["pso", "ga", "sa"]
+    [groups.calibration]                 # every key optional (defaults shown)
+    frames = 15                          # training frames
+    budget = 500                         # evaluations of the summed objective
+    training_seed = 0                    # seed of the training episode and the guess
+    limits = [0.2, 0.2, 0.2, 2.0, 2.0, 2.0]        # search half-widths (m, deg)
+    guess_error = [0.1, 0.1, 0.1, 1.0, 1.0, 1.0]   # error of the drawn guess (m, deg)
+    min_sky_openness = 0.6
+    min_spacing_frames = 5
+    backend = "fast"
+
+Override *values* are checked when the cell runs (by
+:func:`~stereoloc_gym.scenario.load_scenario`): a cell whose scenario or optimizer is
+broken is recorded with ``status = "failed"`` and the suite goes on;
+:func:`check_suite` lists such problems up front.
+
+**Cell id**: ``<group>.<scenario>.<optimizer>.s<seed>.<hash>``, the hash being the first
+8 hex digits of the SHA-1 of the canonical JSON of the cell's nested overrides and
+optimizer parameters; characters outside ``[A-Za-z0-9_+-]`` become ``-``. It depends
+only on what the cell computes and its group, not on the order of the file.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stereoloc_gym.bench.calibration_cells import (
+    CALIBRATION_DEFAULTS,
+)
+from stereoloc_gym.bench.executors import EXECUTORS, BenchError, _run_inline, _run_pool, _run_ray
+from stereoloc_gym.bench.names import check_optimizer_name
+from stereoloc_gym.bench.results import ResultsWriter, lock_output_dir, prepare_resume, results_path
+from stereoloc_gym.bench.suites import Cell, Suite, expand_cells, load_suite
+from stereoloc_gym.bench.worker import _error_text, _failed, make_row
+
+# --------------------------------------------------------------------------- schema
+
+
+# --------------------------------------------------------------------------- cells
+
+
+# --------------------------------------------------------------------------- worker
+
+
+# --------------------------------------------------------------------------- executors
+
+
+# --------------------------------------------------------------------------- run_suite
+
+
+@dataclass
+class RunStats:
+    """What one :func:`run_suite` call did."""
+
+    total: int = 0
+    skipped: int = 0
+    computed: int = 0
+    failed: int = 0
+    frames: int = 0
+    wall_time_s: float = 0.0
+    failed_ids: list[str] = field(default_factory=list)
+
+
+#: stats of the latest :func:`run_suite` call in this process.
+last_run: RunStats = RunStats()
+
+
+def default_out_dir(suite: Suite) -> Path:
+    """``runs/<suite name>``."""
+    return Path("runs") / suite.name
+
+
+def run_suite(
+    suite: Suite | str | Path,
+    out_dir: str | Path | None = None,
+    workers: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+    retry_failed: bool = False,
+    cells: Iterable[str] | None = None,
+    replay: bool = True,
+) -> Path:
+    """Run a suite's unfinished cells and append them to ``out_dir/results.jsonl``.
+
+    With ``replay`` (the default, local executor), each (scenario content, seed) is
+    rendered once into ``out_dir/.replay/`` and every optimizer cell of it runs from
+    that log; the results equal live episodes bit for bit
+    (:mod:`stereoloc_gym.logs.replay_cache`). An edited scenario is rendered again.
+
+    Args:
+        suite: a :class:`Suite`, a shipped suite name or a path.
+        out_dir: output directory (default ``runs/<suite name>``).
+        workers: parallel cells. ``local``: 1 runs in this process, more in a
+            ``spawn`` process pool (each worker with its own EGL contexts); ``ray``:
+            the local cluster's CPUs when ray is started here.
+        executor: ``"local"`` or ``"ray"`` (``address`` of a cluster, else local).
+        progress: draw a progress bar (tqdm, on stderr).
+        retry_failed: remove failed rows first and run those cells again.
+        cells: only these cell ids (default all).
+        replay: render each (scenario, seed) once and replay it for every optimizer;
+            ``False`` renders every cell live. Ray runs always render live (its
+            workers need not share a disk).
+
+    Returns:
+        The path of ``results.jsonl``. :data:`last_run` holds the counts.
+
+    Raises:
+        SuiteError: the suite cannot be loaded.
+        BenchError: bad arguments, ray missing, the directory locked by another run.
+    """
+    global last_run
+    if not isinstance(suite, Suite):
+        suite = load_suite(suite)
+    if executor not in EXECUTORS:
+        raise BenchError(f"unknown executor {executor!r}; use one of {', '.join(EXECUTORS)}")
+    if int(workers) < 1:
+        raise BenchError(f"workers must be >= 1, got {workers!r}")
+    workers = int(workers)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(suite)
+    all_cells = expand_cells(suite)
+    if cells is not None:
+        wanted = set(cells)
+        unknown = wanted - {c.cell_id for c in all_cells}
+        if unknown:
+            raise BenchError(f"unknown cell ids: {', '.join(sorted(unknown))}")
+        all_cells = [c for c in all_cells if c.cell_id in wanted]
+    stats = RunStats(total=len(all_cells))
+    last_run = stats
+    t_start = time.perf_counter()
+    replay_dir = str(out / ".replay") if replay and executor == "local" else None
+    with lock_output_dir(out):
+        state = prepare_resume(out, retry_failed=retry_failed)
+        todo = [c for c in all_cells if c.cell_id not in state.done]
+        stats.skipped = len(all_cells) - len(todo)
+        writer = ResultsWriter(out)
+        bar = _progress_bar(suite.name, len(all_cells), stats.skipped, progress)
+        computed_frames = 0
+
+        def on_result(cell: Cell, res: dict[str, Any]) -> None:
+            nonlocal computed_frames
+            row = make_row(cell, res, executor)
+            try:
+                writer.write_cell(
+                    row, res.get("records"), res.get("t_s"), res.get("est"), res.get("gt")
+                )
+            except (ValueError, TypeError) as exc:  # unwritable data: the cell failed
+                res = _failed(cell, f"writing the cell's output failed: {_error_text(exc)}")
+                row = make_row(cell, res, executor)
+                writer.write_cell(row)
+            stats.computed += 1
+            if res["status"] != "ok":
+                stats.failed += 1
+                stats.failed_ids.append(cell.cell_id)
+                first = (res["error"] or "").splitlines()[0] if res["error"] else "?"
+                _bar_write(bar, f"failed: {cell.cell_id}: {first}")
+            else:
+                computed_frames += int(res["summary"].get("frames", 0))
+            stats.frames = computed_frames
+            if bar is not None:
+                el = max(time.perf_counter() - t_start, 1e-9)
+                bar.set_postfix(fps=f"{computed_frames / el:.1f}", failed=stats.failed,
+                                refresh=False)  # fmt: skip
+                bar.update(1)
+
+        try:
+            if not todo:
+                pass
+            elif executor == "ray":
+                _run_ray(todo, workers, address, on_result)
+            elif workers == 1 or len(todo) == 1:
+                _run_inline(todo, on_result, replay_dir)
+            else:
+                _run_pool(todo, min(workers, len(todo)), on_result, replay_dir)
+        finally:
+            if bar is not None:
+                bar.close()
+            stats.wall_time_s = time.perf_counter() - t_start
+    return results_path(out)
+
+
+def _progress_bar(name: str, total: int, initial: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        desc=name,
+        unit="cell",
+        file=sys.stderr,
+        dynamic_ncols=True,
+        smoothing=0.1,
+    )
+
+
+def _bar_write(bar: Any, text: str) -> None:
+    if bar is not None:
+        bar.write(text, file=sys.stderr)
+    else:
+        print(text, file=sys.stderr)
+
+
+__all__ = [
+    "CALIBRATION_DEFAULTS",
+    "EXECUTORS",
+    "BenchError",
+    "Cell",
+    "RunStats",
+    "Suite",
+    "check_optimizer_name",
+    "default_out_dir",
+    "expand_cells",
+    "last_run",
+    "load_suite",
+    "make_row",
+    "run_suite",
+]

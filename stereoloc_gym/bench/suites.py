@@ -1,0 +1,413 @@
+"""Suite files: the schema of a suite, its groups, and the cells they expand to (ids
+covering group, scenario, overrides and parameters).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+import hashlib
+import json
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stereoloc_gym.bench.calibration_cells import (
+    calibration_params,
+)
+from stereoloc_gym.bench.names import check_optimizer_name
+from stereoloc_gym.config.paths import read_toml, resolve_shipped_toml, shipped_names
+
+
+class SuiteError(ValueError):
+    """A suite file is malformed or unknown; the message names the file and key."""
+
+
+@dataclass(frozen=True)
+class Group:
+    """One ``[[groups]]`` table, with the suite's defaults applied."""
+
+    name: str
+    scenario: str
+    tables: tuple[str, ...]
+    dataset: str
+    optimizers: tuple[str, ...]
+    seeds: tuple[int, ...]
+    overrides: dict[str, Any]
+    optimizer_params: dict[str, Any]
+    task: str = "tracking"
+    calibration: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A loaded suite (see the module docstring for the schema)."""
+
+    name: str
+    description: str
+    groups: tuple[Group, ...]
+    source_file: str = ""
+
+    def cells(self) -> list[Cell]:
+        """The expanded cells, in file order (see :func:`expand_cells`)."""
+        return expand_cells(self)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One episode of a suite: a (group, scenario, optimizer, seed, overrides)."""
+
+    cell_id: str
+    suite: str
+    group: str
+    tables: tuple[str, ...]
+    dataset: str
+    scenario: str
+    scenario_ref: str
+    optimizer: str
+    seed: int
+    overrides: dict[str, Any] = field(default_factory=dict)
+    optimizer_params: dict[str, Any] = field(default_factory=dict)
+    task: str = "tracking"
+    calibration: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def table(self) -> str:
+        """The first table tag (``""`` if none)."""
+        return self.tables[0] if self.tables else ""
+
+    def spec(self) -> dict[str, Any]:
+        """A plain, picklable description of the cell (what workers get)."""
+        d = dataclasses.asdict(self)
+        d["tables"] = list(self.tables)
+        return d
+
+
+_TOP_KEYS = {
+    "name": str,
+    "description": str,
+    "seeds": "ints",
+    "optimizers": "strs",
+    "overrides": dict,
+    "optimizer_params": dict,
+    "groups": "groups",
+}
+
+
+_GROUP_KEYS = {
+    "name": str,
+    "table": "str_or_strs",
+    "dataset": str,
+    "scenario": str,
+    "optimizers": "strs",
+    "seeds": "ints",
+    "overrides": dict,
+    "optimizer_params": dict,
+    "task": str,
+    "calibration": dict,
+}
+
+
+#: Tasks a group can run.
+TASKS = ("tracking", "calibration")
+
+
+_KIND_TEXT = {
+    str: "a string",
+    dict: "a table",
+    "ints": "a list of integers",
+    "strs": "a list of strings",
+    "str_or_strs": "a string or a list of strings",
+    "groups": "an array of tables ([[groups]])",
+}
+
+
+def _check_type(value: Any, kind: Any, where: str, path: Path) -> None:
+    ok: bool
+    if kind is str:
+        ok = isinstance(value, str)
+    elif kind is dict:
+        ok = isinstance(value, dict)
+    elif kind == "ints":
+        ok = isinstance(value, list) and all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        )
+    elif kind == "strs":
+        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
+    elif kind == "str_or_strs":
+        ok = isinstance(value, str) or (
+            isinstance(value, list) and all(isinstance(v, str) for v in value)
+        )
+    elif kind == "groups":
+        ok = isinstance(value, list) and all(isinstance(v, dict) for v in value)
+    else:  # pragma: no cover
+        raise TypeError(kind)
+    if not ok:
+        raise SuiteError(f"{path}: {where}: expected {_KIND_TEXT[kind]}, got {value!r}")
+
+
+def _check_keys(table: dict[str, Any], spec: dict[str, Any], where: str, path: Path) -> None:
+    for key, value in table.items():
+        dotted = f"{where}.{key}" if where else key
+        if key not in spec:
+            raise SuiteError(
+                f"{path}: unknown key {dotted!r}; expected one of: {', '.join(sorted(spec))}"
+            )
+        _check_type(value, spec[key], dotted, path)
+
+
+def _nest(overrides: dict[str, Any], where: str, path: Path) -> dict[str, Any]:
+    """Nested form of overrides given as nested tables and/or flat ``a__b`` keys."""
+    out: dict[str, Any] = {}
+    for key, value in overrides.items():
+        parts = key.split("__")
+        if any(not p for p in parts):
+            raise SuiteError(f"{path}: {where}.{key}: empty key part")
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise SuiteError(f"{path}: {where}.{key}: conflicts with another override")
+        leaf = parts[-1]
+        if isinstance(value, dict):
+            value = _nest(value, f"{where}.{key}", path)
+            if isinstance(node.get(leaf), dict):
+                value = _deep_merge(node[leaf], value)
+        node[leaf] = value
+    return out
+
+
+def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def suite_names() -> list[str]:
+    """Names of the suites shipped with the package."""
+    return shipped_names("suites")
+
+
+def resolve_suite_path(name_or_path: str | Path) -> Path:
+    """A shipped suite name or a path, as an existing file path."""
+    return resolve_shipped_toml(name_or_path, subdir="suites", kind="suite", error=SuiteError)
+
+
+def _resolve_scenario_ref(scenario: str, suite_path: Path) -> str:
+    p = Path(scenario)
+    if p.suffix == ".toml" or "/" in scenario:
+        if not p.is_absolute():
+            p = suite_path.parent / p
+        return str(p)
+    return scenario
+
+
+def load_suite(name_or_path: str | Path) -> Suite:
+    """Load and check a suite file (types and keys; see the module docstring).
+
+    Raises:
+        SuiteError: naming the file and the dotted key at fault.
+    """
+    path = resolve_suite_path(name_or_path)
+    table = read_toml(path, SuiteError)
+    _check_keys(table, _TOP_KEYS, "", path)
+    for req in ("name", "groups"):
+        if req not in table:
+            raise SuiteError(f"{path}: missing required key {req!r}")
+    if not table["groups"]:
+        raise SuiteError(f"{path}: groups: at least one [[groups]] table is needed")
+    seeds = table.get("seeds")
+    opts = table.get("optimizers")
+    top_over = _nest(table.get("overrides", {}), "overrides", path)
+    top_params = dict(table.get("optimizer_params", {}))
+    groups: list[Group] = []
+    names: dict[str, int] = {}
+    for i, g in enumerate(table["groups"]):
+        where = f"groups[{i}]"
+        _check_keys(g, _GROUP_KEYS, where, path)
+        if "scenario" not in g:
+            raise SuiteError(f"{path}: {where}: missing required key 'scenario'")
+        tag = g.get("table", [])
+        tables = (tag,) if isinstance(tag, str) else tuple(tag)
+        g_seeds = g.get("seeds", seeds)
+        g_opts = g.get("optimizers", opts)
+        if not g_seeds:
+            raise SuiteError(f"{path}: {where}.seeds: no seeds (set seeds here or at the top)")
+        if not g_opts:
+            raise SuiteError(
+                f"{path}: {where}.optimizers: no optimizers (set them here or at the top)"
+            )
+        if len(set(g_seeds)) != len(g_seeds):
+            raise SuiteError(f"{path}: {where}.seeds: repeated seed in {g_seeds}")
+        if len(set(g_opts)) != len(g_opts):
+            raise SuiteError(f"{path}: {where}.optimizers: repeated name in {g_opts}")
+        if any(not s.strip() for s in g_opts):
+            raise SuiteError(f"{path}: {where}.optimizers: empty optimizer name")
+        name = g.get("name") or ("+".join(tables) if tables else "main")
+        if not re.fullmatch(r"[A-Za-z0-9_+\-]+", name):
+            raise SuiteError(
+                f"{path}: {where}.name: {name!r} must use only letters, digits, '_', '+', '-'"
+            )
+        over = _deep_merge(top_over, _nest(g.get("overrides", {}), f"{where}.overrides", path))
+        params = {**top_params, **g.get("optimizer_params", {})}
+        task = g.get("task", "tracking")
+        if task not in TASKS:
+            raise SuiteError(f"{path}: {where}.task: {task!r} is not one of {', '.join(TASKS)}")
+        calib = calibration_params(
+            g.get("calibration"), task, f"{where}.calibration", path, SuiteError
+        )
+        groups.append(
+            Group(
+                name=name,
+                scenario=g["scenario"],
+                tables=tables,
+                dataset=g.get("dataset", ""),
+                optimizers=tuple(g_opts),
+                seeds=tuple(g_seeds),
+                overrides=over,
+                optimizer_params=params,
+                task=task,
+                calibration=calib,
+            )
+        )
+        names.setdefault(name, i)
+    suite = Suite(
+        name=table["name"],
+        description=table.get("description", ""),
+        groups=tuple(groups),
+        source_file=str(path),
+    )
+    ids: dict[str, str] = {}
+    for c in expand_cells(suite):
+        if c.cell_id in ids:
+            raise SuiteError(
+                f"{path}: groups {ids[c.cell_id]!r} and {c.group!r} define the same cell "
+                f"{c.cell_id!r} (give the groups different names)"
+            )
+        ids[c.cell_id] = c.group
+    return suite
+
+
+def select_groups(suite: Suite, patterns: Iterable[str]) -> Suite:
+    """The suite restricted to the groups whose name matches one of ``patterns``.
+
+    Patterns are shell-style (:mod:`fnmatch`, e.g. ``"t1-*"``); cell ids do not change.
+
+    Raises:
+        SuiteError: a pattern matches no group (the message lists the group names).
+    """
+    pats = list(patterns)
+    for pat in pats:
+        if not any(fnmatch.fnmatchcase(g.name, pat) for g in suite.groups):
+            raise SuiteError(
+                f"{suite.source_file or suite.name}: no group matches {pat!r}; groups: "
+                f"{', '.join(g.name for g in suite.groups)}"
+            )
+    keep = tuple(g for g in suite.groups if any(fnmatch.fnmatchcase(g.name, p) for p in pats))
+    return dataclasses.replace(suite, groups=keep)
+
+
+def overrides_hash(
+    overrides: dict[str, Any],
+    optimizer_params: dict[str, Any],
+    calibration: dict[str, Any] | None = None,
+) -> str:
+    """8 hex digits identifying a cell's overrides and optimizer parameters (and, for a
+    calibration cell, its calibration parameters; tracking cells hash as before)."""
+    what: dict[str, Any] = {"overrides": overrides, "optimizer_params": optimizer_params}
+    if calibration:
+        what["calibration"] = calibration
+    canon = json.dumps(
+        what,
+        sort_keys=True,
+        separators=(",", ":"),
+        default=str,
+    )
+    return hashlib.sha1(canon.encode("utf-8")).hexdigest()[:8]
+
+
+def _safe(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_+\-]", "-", s)
+
+
+def make_cell_id(
+    group: str,
+    scenario: str,
+    optimizer: str,
+    seed: int,
+    overrides: dict[str, Any],
+    optimizer_params: dict[str, Any] | None = None,
+    calibration: dict[str, Any] | None = None,
+) -> str:
+    """The stable id ``<group>.<scenario>.<optimizer>.s<seed>.<hash>``."""
+    stem = Path(scenario).stem if scenario.endswith(".toml") or "/" in scenario else scenario
+    h = overrides_hash(overrides, optimizer_params or {}, calibration)
+    return ".".join([_safe(group), _safe(stem), _safe(optimizer), f"s{int(seed)}", h])
+
+
+def expand_cells(suite: Suite) -> list[Cell]:
+    """Every cell of the suite: groups in file order, optimizers, then seeds."""
+    src = Path(suite.source_file) if suite.source_file else Path(".")
+    out: list[Cell] = []
+    for g in suite.groups:
+        ref = _resolve_scenario_ref(g.scenario, src)
+        for opt in g.optimizers:
+            for seed in g.seeds:
+                out.append(
+                    Cell(
+                        cell_id=make_cell_id(
+                            g.name,
+                            g.scenario,
+                            opt,
+                            seed,
+                            g.overrides,
+                            g.optimizer_params,
+                            g.calibration,
+                        ),
+                        suite=suite.name,
+                        group=g.name,
+                        tables=g.tables,
+                        dataset=g.dataset,
+                        scenario=g.scenario,
+                        scenario_ref=ref,
+                        optimizer=opt,
+                        seed=int(seed),
+                        overrides=g.overrides,
+                        optimizer_params=g.optimizer_params,
+                        task=g.task,
+                        calibration=g.calibration,
+                    )
+                )
+    return out
+
+
+def check_suite(suite: Suite) -> list[str]:
+    """Problems the suite's cells will hit (unknown optimizers, invalid overrides).
+
+    Cheap (no world is built). Each message names the group; such cells would be
+    recorded as failed by :func:`run_suite`.
+    """
+    from stereoloc_gym.config.loading import load_scenario
+
+    problems: list[str] = []
+    for g in suite.groups:
+        ref = _resolve_scenario_ref(
+            g.scenario, Path(suite.source_file) if suite.source_file else Path(".")
+        )
+        try:
+            load_scenario(ref, **g.overrides)
+        except Exception as exc:  # noqa: BLE001 (reported, not raised)
+            problems.append(f"group {g.name!r}: scenario {g.scenario!r}: {exc}")
+        for opt in g.optimizers:
+            try:
+                check_optimizer_name(opt)
+            except Exception as exc:  # noqa: BLE001
+                problems.append(f"group {g.name!r}: optimizer {opt!r}: {exc}")
+    return problems
+

@@ -1,0 +1,184 @@
+"""One cell run in a worker: the episode or calibration, its row, and the versions it ran with."""
+
+from __future__ import annotations
+
+import platform
+import time
+import traceback
+from datetime import UTC, datetime
+from typing import Any
+
+from stereoloc_gym.bench.calibration_cells import (
+    run_calibration_cell,
+)
+from stereoloc_gym.bench.names import check_optimizer_name
+from stereoloc_gym.bench.suites import Cell
+
+ENV_ID = "stereoloc_gym:StereoLoc-v0"
+
+
+def versions() -> dict[str, str]:
+    """Versions of the pieces that shape the numbers."""
+    from importlib import metadata
+
+    def dist(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "unknown"
+
+    import numpy
+
+    try:
+        import cv2
+
+        cv = str(cv2.__version__)
+    except ImportError:  # pragma: no cover
+        cv = "unknown"
+    import stereoloc_gym
+
+    return {
+        "stereoloc_gym": str(stereoloc_gym.__version__),
+        "numpy": str(numpy.__version__),
+        "opencv": cv,
+        "pyrender": dist("pyrender2") if dist("pyrender2") != "unknown" else dist("pyrender"),
+        "python": platform.python_version(),
+    }
+
+
+def _error_text(exc: BaseException) -> str:
+    head = f"{type(exc).__name__}: {exc}".strip()
+    tb = traceback.extract_tb(exc.__traceback__)
+    lines = [f"  {f.filename}:{f.lineno} in {f.name}" for f in tb[-8:]]
+    text = head if not lines else head + "\nTraceback (most recent call last, last 8):\n"
+    text += "\n".join(lines)
+    return text[-6000:]
+
+
+def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
+    """Run one cell (in any process); never raises for the cell's own errors.
+
+    Args:
+        spec: :meth:`Cell.spec`, optionally with ``"replay_dir"``: run the episode from
+            the replay cache there (:mod:`stereoloc_gym.logs.replay_cache`).
+
+    Returns:
+        ``{"cell_id", "status", "error", "summary", "records", "t_s", "est", "gt",
+        "wall_time_s", "versions"}``; failed cells have ``None`` for the data.
+    """
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {
+        "cell_id": spec["cell_id"],
+        "status": "failed",
+        "error": None,
+        "summary": None,
+        "records": None,
+        "t_s": None,
+        "est": None,
+        "gt": None,
+    }
+    try:
+        if spec.get("task", "tracking") == "calibration":
+            out.update(status="ok", summary=run_calibration_cell(spec))
+            out["wall_time_s"] = time.perf_counter() - t0
+            out["versions"] = versions()
+            return out
+        import gymnasium as gym
+
+        import stereoloc_gym  # noqa: F401  (registers the env ids)
+        from stereoloc_gym.envs.episode import run_episode
+
+        check_optimizer_name(spec["optimizer"])
+        if spec.get("replay_dir"):
+            from stereoloc_gym.bench.replay_cache import replay_env
+
+            env = replay_env(spec["scenario_ref"], spec["overrides"], int(spec["seed"]),
+                             spec["replay_dir"])  # fmt: skip
+        else:
+            env = gym.make(ENV_ID, scenario=spec["scenario_ref"], **spec["overrides"])
+        try:
+            result = run_episode(
+                env,
+                optimizer=spec["optimizer"],
+                seed=int(spec["seed"]),
+                optimizer_params=dict(spec["optimizer_params"]) or None,
+            )
+            gt = env.unwrapped.source.true_trajectory()[: len(result.records)]
+        finally:
+            env.close()
+        d = result.to_json_dict(records=True)
+        records = d.pop("records")
+        for k in ("scenario", "optimizer", "seed"):
+            d.pop(k, None)
+        out.update(
+            status="ok",
+            summary=d,
+            records=records,
+            t_s=[r["t_s"] for r in records],
+            est=result.estimates,
+            gt=gt,
+        )
+    except Exception as exc:  # noqa: BLE001 (a failed cell is a result)
+        out["error"] = _error_text(exc)
+    out["wall_time_s"] = time.perf_counter() - t0
+    try:
+        out["versions"] = versions()
+    except Exception:  # noqa: BLE001  # pragma: no cover
+        out["versions"] = {}
+    return out
+
+
+def _worker_init(threads: int) -> None:
+    """Share the cores among the worker processes: OpenCV's and numba's threads (the
+    fast backends' default thread count follows numba's)."""
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        import cv2
+
+        cv2.setNumThreads(threads)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
+    """The results row of a finished cell (calibration cells also carry ``task`` and
+    ``calibration``; rows without ``task`` are tracking cells)."""
+    row = {
+        "cell_id": cell.cell_id,
+        "suite": cell.suite,
+        "group": cell.group,
+        "table": cell.table,
+        "tables": list(cell.tables),
+        "dataset": cell.dataset,
+        "scenario": cell.scenario,
+        "optimizer": cell.optimizer,
+        "seed": cell.seed,
+        "overrides": cell.overrides,
+        "optimizer_params": cell.optimizer_params,
+        "status": res["status"],
+        "error": res["error"],
+        "summary": res["summary"],
+        "wall_time_s": float(res.get("wall_time_s", 0.0)),
+        "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
+        "executor": executor,
+        "versions": res.get("versions") or versions(),
+    }
+    if cell.task != "tracking":
+        row["task"] = cell.task
+        row["calibration"] = dict(cell.calibration)
+    return row
+
+
+def _failed(cell: Cell, message: str) -> dict[str, Any]:
+    return {
+        "cell_id": cell.cell_id,
+        "status": "failed",
+        "error": message,
+        "summary": None,
+        "records": None,
+        "wall_time_s": 0.0,
+        "versions": {},
+    }
+

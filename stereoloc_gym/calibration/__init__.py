@@ -1,0 +1,41 @@
+"""The off-line phase: calibrating ``vehicle_T_camera`` from training frames with known poses."""
+
+from stereoloc_gym.calibration.offline import (
+    CALIB_DIM,
+    DEFAULT_BUDGET,
+    DEFAULT_GUESS_ERROR,
+    DEFAULT_LIMITS,
+    CalibrationError,
+    CalibrationFrame,
+    CalibrationResult,
+    CalibrationTask,
+    aligned_to_camera,
+    calibrate,
+    calibrate_scenario,
+    camera_to_aligned,
+    make_calibration_task,
+    select_training_frames,
+    task_json,
+    transform_errors,
+    write_calibration_file,
+)
+
+__all__ = [
+    "CALIB_DIM",
+    "CalibrationError",
+    "CalibrationFrame",
+    "CalibrationResult",
+    "CalibrationTask",
+    "DEFAULT_BUDGET",
+    "DEFAULT_GUESS_ERROR",
+    "DEFAULT_LIMITS",
+    "aligned_to_camera",
+    "calibrate",
+    "calibrate_scenario",
+    "camera_to_aligned",
+    "make_calibration_task",
+    "select_training_frames",
+    "task_json",
+    "transform_errors",
+    "write_calibration_file",
+]

@@ -1,0 +1,423 @@
+"""The scenario schema: frozen typed dataclasses, one per TOML table.
+
+A scenario names everything an episode needs: the world, the map handed to trackers,
+the route, the stereo rig, the sensors with their noise, the GNSS outage script, the
+dynamic clutter and the episode length. Units are in the field names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+
+class ScenarioError(ValueError):
+    """A scenario file or override is malformed; the message names file and key."""
+
+
+@dataclass(frozen=True)
+class CityConfig:
+    """Parameters of the procedural city generator (``world.kind = "procedural"``)."""
+
+    blocks_x: int = 4
+    blocks_y: int = 3
+    block_size_m: float = 90.0
+    street_width_m: float = 14.0
+    sidewalk_width_m: float = 3.0
+    building_height_m: tuple[float, float] = (8.0, 30.0)
+    buildings_per_side: tuple[int, int] = (2, 5)
+    facade_relief: float = 1.0
+    poles_per_100m: float = 4.0
+    trees_per_100m: float = 3.0
+    parked_cars_per_100m: float = 4.0
+    tunnel_length_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Where the static world comes from.
+
+    Attributes:
+        kind: ``"procedural"`` (seeded city generator), ``"mesh"`` (a file) or
+            ``"cityjson"`` (a CityJSON city model, see
+            :mod:`stereoloc_gym.world.cityjson`; textured with the project's textures,
+            routes along its road surfaces unless ``route.waypoints_xy`` is given), or
+            ``"log"`` (a recorded drive, see :class:`LogConfig`: the episode replays
+            its frames and there is no world to render).
+        seed: seed of the generator (and of a city model's textures); the world is
+            fixed per scenario, not per episode.
+        mesh_file: OBJ/PLY/GLB path for ``kind = "mesh"``, relative to the scenario file.
+        cityjson_file: CityJSON path for ``kind = "cityjson"``, relative to the scenario.
+        cityjson_lod: level of detail to read (``"1"``, ``"2"``, ``"2.2"``); empty takes
+            each object's highest.
+        city: generator parameters.
+    """
+
+    kind: Literal["procedural", "mesh", "cityjson", "log"] = "procedural"
+    seed: int = 0
+    mesh_file: str = ""
+    cityjson_file: str = ""
+    cityjson_lod: str = ""
+    city: CityConfig = field(default_factory=CityConfig)
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """The prior map handed to trackers.
+
+    Attributes:
+        kind: ``"mesh"`` (the static mesh itself), ``"points"`` (a point cloud of
+            the surfaces seen by a simulated mobile-mapping survey of every street,
+            see :mod:`stereoloc_gym.world.survey`; needs a street graph) or ``"file"``
+            (a point-cloud file: PLY, PCD, LAS or LAZ, see
+            :mod:`stereoloc_gym.world.pointcloud_io`).
+        file: the point-cloud file for ``"file"``, relative to the scenario file.
+        offset_m: ``[x, y, z]`` metres added to the file's points to put them in the
+            world frame, for ``"file"``.
+        points_per_m2: survey density on visible surfaces for ``"points"`` (the
+            union of the survey's scans is thinned on a voxel grid of edge
+            ``1 / sqrt(points_per_m2)`` metres).
+        noise_m: isotropic survey noise (1-sigma, metres) for ``"points"``.
+        max_range_m: survey sensor range (3D distance, metres) for ``"points"``.
+        survey_step_m: distance between survey stops along each street, metres.
+        survey_height_m: survey sensor height above the ground, metres.
+        survey_up_deg: how far above the horizon the survey sensor sees, degrees
+            (like a 360-degree lidar's upper field of view; it sees as far below).
+        voxel_m: voxel edge of the maps built from a log (``"stereo"``,
+            ``"lidar"``), metres: one point is kept per occupied voxel.
+        mapping_stride: the ``"stereo"`` map uses every ``mapping_stride``-th frame.
+        mapping_min_views: the ``"stereo"`` map keeps the voxels seen by at least
+            this many of those frames (removes matching outliers).
+
+    Map kinds built from a log (``world.kind = "log"``, see
+    :mod:`stereoloc_gym.logs.mapping`): ``"stereo"``, the log's own stereo depth
+    (matched and pruned like the env's observations) back-projected with the
+    ground-truth poses, up to ``max_range_m`` from the camera: a *self-map*, made
+    from the very frames the episode replays; ``"lidar"``, the log's lidar scans
+    accumulated with the ground-truth poses, up to ``max_range_m`` from the lidar.
+    """
+
+    kind: Literal["mesh", "points", "file", "stereo", "lidar"] = "mesh"
+    file: str = ""
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    points_per_m2: float = 20.0
+    noise_m: float = 0.02
+    max_range_m: float = 40.0
+    survey_step_m: float = 4.0
+    survey_height_m: float = 2.3
+    survey_up_deg: float = 25.0
+    voxel_m: float = 0.2
+    mapping_stride: int = 1
+    mapping_min_views: int = 1
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    """A recorded drive replayed by the episode (``world.kind = "log"``).
+
+    Attributes:
+        format: ``"kitti_odometry"`` (a KITTI odometry sequence directory),
+            ``"kitti_raw"`` (a KITTI raw drive directory) or ``"native"`` (the
+            project's own log format, see :mod:`stereoloc_gym.logs.native`).
+        path: the log directory, relative to the scenario file.
+        poses_file: ground-truth poses for ``"kitti_odometry"``, relative to the
+            scenario file (empty: the reader's default).
+        first_frame: first frame of the log used.
+        num_frames: frames used from ``first_frame`` on; 0 takes all. The episode
+            plays the first ``episode_frames`` of them (more is an error; an
+            ``episode_frames`` of 0 plays them all).
+        gnss: ``"recorded"`` replays the log's own GNSS readings (the outage script
+            still applies on top); ``"simulate"`` draws them from the ground truth
+            with the ``[gnss]`` receiver model (also when the log has none).
+    """
+
+    format: Literal["kitti_odometry", "kitti_raw", "native"] = "native"
+    path: str = ""
+    poses_file: str = ""
+    first_frame: int = 0
+    num_frames: int = 0
+    gnss: Literal["recorded", "simulate"] = "recorded"
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    """Route over the street graph and its speed profile.
+
+    The route is drawn per episode from ``seed`` and the episode seed. Worlds loaded
+    from a mesh file have no street graph: they need ``waypoints_xy`` (metres, world
+    frame), which the route then follows at ``ground_z_m``.
+
+    ``through_zone`` names a world zone (e.g. ``"tunnel"``) that the route must drive
+    through: it then starts ``lead_in_m`` metres (along the street) before the zone's
+    entrance, in the right-hand lane of the street the zone covers, heading into the
+    zone, drives straight through the whole zone and its street, and only then goes
+    on with the usual random walk. Which end it enters from is drawn per episode.
+    Empty (the default): the start is a random point of a random street.
+    """
+
+    seed: int = 0
+    length_m: float = 1000.0
+    cruise_speed_mps: float = 10.0
+    turn_speed_mps: float = 5.0
+    max_accel_mps2: float = 1.5
+    turn_probability: float = 0.5
+    lane_offset_m: float = 1.8
+    pitch_amplitude_deg: float = 0.4
+    roll_amplitude_deg: float = 0.4
+    waypoints_xy: tuple[tuple[float, float], ...] = ()
+    ground_z_m: float = 0.0
+    through_zone: str = ""
+    lead_in_m: float = 40.0
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """Stereo rig.
+
+    ``preset`` fills intrinsics and resolution: ``"default"`` (640x192, fx 358 px,
+    baseline 0.54 m: half a KITTI camera, fast) or ``"kitti"`` (1242x375, fx 721 px,
+    baseline 0.54 m). Any explicit non-zero value overrides the preset.
+    ``vehicle_T_camera`` is ``[x, y, z, roll, pitch, yaw]`` (m, deg) of the left
+    camera's *vehicle-aligned* frame (x forward, y left, z up) in the vehicle frame;
+    the optical OpenCV frame is derived from it. The vehicle origin is the GNSS
+    antenna, 1.7 m above the ground, so the default puts the cameras 1.6 m up and
+    1 m ahead of the antenna.
+
+    The *tracker* may use another ``vehicle_T_camera`` than the sensors (what a
+    calibration error costs the tracker): ``tracker_vehicle_T_camera``
+    (``[x, y, z, roll, pitch, yaw]``, m and deg, same convention) or
+    ``calibration_file`` (a JSON file written by ``stereoloc calibrate``; a relative
+    path is relative to the scenario file, like ``world.mesh_file``). At most one of
+    the two; neither (the default): the tracker's cost uses the true transform. The
+    sensors always use ``vehicle_T_camera``.
+    """
+
+    preset: Literal["default", "kitti"] = "default"
+    width: int = 0
+    height: int = 0
+    fx: float = 0.0
+    fy: float = 0.0
+    cx: float = 0.0
+    cy: float = 0.0
+    baseline_m: float = 0.0
+    vehicle_T_camera: tuple[float, float, float, float, float, float] = (
+        1.0,
+        0.0,
+        -0.1,
+        0.0,
+        0.0,
+        0.0,
+    )
+    max_depth_m: float = 80.0
+    tracker_vehicle_T_camera: tuple[float, ...] = ()
+    calibration_file: str = ""
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    """How the observed depth is made.
+
+    Attributes:
+        mode: ``"sgbm"`` (OpenCV StereoSGBM on the rendered pair) or
+            ``"noise_model"`` (rendered depth + disparity-domain noise and dropout).
+        num_disparities: SGBM search range in pixels (multiple of 16).
+        block_size: SGBM block size (odd).
+        noise_px: disparity noise 1-sigma for ``"noise_model"``.
+        dropout: share of pixels dropped for ``"noise_model"``.
+        prune: apply v-disparity pruning to build the cost mask.
+    """
+
+    mode: Literal["sgbm", "noise_model"] = "sgbm"
+    num_disparities: int = 64
+    block_size: int = 5
+    noise_px: float = 0.25
+    dropout: float = 0.15
+    prune: bool = True
+
+
+@dataclass(frozen=True)
+class GnssConfig:
+    """GNSS-INS receiver model (metres, degrees, seconds).
+
+    The defaults are a good dual-antenna GNSS-INS of a test vehicle in a mid-rise
+    street (the seed paper bootstraps its tracker from such a unit): 0.15 m white
+    noise and a 0.3 m slowly drifting bias in open sky, both scaled by
+    ``1 + canyon_gain * (1 - sky_openness)`` where buildings block the sky
+    (about 1.5x in ``urban_grid``). ``urban_canyon`` degrades it to a consumer-grade
+    receiver.
+
+    Attributes:
+        rate_hz: fix rate; between fixes the reading holds the last fix.
+        sigma_m, vertical_sigma_m: white noise 1-sigma, horizontal / vertical.
+        bias_sigma_m, bias_tau_s: stationary 1-sigma and time constant of the
+            first-order Gauss-Markov bias (per axis).
+        canyon_gain: growth of noise and bias with the blocked share of the sky.
+        attitude_sigma_deg, heading_sigma_deg: INS roll/pitch and yaw noise.
+    """
+
+    rate_hz: float = 10.0
+    sigma_m: float = 0.15
+    vertical_sigma_m: float = 0.3
+    bias_sigma_m: float = 0.3
+    bias_tau_s: float = 60.0
+    canyon_gain: float = 1.0
+    attitude_sigma_deg: float = 0.2
+    heading_sigma_deg: float = 0.5
+
+
+@dataclass(frozen=True)
+class OutageConfig:
+    """GNSS outage script; the union of all three kinds is applied.
+
+    Attributes:
+        intervals_s: ``[[t0, t1], ...]`` seconds from episode start (half-open).
+        periodic_on_frames, periodic_off_frames: the paper's pattern, b frames with
+            GNSS then k without, repeating from ``periodic_start_frame``; 0 disables.
+        zones: names of world zones (e.g. ``"tunnel"``) where GNSS is lost.
+    """
+
+    intervals_s: tuple[tuple[float, float], ...] = ()
+    periodic_on_frames: int = 0
+    periodic_off_frames: int = 0
+    periodic_start_frame: int = 0
+    zones: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    """Wheel speed and yaw-rate sensor model."""
+
+    speed_sigma_mps: float = 0.05
+    speed_scale_bias: float = 0.01
+    yaw_rate_sigma_dps: float = 0.2
+    yaw_rate_bias_dps: float = 0.05
+
+
+@dataclass(frozen=True)
+class ClutterConfig:
+    """Dynamic objects seen by the cameras but absent from the map."""
+
+    seed: int = 0
+    moving_cars: int = 0
+    pedestrians: int = 0
+    max_distance_m: float = 60.0
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """The depth cost trackers minimise (see :mod:`stereoloc_gym.cost`).
+
+    Attributes:
+        downsample: the virtual depth is rendered at ``1/downsample`` of the rig
+            resolution; the stereo disparity is pooled to the same grid.
+        truncation_px: disparity residuals are truncated at this many pixels
+            (full-resolution pixels).
+        min_depth_m: pixels nearer than this are ignored.
+        comparison: ``"disparity"`` (residuals in disparity pixels, the default) or
+            ``"depth"`` (residuals in metres, truncated at ``truncation_m``), kept to
+            measure one against the other.
+        truncation_m: truncation of the ``"depth"`` comparison.
+        sample_cells: the cost is evaluated at most at this many used cells of the
+            grid (stride-subsampled in raster order); 0 uses every used cell.
+        backend: virtual depth backend: ``"pyrender"`` (the reference: renders the
+            grid) or ``"fast"`` (Embree ray casting at the sampled cells only).
+        point_size_px: splat size of point maps in the virtual depth, cost-grid
+            pixels (the nearest splat wins, so big splats pull the virtual depth of
+            receding surfaces such as the road towards the camera).
+    """
+
+    downsample: int = 4
+    truncation_px: float = 2.0
+    min_depth_m: float = 1.0
+    comparison: Literal["disparity", "depth"] = "disparity"
+    truncation_m: float = 2.0
+    sample_cells: int = 1024
+    backend: Literal["pyrender", "fast"] = "pyrender"
+    point_size_px: float = 3.0
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """The tracking loop of ``StereoLocTrack-v0`` and ``stereoloc episode`` (see
+    :mod:`stereoloc_gym.tracking`).
+
+    The per-frame search box is derived from the largest plausible motion between two
+    frames (``dt = 1 / rate_hz``): translation half-widths ``max_speed_mps * dt``
+    forward and ``max(lateral_fraction * forward, min_lateral_m)`` laterally and
+    vertically; rotation half-widths ``max_yaw_rate_dps * dt`` in yaw and
+    ``max_roll_pitch_deg`` in roll and pitch. The task's box is these half-widths times
+    the optimizer's ``box_scale`` (and the Track env's action scale).
+
+    Optimizer parameters are not part of the schema (TOML tables of arbitrary keys do
+    not fit it): pass them at call time, ``gymnasium.make(...,
+    optimizer_params={"inertia": 0.2})``.
+
+    Attributes:
+        optimizer: registry name of the optimizer (``optimizers.available()``).
+        budget: cost evaluations per tracked frame.
+        prediction: the ``"predicted"`` anchor (MPML's second swarm):
+            ``"odometry"`` (default), the previous estimate moved by the frame's wheel
+            odometry, or ``"constant_velocity"``, the seed paper's
+            ``x(t-1) + (x(t-1) - x(t-2))`` from the last two estimates. Measured on
+            urban_grid (SGBM, 30 depth-only frames, seed 0): MPML with the
+            constant-velocity anchor diverges past 10 m within 20 frames, because one
+            jittery estimate along the weakly observed street axis doubles into the
+            next prediction; with the odometry anchor it tracks (0.42 m mean).
+        bootstrap_frames: ``b``, frames of GNSS-INS fed to the Kalman filter before
+            the tracker is (re)initialised from it.
+        reinit_on_gnss_return: re-bootstrap for ``b`` frames each time GNSS returns
+            after an outage (the paper's protocol); False tracks with depth only after
+            the first bootstrap.
+        max_speed_mps, max_yaw_rate_dps: the largest motion the box must contain.
+        lateral_fraction, min_lateral_m: lateral/vertical half-width, as a fraction of
+            the forward one, and its floor in metres.
+        max_roll_pitch_deg: roll and pitch half-width, degrees.
+        motion_sigma_fraction: process-noise 1-sigma handed to particle filters, as a
+            fraction of the nominal half-widths.
+        kalman_accel_sigma_mps2: white-acceleration 1-sigma of the Kalman filter.
+        kalman_yaw_accel_sigma_dps2: white yaw-acceleration 1-sigma, deg/s^2.
+        kalman_heading_sigma_deg: 1-sigma assumed for the INS heading reading.
+        kalman_use_odometry: also feed wheel speed and yaw rate (with a zero-lateral-
+            velocity constraint) to the Kalman filter.
+    """
+
+    optimizer: str = "mpml"
+    budget: int = 250
+    prediction: Literal["constant_velocity", "odometry"] = "odometry"
+    bootstrap_frames: int = 5
+    reinit_on_gnss_return: bool = True
+    max_speed_mps: float = 20.0
+    max_yaw_rate_dps: float = 30.0
+    lateral_fraction: float = 0.3
+    min_lateral_m: float = 0.3
+    max_roll_pitch_deg: float = 1.0
+    motion_sigma_fraction: float = 0.1
+    kalman_accel_sigma_mps2: float = 1.0
+    kalman_yaw_accel_sigma_dps2: float = 20.0
+    kalman_heading_sigma_deg: float = 1.0
+    kalman_use_odometry: bool = True
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One scenario: what a world, a trajectory, a rig and sensors are made from."""
+
+    name: str
+    description: str = ""
+    rate_hz: float = 10.0
+    episode_frames: int = 600
+    divergence_m: float = 10.0
+    world: WorldConfig = field(default_factory=WorldConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    route: RouteConfig = field(default_factory=RouteConfig)
+    rig: RigConfig = field(default_factory=RigConfig)
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    gnss: GnssConfig = field(default_factory=GnssConfig)
+    outages: OutageConfig = field(default_factory=OutageConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    clutter: ClutterConfig = field(default_factory=ClutterConfig)
+    cost: CostConfig = field(default_factory=CostConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+    source_file: str = ""
+

@@ -1,0 +1,1 @@
+"""Geometry, metrics, the stereo rig and random streams: numpy only, no other layer."""

@@ -1,0 +1,353 @@
+"""``StereoLoc-v0``: the caller localizes the vehicle; the env scores every step.
+
+Each step the env hands out the observation of frame ``k`` (stereo depth, the
+pruning mask, the GNSS-INS reading and its validity, odometry, optionally the
+images), takes the caller's pose estimate of that frame as the action, scores it
+against the hidden ground truth and moves on to frame ``k + 1``. Trackers get the
+frame's :class:`~stereoloc_gym.problem.LocalizationProblem` from
+``env.unwrapped.problem()``.
+
+**Action encoding.** The action is the pose estimate ``[x, y, z, roll, pitch, yaw]``
+in the world frame, normalised to ``[-1, 1]`` so that the space is the symmetric,
+normalised Box Gymnasium's checker asks for: ``x = cx + a0 * sx`` (``cx, sx`` the
+centre and half-extent of the world plus a margin, likewise y and z) and angles
+``= a3..a5 * pi``. :meth:`StereoLocEnv.encode_pose` and
+:meth:`StereoLocEnv.decode_action` convert both ways; float64 keeps sub-millimetre
+precision.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.config.rigs import tracker_rig
+from stereoloc_gym.config.schema import Scenario
+from stereoloc_gym.core.geometry import matrix_to_xyzrpy, xyzrpy_to_matrix
+from stereoloc_gym.core.metrics import step_errors
+from stereoloc_gym.localization.cost import pool_observation
+from stereoloc_gym.localization.problem import LocalizationProblem, Prior
+from stereoloc_gym.render.renderer import MapRenderer
+from stereoloc_gym.sensing.frames import SensorFrame
+from stereoloc_gym.sensing.pipeline import ProcessedStereo, StereoPipeline
+from stereoloc_gym.sources.factory import make_source
+from stereoloc_gym.sources.protocol import EpisodeSource
+
+#: Virtual depth backends of the cost.
+COST_BACKENDS = ("pyrender", "fast")
+_POS_MARGIN_M = 200.0
+_BIG = 1.0e6
+
+
+def _pose_box(bounds_xy: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    lo, hi = np.asarray(bounds_xy[0], float), np.asarray(bounds_xy[1], float)
+    centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])
+    half = np.array([(hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, 0.0]) + _POS_MARGIN_M
+    half[2] = 100.0
+    return centre, half
+
+
+class StereoLocEnv(gym.Env):
+    """Map-based stereo localization: the action is the caller's pose estimate.
+
+    Args:
+        scenario: a shipped scenario name or a path to a scenario TOML file.
+        backend: virtual depth backend of the cost: ``"pyrender"`` (the reference,
+            rasterising the cost grid) or ``"fast"`` (Embree ray casting at the sampled
+            cells); ``None`` takes the scenario's ``cost.backend``. The cameras are
+            always rendered with pyrender.
+        render_mode: ``None`` or ``"rgb_array"``.
+        images: include the left and right images in the observation.
+        source: an :class:`~stereoloc_gym.source.EpisodeSource` to replay instead of
+            the scenario's own source (its synthetic world, or its log for
+            ``world.kind = "log"``) (the scenario still sets the cost, the
+            stereo matcher and the divergence threshold).
+        **overrides: scenario keys to override (``episode_frames=50``,
+            ``stereo={"mode": "noise_model"}`` or ``stereo__mode="noise_model"``).
+
+    Observation (``Dict``):
+        ``depth_m`` ``(H, W) float32`` stereo depth, 0 where invalid;
+        ``mask`` ``(H, W) uint8`` 1 on pixels the cost uses (valid, not pruned);
+        ``gnss`` ``{valid, position_m (3,), rpy_rad (3,), sigma_m (1,)}`` (zeros
+        when invalid: check ``valid``); ``odometry`` ``(2,)`` speed m/s and yaw rate
+        rad/s; ``t_s`` ``(1,)``; with ``images=True`` also ``left``/``right``.
+
+    Attributes:
+        pose_bounds_xy: ``(2, 2)`` ``[[xmin, ymin], [xmax, ymax]]`` world extent the
+            action's pose box is built from (the source's ``bounds_xy``, else its
+            world's, else +-1 km).
+
+    Info: after ``reset`` it describes frame 0; after ``step`` it describes the frame
+    just scored: ``frame``, ``t_s``, ``gnss_valid``, ``errors`` (``translation_m``,
+    ``rotation_deg``, ``feature_space``) and ``estimate`` (``(4, 4)``).
+
+    Reward: minus the translation error of the estimate, metres.
+    Termination: the estimate is more than ``divergence_m`` from the truth.
+    Truncation: the last frame of the episode has been scored.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "urban_grid",
+        backend: str | None = None,
+        render_mode: str | None = None,
+        images: bool = False,
+        source: EpisodeSource | None = None,
+        **overrides: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode {render_mode!r} not supported; use one of "
+                f"{self.metadata['render_modes']} or None"
+            )
+        if backend is not None and backend not in COST_BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; available: {', '.join(COST_BACKENDS)}")
+        if isinstance(scenario, Scenario):
+            if overrides:
+                raise ValueError("overrides need a scenario name or path, not a Scenario object")
+            self.scenario = scenario
+        else:
+            self.scenario = load_scenario(scenario, **overrides)
+        self.render_mode = render_mode
+        self.cost_backend = backend or self.scenario.cost.backend
+        self.backend = self.cost_backend
+        self.images = images
+        self.source: EpisodeSource = source or make_source(self.scenario)
+        rig = self.source.rig
+        self.rig = rig
+        # the tracker's cost may use a calibrated vehicle_T_camera; the sensors never do
+        self.tracker_rig = tracker_rig(self.scenario, rig)
+        self.pipeline = StereoPipeline(self.scenario.stereo, rig)
+        self._map_renderer: MapRenderer | None = None
+        bounds = getattr(self.source, "bounds_xy", None)
+        if bounds is None:
+            bounds = getattr(getattr(self.source, "world", None), "bounds_xy", None)
+        if bounds is None:
+            bounds = np.array([[-1000.0, -1000.0], [1000.0, 1000.0]])
+        self.pose_bounds_xy = np.asarray(bounds, dtype=np.float64).copy()
+        self._pose_centre, self._pose_half = _pose_box(self.pose_bounds_xy)
+
+        H, W = rig.height, rig.width
+        obs = {
+            "depth_m": spaces.Box(0.0, rig.max_depth_m, (H, W), np.float32),
+            "mask": spaces.Box(0, 1, (H, W), np.uint8),
+            "gnss": spaces.Dict(
+                {
+                    "valid": spaces.Discrete(2),
+                    "position_m": spaces.Box(-_BIG, _BIG, (3,), np.float64),
+                    "rpy_rad": spaces.Box(-np.pi, np.pi, (3,), np.float64),
+                    "sigma_m": spaces.Box(0.0, 1.0e3, (1,), np.float64),
+                }
+            ),
+            "odometry": spaces.Box(
+                np.array([-100.0, -10.0]), np.array([100.0, 10.0]), (2,), np.float64
+            ),
+            "t_s": spaces.Box(0.0, _BIG, (1,), np.float64),
+        }
+        if images:
+            obs["left"] = spaces.Box(0, 255, (H, W, 3), np.uint8)
+            obs["right"] = spaces.Box(0, 255, (H, W, 3), np.uint8)
+        self.observation_space = spaces.Dict(obs)
+        self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float64)
+
+        self._k = -1
+        self._frame: SensorFrame | None = None
+        self._stereo: ProcessedStereo | None = None
+        self._estimates: list[NDArray[np.float64]] = []
+        self._errors: list[dict[str, float]] = []
+        self._problem: LocalizationProblem | None = None
+        self._topdown = None
+        self._caster = None
+        if self.cost_backend == "fast":
+            _ = self.ray_caster  # fail at make() time if the map cannot be ray cast
+
+    # ------------------------------------------------------------------ encoding
+    def encode_pose(self, world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The normalised action for a ``(4, 4)`` pose estimate."""
+        v = matrix_to_xyzrpy(world_T_vehicle)
+        a = np.concatenate([(v[:3] - self._pose_centre) / self._pose_half, v[3:] / np.pi])
+        return np.clip(a, -1.0, 1.0)
+
+    def decode_action(self, action: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The ``(4, 4)`` pose estimate a normalised action stands for."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (6,) or not np.isfinite(a).all():
+            raise ValueError(f"action must be 6 finite values, got {action!r}")
+        xyz = self._pose_centre + a[:3] * self._pose_half
+        return xyzrpy_to_matrix(np.concatenate([xyz, a[3:] * np.pi]))
+
+    # ------------------------------------------------------------------ gym API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        super().reset(seed=seed)
+        self.source.reset(self.np_random)
+        self._estimates = []
+        self._errors = []
+        self._gnss_fixes: list[NDArray[np.float64]] = []
+        self._topdown = None
+        self._load_frame(0)
+        return self._observation(), self._info()
+
+    def step(
+        self, action: NDArray[np.float64]
+    ) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        if self._frame is None:
+            raise RuntimeError("step() called before reset()")
+        if self._k >= self.source.num_frames:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        est = self.decode_action(action)
+        err = step_errors(est, self._frame.world_T_vehicle_true)
+        errors = {
+            "translation_m": float(err.translation_m),
+            "rotation_deg": float(err.rotation_deg),
+            "feature_space": float(err.feature_space),
+        }
+        info_t = self._frame.t_s
+        self._estimates.append(est)
+        self._errors.append(errors)
+        info_prev = {
+            "errors": dict(errors),
+            "estimate": est.copy(),
+            "frame": self._k,
+            "gnss_valid": bool(self._frame.gnss.valid),
+        }
+        terminated = errors["translation_m"] > self.scenario.divergence_m
+        truncated = False
+        if self._k + 1 < self.source.num_frames:
+            self._load_frame(self._k + 1)
+        else:
+            self._k += 1
+            truncated = not terminated
+        info = {"t_s": info_t, **info_prev}
+        return self._observation(), -errors["translation_m"], bool(terminated), truncated, info
+
+    # ------------------------------------------------------------------ frames
+    def _load_frame(self, k: int) -> None:
+        self._k = k
+        self._frame = self.source.frame(k)
+        self._stereo = self.pipeline.process(self._frame)
+        self._problem = None
+        if self._frame.gnss.valid:
+            self._gnss_fixes.append(self._frame.gnss.position_m.copy())
+
+    def _observation(self) -> dict[str, Any]:
+        f, st = self._frame, self._stereo
+        assert f is not None and st is not None
+        g = f.gnss
+        obs: dict[str, Any] = {
+            "depth_m": st.depth_m.copy(),
+            "mask": st.keep.astype(np.uint8),
+            "gnss": {
+                "valid": int(g.valid),
+                "position_m": np.clip(g.position_m, -_BIG, _BIG),
+                "rpy_rad": np.clip(g.rpy_rad, -np.pi, np.pi),
+                "sigma_m": np.array([min(g.sigma_m, 1.0e3)]),
+            },
+            "odometry": np.clip([f.speed_mps, f.yaw_rate_rps], [-100.0, -10.0], [100.0, 10.0]),
+            "t_s": np.array([f.t_s]),
+        }
+        if self.images:
+            obs["left"] = np.array(f.left, copy=True)
+            obs["right"] = np.array(f.right if f.right is not None else f.left, copy=True)
+        return obs
+
+    def _info(self) -> dict[str, Any]:
+        f = self._frame
+        assert f is not None
+        return {
+            "frame": min(self._k, self.source.num_frames - 1),
+            "t_s": f.t_s,
+            "gnss_valid": bool(f.gnss.valid),
+        }
+
+    # ------------------------------------------------------------------ trackers
+    @property
+    def map_renderer(self) -> MapRenderer:
+        """The renderer of the prior map (virtual depth at the cost grid)."""
+        if self._map_renderer is None:
+            cost = self.scenario.cost
+            self._map_renderer = MapRenderer(
+                self.source.map_model, self.rig, cost.downsample, point_size_px=cost.point_size_px
+            )
+        return self._map_renderer
+
+    def problem(self, max_evaluations: int | None = None) -> LocalizationProblem:
+        """The localization problem of the current frame (cached per frame).
+
+        Args:
+            max_evaluations: evaluation budget of the frame; ``None`` for unlimited.
+        """
+        if self._frame is None or self._stereo is None:
+            raise RuntimeError("problem() called before reset()")
+        if self._problem is not None and self._problem.max_evaluations == max_evaluations:
+            return self._problem
+        f, st = self._frame, self._stereo
+        mr = self.map_renderer
+        grid = (mr.small_rig.height, mr.small_rig.width)
+        observed = pool_observation(
+            st.disparity_px,
+            st.keep,
+            mr.factor,
+            grid,
+            fx=self.rig.fx,
+            baseline_m=self.rig.baseline_m,
+            cfg=self.scenario.cost,
+        )
+        prev = np.array(self._estimates[-2:]).reshape(-1, 4, 4)
+        dt = 1.0 / self.source.rate_hz
+        prior = Prior(
+            frame=f.index,
+            t_s=f.t_s,
+            dt_s=dt,
+            previous_estimates=prev,
+            gnss_valid=f.gnss.valid,
+            gnss_world_T_vehicle=f.gnss.world_T_vehicle,
+            gnss_sigma_m=f.gnss.sigma_m,
+            speed_mps=f.speed_mps,
+            yaw_rate_rps=f.yaw_rate_rps,
+        )
+        self._problem = LocalizationProblem(
+            prior=prior,
+            rig=self.tracker_rig,
+            depth_m=st.depth_m,
+            mask=st.keep,
+            observed=observed,
+            cost_config=self.scenario.cost,
+            renderer=mr,
+            max_evaluations=max_evaluations,
+            backend=self.cost_backend,
+            caster_factory=lambda: self.ray_caster,
+        )
+        return self._problem
+
+    @property
+    def ray_caster(self):
+        """The fast backend's ray caster (built once, on first use)."""
+        if self._caster is None:
+            from stereoloc_gym.fast.select import fast_backend_for
+
+            self._caster = fast_backend_for(self.map_renderer)
+        return self._caster
+
+    # ------------------------------------------------------------------ render
+    def render(self) -> NDArray[np.uint8] | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from stereoloc_gym.envs.frame_view import compose_frame
+
+        return compose_frame(self)
+
+    def close(self) -> None:
+        if self._map_renderer is not None:
+            self._map_renderer.close()
+            self._map_renderer = None
+        self.source.close()

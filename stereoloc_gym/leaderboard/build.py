@@ -1,0 +1,150 @@
+"""The leaderboard: tables, significance tests and a static page from a benchmark run.
+
+:func:`build_leaderboard` reads ``results.jsonl`` (one row per benchmark cell, written
+by :mod:`stereoloc_gym.bench`), the ``steps.jsonl`` beside it and the TUM files under
+``trajectories/``, and writes into ``out_dir``:
+
+* ``README.md``: one table per group of cells (same scenario, table tag and
+  overrides), optimizers ranked by mean translation error (mean ± std over seeds),
+  failed cells as failed rows; a two-sided Mann-Whitney U test of the best optimizer
+  against each other one over per-seed mean translation error, Holm-Bonferroni
+  corrected; a calibration table for calibration cells (``"task": "calibration"``, see
+  :mod:`stereoloc_gym.leaderboard_calib`); paper-style tables for the cells tagged
+  ``table1`` .. ``table6``; and how the run was made.
+* ``index.html``: the same tables on a self-contained page (inline CSS, no scripts, no
+  external resources) with the plots of :mod:`stereoloc_gym.plots` as PNGs beside it.
+
+The output is a pure function of the input files: the same inputs give byte-identical
+``README.md`` and ``index.html`` (PNG bytes may differ between matplotlib versions).
+
+Command line: ``python -m stereoloc_gym.leaderboard runs/quick/results.jsonl --out
+leaderboard`` (the ``stereoloc leaderboard`` subcommand calls :func:`main`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from stereoloc_gym.bench import results as results_io
+from stereoloc_gym.leaderboard.group_tables import (
+    PAPER_NUMBERS,
+    PAPER_TABLES,
+    group_table,
+    paper_table,
+)
+from stereoloc_gym.leaderboard.page import _Page, _partial_groups, render_html, render_readme
+from stereoloc_gym.leaderboard.stats import group_cells, table_tags
+from stereoloc_gym.leaderboard.tables import Table
+
+# --------------------------------------------------------------------------- reading
+
+
+def _load_inputs(results_path: Path) -> tuple[list[dict], dict[str, list[dict]]]:
+    """The result rows and the per-cell step records (``{}`` if no ``steps.jsonl``)."""
+    rows = [dict(r) for r in results_io.read_results(results_path)]
+    steps_path = results_path.parent / "steps.jsonl"
+    steps: dict[str, list[dict]] = {}
+    if steps_path.exists():
+        steps = {str(k): list(v) for k, v in results_io.read_steps(steps_path).items()}
+    return rows, steps
+
+
+def read_track(results_path: Path, cell_id: str, which: str) -> np.ndarray | None:
+    """``(T, 3)`` positions of a cell's ``est`` or ``gt`` TUM file, ``None`` if absent."""
+    p = results_path.parent / "trajectories" / f"{cell_id}.{which}.tum"
+    if not p.exists():
+        return None
+    return np.asarray(results_io.read_tum(p).xyz, dtype=np.float64).reshape(-1, 3)
+
+
+# --------------------------------------------------------------------------- grouping
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+# --------------------------------------------------------------------------- tables
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+# --------------------------------------------------------------------------- entry points
+
+
+def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> Path:
+    """Write ``README.md``, ``index.html`` and the plot PNGs for ``results_path`` (a
+    ``results.jsonl`` or the folder holding one) into ``out_dir`` (created).
+
+    Returns the ``index.html`` path. ``plots=False`` skips the PNGs (the page then has no
+    figures). Plot PNGs of an earlier build in ``out_dir`` that this build does not
+    write are deleted (only files named like this module's plots)."""
+    results_path, out_dir = Path(results_path), Path(out_dir)
+    if results_path.is_dir():
+        results_path = results_path / results_io.RESULTS_FILE
+    from stereoloc_gym.leaderboard.calibration import calibration_table, is_calibration
+
+    rows, steps = _load_inputs(results_path)
+    track_rows = [r for r in rows if not is_calibration(r)]
+    calib_rows = [r for r in rows if is_calibration(r)]
+    groups = group_cells(track_rows)
+    tables = {g.gid: group_table(g) for g in groups}
+    tags = sorted({t for r in rows for t in table_tags(r)} & set(PAPER_TABLES))
+    paper: dict[str, list[tuple[str, Table]]] = {}
+    for t in tags:
+        tagged_calib = [r for r in calib_rows if t in table_tags(r)]
+        parts: list[tuple[str, Table]] = []
+        tagged_track = any(t in table_tags(r) for r in track_rows)
+        if tagged_calib:
+            sub = "Calibration of vehicle_T_camera:" if tagged_track else ""
+            parts.append((sub, calibration_table(tagged_calib, PAPER_NUMBERS.get(t))))
+        if tagged_track:
+            parts.append(("Tracking:" if tagged_calib else "", paper_table(t, track_rows)))
+        paper[t] = parts
+    calib = calibration_table(calib_rows) if calib_rows else None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figs: dict[str, dict[str, str]] = {}
+    if plots:
+        from stereoloc_gym.leaderboard import plots as plotmod
+
+        for g in groups:
+            figs[g.gid] = plotmod.group_plots(
+                g.gid, g.title, g.cells, steps,
+                lambda cid, which: read_track(results_path, cid, which), out_dir,
+            )  # fmt: skip
+        _remove_stale_plots(out_dir, {n for f in figs.values() for n in f.values()})
+    page = _Page(rows, groups, tables, paper, figs, calib, _partial_groups(rows))
+    (out_dir / "README.md").write_bytes(render_readme(page).encode("utf-8"))
+    index = out_dir / "index.html"
+    index.write_bytes(render_html(page).encode("utf-8"))
+    return index
+
+
+def _remove_stale_plots(out_dir: Path, keep: set[str]) -> None:
+    """Delete plot PNGs of an earlier build (this module's names only) not in ``keep``."""
+    from stereoloc_gym.leaderboard.plots import KINDS
+
+    pattern = re.compile(r"[A-Za-z0-9._-]+_(" + "|".join(KINDS) + r")\.png")
+    for p in sorted(out_dir.glob("*.png")):
+        if pattern.fullmatch(p.name) and p.name not in keep:
+            p.unlink()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="stereoloc leaderboard", description=__doc__.split("\n")[0])
+    ap.add_argument("results", type=Path, help="results.jsonl of a benchmark run")
+    ap.add_argument("--out", type=Path, default=Path("leaderboard"), help="output folder")
+    ap.add_argument("--no-plots", action="store_true", help="tables only")
+    args = ap.parse_args(argv)
+    index = build_leaderboard(args.results, args.out, plots=not args.no_plots)
+    print(index)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
