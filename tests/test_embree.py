@@ -109,7 +109,7 @@ def test_empty_scene_and_empty_batches_are_zero():
 
 
 def test_a_missing_library_is_named():
-    code = "from stereoloc_gym import embree; embree.device()"
+    code = "from stereoloc_gym.fast import embree; embree.device()"
     env = {**os.environ, "EMBREE_LIBRARY": "/nonexistent/libembree4.so.4"}
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert r.returncode != 0
