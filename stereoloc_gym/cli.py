@@ -84,15 +84,16 @@ def _print_table(pairs: Sequence[tuple[str, Any]]) -> None:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from stereoloc_gym.bench import runner as bench
+    from stereoloc_gym.bench import suites
     from stereoloc_gym.bench.results import OutputLockedError, ResultsFileError, read_results
 
     try:
-        suite = bench.load_suite(args.suite)
+        suite = suites.load_suite(args.suite)
         if args.group:
-            suite = bench.select_groups(suite, args.group)
-    except bench.SuiteError as exc:
+            suite = suites.select_groups(suite, args.group)
+    except suites.SuiteError as exc:
         raise UsageError(str(exc)) from None
-    for problem in bench.check_suite(suite):
+    for problem in suites.check_suite(suite):
         print(f"stereoloc: warning: {problem} (its cells will be recorded as failed)",
               file=sys.stderr)  # fmt: skip
     out = Path(args.out) if args.out else bench.default_out_dir(suite)

@@ -18,7 +18,15 @@ from stereoloc_gym.bench.calibration_cells import (
     calibration_params,
 )
 from stereoloc_gym.bench.names import check_optimizer_name
-from stereoloc_gym.config.paths import read_toml, resolve_shipped_toml, shipped_names
+from stereoloc_gym.config.loading import check_overrides
+from stereoloc_gym.config.overrides import deep_merge, nest_overrides
+from stereoloc_gym.config.paths import (
+    read_toml,
+    resolve_relative,
+    resolve_shipped_toml,
+    shipped_names,
+)
+from stereoloc_gym.config.schema import ScenarioError
 
 
 class SuiteError(ValueError):
@@ -158,35 +166,20 @@ def _check_keys(table: dict[str, Any], spec: dict[str, Any], where: str, path: P
         _check_type(value, spec[key], dotted, path)
 
 
-def _nest(overrides: dict[str, Any], where: str, path: Path) -> dict[str, Any]:
-    """Nested form of overrides given as nested tables and/or flat ``a__b`` keys."""
-    out: dict[str, Any] = {}
-    for key, value in overrides.items():
-        parts = key.split("__")
-        if any(not p for p in parts):
-            raise SuiteError(f"{path}: {where}.{key}: empty key part")
-        node = out
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise SuiteError(f"{path}: {where}.{key}: conflicts with another override")
-        leaf = parts[-1]
-        if isinstance(value, dict):
-            value = _nest(value, f"{where}.{key}", path)
-            if isinstance(node.get(leaf), dict):
-                value = _deep_merge(node[leaf], value)
-        node[leaf] = value
-    return out
+def _nested_overrides(raw: dict[str, Any], where: str, path: Path) -> dict[str, Any]:
+    """Nested form of an ``overrides`` table (flat ``a__b`` keys and/or nested tables)."""
+    try:
+        return nest_overrides(raw, where)
+    except ScenarioError as exc:
+        raise SuiteError(f"{path}: {exc}") from None
 
 
-def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = v
-    return out
+def _check_overrides(over: dict[str, Any], where: str, path: Path) -> None:
+    """Keys, types and ranges of overrides, before any scenario is loaded."""
+    try:
+        check_overrides(over)
+    except ScenarioError as exc:
+        raise SuiteError(f"{path}: {where}: {exc}") from None
 
 
 def suite_names() -> list[str]:
@@ -200,19 +193,21 @@ def resolve_suite_path(name_or_path: str | Path) -> Path:
 
 
 def _resolve_scenario_ref(scenario: str, suite_path: Path) -> str:
-    p = Path(scenario)
-    if p.suffix == ".toml" or "/" in scenario:
-        if not p.is_absolute():
-            p = suite_path.parent / p
-        return str(p)
+    if Path(scenario).suffix == ".toml" or "/" in scenario:
+        return str(resolve_relative(suite_path, scenario))
     return scenario
 
 
 def load_suite(name_or_path: str | Path) -> Suite:
     """Load and check a suite file (types and keys; see the module docstring).
 
+    The overrides (the top-level ones, and each group's merged onto them) are checked
+    against the scenario schema here, before any scenario is loaded: unknown keys,
+    wrong types and values outside a key's range (``tracker.budget = 0``) fail the
+    load. What depends on the scenario file is left to :func:`check_suite`.
+
     Raises:
-        SuiteError: naming the file and the dotted key at fault.
+        SuiteError: naming the file, the group and the dotted key at fault.
     """
     path = resolve_suite_path(name_or_path)
     table = read_toml(path, SuiteError)
@@ -224,7 +219,8 @@ def load_suite(name_or_path: str | Path) -> Suite:
         raise SuiteError(f"{path}: groups: at least one [[groups]] table is needed")
     seeds = table.get("seeds")
     opts = table.get("optimizers")
-    top_over = _nest(table.get("overrides", {}), "overrides", path)
+    top_over = _nested_overrides(table.get("overrides", {}), "overrides", path)
+    _check_overrides(top_over, "overrides", path)
     top_params = dict(table.get("optimizer_params", {}))
     groups: list[Group] = []
     names: dict[str, int] = {}
@@ -254,7 +250,10 @@ def load_suite(name_or_path: str | Path) -> Suite:
             raise SuiteError(
                 f"{path}: {where}.name: {name!r} must use only letters, digits, '_', '+', '-'"
             )
-        over = _deep_merge(top_over, _nest(g.get("overrides", {}), f"{where}.overrides", path))
+        over = deep_merge(
+            top_over, _nested_overrides(g.get("overrides", {}), f"{where}.overrides", path)
+        )
+        _check_overrides(over, f"{where} ({name!r}).overrides", path)
         params = {**top_params, **g.get("optimizer_params", {})}
         task = g.get("task", "tracking")
         if task not in TASKS:
@@ -388,10 +387,12 @@ def expand_cells(suite: Suite) -> list[Cell]:
 
 
 def check_suite(suite: Suite) -> list[str]:
-    """Problems the suite's cells will hit (unknown optimizers, invalid overrides).
+    """Problems the suite's cells will hit (unknown optimizers, unknown scenarios,
+    overrides that do not fit their scenario).
 
     Cheap (no world is built). Each message names the group; such cells would be
-    recorded as failed by :func:`run_suite`.
+    recorded as failed by :func:`run_suite`. Overrides that are wrong whatever the
+    scenario already failed :func:`load_suite`.
     """
     from stereoloc_gym.config.loading import load_scenario
 

@@ -51,6 +51,7 @@ from stereoloc_gym.core.rig import (
     ALIGNED_T_OPTICAL,
     CALIBRATION_FORMAT,
     CALIBRATION_KEY,
+    CALIBRATION_MATRIX_KEY,
     StereoRig,
     read_calibration_file,
 )
@@ -418,7 +419,7 @@ class CalibrationResult:
             "cost": float(self.cost),
             "true_cost": float(self.true_cost),
             CALIBRATION_KEY: [float(v) for v in self.estimate_xyzrpy],
-            "vehicle_T_camera": np.asarray(self.vehicle_T_camera).tolist(),
+            CALIBRATION_MATRIX_KEY: np.asarray(self.vehicle_T_camera).tolist(),
             "feature_space": float(self.feature_space),
             "translation_mm": float(self.translation_mm),
             "rotation_deg": float(self.rotation_deg),

@@ -4,7 +4,7 @@ Imports nothing that touches OpenGL; ``load_scenario`` is the one way a scenario
 becomes a :class:`Scenario`.
 """
 
-from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.config.loading import check_overrides, load_scenario
 from stereoloc_gym.config.paths import scenario_names
 from stereoloc_gym.config.schema import (
     CityConfig,
@@ -15,6 +15,7 @@ from stereoloc_gym.config.schema import (
     MapConfig,
     OdometryConfig,
     OutageConfig,
+    Range,
     RigConfig,
     RouteConfig,
     Scenario,
@@ -22,7 +23,9 @@ from stereoloc_gym.config.schema import (
     StereoConfig,
     TrackerConfig,
     WorldConfig,
+    num,
 )
+from stereoloc_gym.config.validation import check_ranges, check_tracker_config
 
 __all__ = [
     "CityConfig",
@@ -33,6 +36,7 @@ __all__ = [
     "MapConfig",
     "OdometryConfig",
     "OutageConfig",
+    "Range",
     "RigConfig",
     "RouteConfig",
     "Scenario",
@@ -40,6 +44,10 @@ __all__ = [
     "StereoConfig",
     "TrackerConfig",
     "WorldConfig",
+    "check_overrides",
+    "check_ranges",
+    "check_tracker_config",
     "load_scenario",
+    "num",
     "scenario_names",
 ]

@@ -8,6 +8,8 @@ dotted key and what was expected, and applies caller overrides the same strict w
 
 Overrides (``gymnasium.make(..., episode_frames=50, stereo={"mode": "noise_model"})``
 or the flat form ``stereo__mode="noise_model"``) are validated exactly like file keys.
+:func:`check_overrides` checks overrides alone, without a scenario file (what a suite
+file can be checked for when it is loaded).
 """
 
 from __future__ import annotations
@@ -15,13 +17,14 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
 from stereoloc_gym.config.overrides import deep_merge, nest_overrides
 from stereoloc_gym.config.paths import read_toml, resolve_scenario_path
 from stereoloc_gym.config.schema import Scenario, ScenarioError
-from stereoloc_gym.config.validation import validate
+from stereoloc_gym.config.validation import check_ranges, validate
 
 
 def _type_name(tp: Any) -> str:
@@ -128,3 +131,25 @@ def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
     validate(scn)
     return scn
 
+
+def check_overrides(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Check overrides on their own: keys, types and the schema's ranges.
+
+    What does not depend on the scenario they will be applied to is checked here:
+    unknown keys, wrong types, values outside a key's range (the
+    :class:`~stereoloc_gym.config.schema.Range` in the schema). What does (files that
+    must exist, ``gnss.rate_hz <= rate_hz``, ...) is left to :func:`load_scenario`.
+
+    Args:
+        overrides: as for :func:`load_scenario` (nested tables and/or flat ``a__b`` keys).
+
+    Returns:
+        The overrides in nested form (see
+        :func:`~stereoloc_gym.config.overrides.nest_overrides`).
+
+    Raises:
+        ScenarioError: naming the dotted key at fault.
+    """
+    nested = nest_overrides(overrides)
+    check_ranges(_build(Scenario, {"name": "overrides", **nested}, ""))
+    return nested

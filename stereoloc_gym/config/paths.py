@@ -66,45 +66,44 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     return resolve_shipped_toml(name_or_path, kind="scenario", error=ScenarioError)
 
 
-def resolve_calibration_path(s: Scenario) -> Path:
-    """Absolute path of ``rig.calibration_file`` (relative to the scenario file)."""
-    path = Path(s.rig.calibration_file)
-    if not path.is_absolute() and s.source_file:
-        path = Path(s.source_file).parent / path
-    return path
+def resolve_relative(anchor: Scenario | str | Path, file: str | Path) -> Path:
+    """A path named in a file, resolved against the directory of the naming file.
 
+    The one resolver of relative paths: every file a scenario names
+    (``world.mesh_file``, ``world.cityjson_file``, ``map.file``, ``log.path``,
+    ``log.poses_file``, ``rig.calibration_file``) is relative to the scenario file, and
+    a suite's scenario paths are relative to the suite file.
 
-def resolve_mesh_path(s: Scenario) -> Path:
-    """Absolute path of ``world.mesh_file`` (relative to the scenario file)."""
-    mesh = Path(s.world.mesh_file)
-    if not mesh.is_absolute() and s.source_file:
-        mesh = Path(s.source_file).parent / mesh
-    return mesh
+    Args:
+        anchor: the naming file: a :class:`Scenario` (its ``source_file``) or a path.
+            Empty (a scenario built in code): relative paths stay relative to the
+            working directory.
+        file: the path as written; an absolute one is returned unchanged.
 
-
-def resolve_relative(s: Scenario, file: str) -> Path:
-    """A path named in a scenario, made absolute relative to the scenario file."""
+    Returns:
+        The path (not checked for existence).
+    """
+    base = anchor.source_file if isinstance(anchor, Scenario) else str(anchor)
     p = Path(file)
-    if not p.is_absolute() and s.source_file:
-        p = Path(s.source_file).parent / p
+    if not p.is_absolute() and base:
+        p = Path(base).parent / p
     return p
 
 
 def resolve_world_path(s: Scenario) -> Path | None:
     """The file the world is read from (``mesh`` or ``cityjson`` kinds), else ``None``."""
     if s.world.kind == "mesh":
-        return resolve_mesh_path(s)
+        return resolve_relative(s, s.world.mesh_file)
     if s.world.kind == "cityjson":
         return resolve_relative(s, s.world.cityjson_file)
     return None
 
 
 def resolve_log_path(s: Scenario) -> Path:
-    """Path of ``log.path`` (relative to the scenario file)."""
+    """Path of ``log.path`` (see :func:`resolve_relative`)."""
     return resolve_relative(s, s.log.path)
 
 
 def resolve_log_poses_file(s: Scenario) -> Path | None:
-    """Path of ``log.poses_file`` (relative to the scenario file), ``None`` if unset."""
+    """Path of ``log.poses_file`` (see :func:`resolve_relative`), ``None`` if unset."""
     return resolve_relative(s, s.log.poses_file) if s.log.poses_file else None
-

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from stereoloc_gym.config.paths import resolve_calibration_path
+from stereoloc_gym.config.paths import resolve_relative
 from stereoloc_gym.config.schema import Scenario
 from stereoloc_gym.core.rig import StereoRig, aligned_xyzrpy_deg_to_camera, read_calibration_file
 
@@ -21,8 +21,7 @@ def tracker_rig(scenario: Scenario, rig: StereoRig) -> StereoRig:
     if cfg.tracker_vehicle_T_camera:
         xyzrpy: tuple[float, ...] = cfg.tracker_vehicle_T_camera
     elif cfg.calibration_file:
-        xyzrpy = read_calibration_file(resolve_calibration_path(scenario))
+        xyzrpy = read_calibration_file(resolve_relative(scenario, cfg.calibration_file))
     else:
         return rig
     return dataclasses.replace(rig, vehicle_T_camera=aligned_xyzrpy_deg_to_camera(xyzrpy))
-

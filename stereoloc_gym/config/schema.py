@@ -3,34 +3,126 @@
 A scenario names everything an episode needs: the world, the map handed to trackers,
 the route, the stereo rig, the sensors with their noise, the GNSS outage script, the
 dynamic clutter and the episode length. Units are in the field names.
+
+Every numeric key (``int``, ``float``, and each number of a tuple of them) is declared
+with :func:`num`, which records its :class:`Range` in the field's metadata under
+:data:`RANGE_KEY`; :func:`stereoloc_gym.config.validation.check_ranges` reads it at
+load time, so a key's range is written once, here.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 
 class ScenarioError(ValueError):
     """A scenario file or override is malformed; the message names file and key."""
 
 
+#: Key of a numeric field's :class:`Range` in ``dataclasses.Field.metadata``.
+RANGE_KEY = "range"
+
+
+@dataclass(frozen=True)
+class Range:
+    """The values a numeric scenario key accepts: finite, and within the set bounds.
+
+    Attributes:
+        gt, ge: exclusive / inclusive lower bound (``None``: none).
+        lt, le: exclusive / inclusive upper bound (``None``: none).
+    """
+
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.gt is not None and self.ge is not None:
+            raise TypeError("give gt or ge, not both")
+        if self.lt is not None and self.le is not None:
+            raise TypeError("give lt or le, not both")
+
+    def describe(self) -> str:
+        """The bounds as text: ``"> 0"``, ``">= 1"``, ``"in [0, 1]"``, ``""`` (none)."""
+        lo = self.gt if self.gt is not None else self.ge
+        hi = self.lt if self.lt is not None else self.le
+        if lo is not None and hi is not None:
+            left = "(" if self.gt is not None else "["
+            right = ")" if self.lt is not None else "]"
+            return f"in {left}{_fmt(lo)}, {_fmt(hi)}{right}"
+        if lo is not None:
+            return f"{'>' if self.gt is not None else '>='} {_fmt(lo)}"
+        if hi is not None:
+            return f"{'<' if self.lt is not None else '<='} {_fmt(hi)}"
+        return ""
+
+    def problem(self, value: float) -> str | None:
+        """Why ``value`` is not accepted (``"must be > 0, got 0.0"``), ``None`` if it is."""
+        bounds = self.describe()
+        if not math.isfinite(value):
+            return f"must be finite{f' and {bounds}' if bounds else ''}, got {value!r}"
+        ok = (
+            (self.gt is None or value > self.gt)
+            and (self.ge is None or value >= self.ge)
+            and (self.lt is None or value < self.lt)
+            and (self.le is None or value <= self.le)
+        )
+        return None if ok else f"must be {bounds}, got {value!r}"
+
+
+def _fmt(bound: float) -> str:
+    return str(int(bound)) if float(bound).is_integer() else repr(bound)
+
+
+def num(
+    default: Any,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+) -> Any:
+    """A numeric schema field: ``default`` and the :class:`Range` of its values.
+
+    For a tuple field (``tuple[float, float]``, ``tuple[tuple[float, float], ...]``) the
+    range applies to every number in it. Every value must be finite.
+
+    Args:
+        default: the field's default (a number or a tuple of numbers).
+        gt, ge, lt, le: bounds, as for :class:`Range`.
+
+    Returns:
+        A ``dataclasses.field`` with the range in its metadata under :data:`RANGE_KEY`.
+    """
+    return field(default=default, metadata={RANGE_KEY: Range(gt=gt, ge=ge, lt=lt, le=le)})
+
+
+def field_range(f: dataclasses.Field[Any]) -> Range | None:
+    """The :class:`Range` a schema field was declared with (``None``: not numeric)."""
+    r = f.metadata.get(RANGE_KEY)
+    return r if isinstance(r, Range) else None
+
+
 @dataclass(frozen=True)
 class CityConfig:
     """Parameters of the procedural city generator (``world.kind = "procedural"``)."""
 
-    blocks_x: int = 4
-    blocks_y: int = 3
-    block_size_m: float = 90.0
-    street_width_m: float = 14.0
-    sidewalk_width_m: float = 3.0
-    building_height_m: tuple[float, float] = (8.0, 30.0)
-    buildings_per_side: tuple[int, int] = (2, 5)
-    facade_relief: float = 1.0
-    poles_per_100m: float = 4.0
-    trees_per_100m: float = 3.0
-    parked_cars_per_100m: float = 4.0
-    tunnel_length_m: float = 0.0
+    blocks_x: int = num(4, ge=1)
+    blocks_y: int = num(3, ge=1)
+    block_size_m: float = num(90.0, gt=0)
+    street_width_m: float = num(14.0, gt=0)
+    sidewalk_width_m: float = num(3.0, ge=0)
+    building_height_m: tuple[float, float] = num((8.0, 30.0), gt=0)
+    buildings_per_side: tuple[int, int] = num((2, 5), ge=1)
+    facade_relief: float = num(1.0, ge=0)
+    poles_per_100m: float = num(4.0, ge=0)
+    trees_per_100m: float = num(3.0, ge=0)
+    parked_cars_per_100m: float = num(4.0, ge=0)
+    tunnel_length_m: float = num(0.0, ge=0)
 
 
 @dataclass(frozen=True)
@@ -54,7 +146,7 @@ class WorldConfig:
     """
 
     kind: Literal["procedural", "mesh", "cityjson", "log"] = "procedural"
-    seed: int = 0
+    seed: int = num(0, ge=0)
     mesh_file: str = ""
     cityjson_file: str = ""
     cityjson_lod: str = ""
@@ -99,16 +191,16 @@ class MapConfig:
 
     kind: Literal["mesh", "points", "file", "stereo", "lidar"] = "mesh"
     file: str = ""
-    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    points_per_m2: float = 20.0
-    noise_m: float = 0.02
-    max_range_m: float = 40.0
-    survey_step_m: float = 4.0
-    survey_height_m: float = 2.3
-    survey_up_deg: float = 25.0
-    voxel_m: float = 0.2
-    mapping_stride: int = 1
-    mapping_min_views: int = 1
+    offset_m: tuple[float, float, float] = num((0.0, 0.0, 0.0))
+    points_per_m2: float = num(20.0, gt=0)
+    noise_m: float = num(0.02, ge=0)
+    max_range_m: float = num(40.0, gt=0)
+    survey_step_m: float = num(4.0, gt=0)
+    survey_height_m: float = num(2.3, gt=0)
+    survey_up_deg: float = num(25.0, gt=0, lt=80)
+    voxel_m: float = num(0.2, gt=0)
+    mapping_stride: int = num(1, ge=1)
+    mapping_min_views: int = num(1, ge=1)
 
 
 @dataclass(frozen=True)
@@ -134,8 +226,8 @@ class LogConfig:
     format: Literal["kitti_odometry", "kitti_raw", "native"] = "native"
     path: str = ""
     poses_file: str = ""
-    first_frame: int = 0
-    num_frames: int = 0
+    first_frame: int = num(0, ge=0)
+    num_frames: int = num(0, ge=0)
     gnss: Literal["recorded", "simulate"] = "recorded"
 
 
@@ -155,19 +247,19 @@ class RouteConfig:
     Empty (the default): the start is a random point of a random street.
     """
 
-    seed: int = 0
-    length_m: float = 1000.0
-    cruise_speed_mps: float = 10.0
-    turn_speed_mps: float = 5.0
-    max_accel_mps2: float = 1.5
-    turn_probability: float = 0.5
-    lane_offset_m: float = 1.8
-    pitch_amplitude_deg: float = 0.4
-    roll_amplitude_deg: float = 0.4
-    waypoints_xy: tuple[tuple[float, float], ...] = ()
-    ground_z_m: float = 0.0
+    seed: int = num(0, ge=0)
+    length_m: float = num(1000.0, gt=0)
+    cruise_speed_mps: float = num(10.0, gt=0)
+    turn_speed_mps: float = num(5.0, gt=0)
+    max_accel_mps2: float = num(1.5, gt=0)
+    turn_probability: float = num(0.5, ge=0, le=1)
+    lane_offset_m: float = num(1.8, ge=0)
+    pitch_amplitude_deg: float = num(0.4, ge=0, lt=90)
+    roll_amplitude_deg: float = num(0.4, ge=0, lt=90)
+    waypoints_xy: tuple[tuple[float, float], ...] = num(())
+    ground_z_m: float = num(0.0)
     through_zone: str = ""
-    lead_in_m: float = 40.0
+    lead_in_m: float = num(40.0, ge=0)
 
 
 @dataclass(frozen=True)
@@ -193,23 +285,18 @@ class RigConfig:
     """
 
     preset: Literal["default", "kitti"] = "default"
-    width: int = 0
-    height: int = 0
-    fx: float = 0.0
-    fy: float = 0.0
-    cx: float = 0.0
-    cy: float = 0.0
-    baseline_m: float = 0.0
-    vehicle_T_camera: tuple[float, float, float, float, float, float] = (
-        1.0,
-        0.0,
-        -0.1,
-        0.0,
-        0.0,
-        0.0,
+    width: int = num(0, ge=0)
+    height: int = num(0, ge=0)
+    fx: float = num(0.0, ge=0)
+    fy: float = num(0.0, ge=0)
+    cx: float = num(0.0, ge=0)
+    cy: float = num(0.0, ge=0)
+    baseline_m: float = num(0.0, ge=0)
+    vehicle_T_camera: tuple[float, float, float, float, float, float] = num(
+        (1.0, 0.0, -0.1, 0.0, 0.0, 0.0)
     )
-    max_depth_m: float = 80.0
-    tracker_vehicle_T_camera: tuple[float, ...] = ()
+    max_depth_m: float = num(80.0, gt=0)
+    tracker_vehicle_T_camera: tuple[float, ...] = num(())
     calibration_file: str = ""
 
 
@@ -228,10 +315,10 @@ class StereoConfig:
     """
 
     mode: Literal["sgbm", "noise_model"] = "sgbm"
-    num_disparities: int = 64
-    block_size: int = 5
-    noise_px: float = 0.25
-    dropout: float = 0.15
+    num_disparities: int = num(64, ge=16)
+    block_size: int = num(5, ge=1)
+    noise_px: float = num(0.25, ge=0)
+    dropout: float = num(0.15, ge=0, lt=1)
     prune: bool = True
 
 
@@ -255,14 +342,14 @@ class GnssConfig:
         attitude_sigma_deg, heading_sigma_deg: INS roll/pitch and yaw noise.
     """
 
-    rate_hz: float = 10.0
-    sigma_m: float = 0.15
-    vertical_sigma_m: float = 0.3
-    bias_sigma_m: float = 0.3
-    bias_tau_s: float = 60.0
-    canyon_gain: float = 1.0
-    attitude_sigma_deg: float = 0.2
-    heading_sigma_deg: float = 0.5
+    rate_hz: float = num(10.0, gt=0)
+    sigma_m: float = num(0.15, ge=0)
+    vertical_sigma_m: float = num(0.3, ge=0)
+    bias_sigma_m: float = num(0.3, ge=0)
+    bias_tau_s: float = num(60.0, gt=0)
+    canyon_gain: float = num(1.0, ge=0)
+    attitude_sigma_deg: float = num(0.2, ge=0)
+    heading_sigma_deg: float = num(0.5, ge=0)
 
 
 @dataclass(frozen=True)
@@ -276,10 +363,10 @@ class OutageConfig:
         zones: names of world zones (e.g. ``"tunnel"``) where GNSS is lost.
     """
 
-    intervals_s: tuple[tuple[float, float], ...] = ()
-    periodic_on_frames: int = 0
-    periodic_off_frames: int = 0
-    periodic_start_frame: int = 0
+    intervals_s: tuple[tuple[float, float], ...] = num((), ge=0)
+    periodic_on_frames: int = num(0, ge=0)
+    periodic_off_frames: int = num(0, ge=0)
+    periodic_start_frame: int = num(0, ge=0)
     zones: tuple[str, ...] = ()
 
 
@@ -287,20 +374,20 @@ class OutageConfig:
 class OdometryConfig:
     """Wheel speed and yaw-rate sensor model."""
 
-    speed_sigma_mps: float = 0.05
-    speed_scale_bias: float = 0.01
-    yaw_rate_sigma_dps: float = 0.2
-    yaw_rate_bias_dps: float = 0.05
+    speed_sigma_mps: float = num(0.05, ge=0)
+    speed_scale_bias: float = num(0.01, gt=-1)
+    yaw_rate_sigma_dps: float = num(0.2, ge=0)
+    yaw_rate_bias_dps: float = num(0.05)
 
 
 @dataclass(frozen=True)
 class ClutterConfig:
     """Dynamic objects seen by the cameras but absent from the map."""
 
-    seed: int = 0
-    moving_cars: int = 0
-    pedestrians: int = 0
-    max_distance_m: float = 60.0
+    seed: int = num(0, ge=0)
+    moving_cars: int = num(0, ge=0)
+    pedestrians: int = num(0, ge=0)
+    max_distance_m: float = num(60.0, gt=0)
 
 
 @dataclass(frozen=True)
@@ -326,14 +413,14 @@ class CostConfig:
             receding surfaces such as the road towards the camera).
     """
 
-    downsample: int = 4
-    truncation_px: float = 2.0
-    min_depth_m: float = 1.0
+    downsample: int = num(4, ge=1)
+    truncation_px: float = num(2.0, gt=0)
+    min_depth_m: float = num(1.0, gt=0)
     comparison: Literal["disparity", "depth"] = "disparity"
-    truncation_m: float = 2.0
-    sample_cells: int = 1024
+    truncation_m: float = num(2.0, gt=0)
+    sample_cells: int = num(1024, ge=0)
     backend: Literal["pyrender", "fast"] = "pyrender"
-    point_size_px: float = 3.0
+    point_size_px: float = num(3.0, gt=0)
 
 
 @dataclass(frozen=True)
@@ -382,19 +469,19 @@ class TrackerConfig:
     """
 
     optimizer: str = "mpml"
-    budget: int = 250
+    budget: int = num(250, ge=1)
     prediction: Literal["constant_velocity", "odometry"] = "odometry"
-    bootstrap_frames: int = 5
+    bootstrap_frames: int = num(5, ge=1)
     reinit_on_gnss_return: bool = True
-    max_speed_mps: float = 20.0
-    max_yaw_rate_dps: float = 30.0
-    lateral_fraction: float = 0.3
-    min_lateral_m: float = 0.3
-    max_roll_pitch_deg: float = 1.0
-    motion_sigma_fraction: float = 0.1
-    kalman_accel_sigma_mps2: float = 1.0
-    kalman_yaw_accel_sigma_dps2: float = 20.0
-    kalman_heading_sigma_deg: float = 1.0
+    max_speed_mps: float = num(20.0, gt=0)
+    max_yaw_rate_dps: float = num(30.0, gt=0)
+    lateral_fraction: float = num(0.3, ge=0)
+    min_lateral_m: float = num(0.3, ge=0)
+    max_roll_pitch_deg: float = num(1.0, gt=0)
+    motion_sigma_fraction: float = num(0.1, ge=0)
+    kalman_accel_sigma_mps2: float = num(1.0, gt=0)
+    kalman_yaw_accel_sigma_dps2: float = num(20.0, gt=0)
+    kalman_heading_sigma_deg: float = num(1.0, gt=0)
     kalman_use_odometry: bool = True
 
 
@@ -404,9 +491,9 @@ class Scenario:
 
     name: str
     description: str = ""
-    rate_hz: float = 10.0
-    episode_frames: int = 600
-    divergence_m: float = 10.0
+    rate_hz: float = num(10.0, gt=0)
+    episode_frames: int = num(600, ge=0)
+    divergence_m: float = num(10.0, gt=0)
     world: WorldConfig = field(default_factory=WorldConfig)
     map: MapConfig = field(default_factory=MapConfig)
     route: RouteConfig = field(default_factory=RouteConfig)
@@ -420,4 +507,3 @@ class Scenario:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     log: LogConfig = field(default_factory=LogConfig)
     source_file: str = ""
-

@@ -18,6 +18,13 @@ from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 CALIBRATION_FORMAT = "stereoloc-calibration"
 #: Key of the estimated ``[x, y, z, roll, pitch, yaw]`` (m, deg) in a calibration file.
 CALIBRATION_KEY = "vehicle_T_camera_xyzrpy"
+#: Key of the same estimate as the optical ``4x4`` ``vehicle_T_camera`` (optional).
+CALIBRATION_MATRIX_KEY = "vehicle_T_camera"
+#: Largest departure from rigidity (``R^T R - I``, entries) a file's matrix may have.
+CALIBRATION_RIGID_TOL = 1e-6
+#: Largest disagreement between a file's matrix and its vector: rotation entries and
+#: translation metres.
+CALIBRATION_AGREE_TOL = 1e-6
 
 #: Height of the vehicle origin (the GNSS antenna) above the ground, metres.
 ANTENNA_HEIGHT_M = 1.7
@@ -122,7 +129,11 @@ def read_calibration_file(path: str | Path) -> tuple[float, ...]:
 
     The file is JSON with ``"format": "stereoloc-calibration"`` and
     ``"vehicle_T_camera_xyzrpy"``: 6 finite numbers, the camera's vehicle-aligned
-    frame in the vehicle frame (see :class:`~stereoloc_gym.scenario.RigConfig`).
+    frame in the vehicle frame (see :class:`~stereoloc_gym.config.schema.RigConfig`).
+    It may also hold ``"vehicle_T_camera"``, the same transform as the optical ``4x4``
+    matrix (``write_calibration_file`` writes both): it must then be finite, rigid
+    (``R^T R = I`` within :data:`CALIBRATION_RIGID_TOL`, ``det R = +1``, last row
+    ``[0, 0, 0, 1]``) and agree with the vector (:data:`CALIBRATION_AGREE_TOL`).
 
     Raises:
         CalibrationFileError: naming the file and the key at fault.
@@ -152,6 +163,48 @@ def read_calibration_file(path: str | Path) -> tuple[float, ...]:
             f"{p}: key {CALIBRATION_KEY!r} must be 6 finite numbers (x, y, z m; roll, "
             f"pitch, yaw deg), got {v!r}"
         )
-    return tuple(float(a) for a in v)
+    xyzrpy = tuple(float(a) for a in v)
+    if CALIBRATION_MATRIX_KEY in data:
+        _check_calibration_matrix(p, data[CALIBRATION_MATRIX_KEY], xyzrpy)
+    return xyzrpy
+
+
+def _check_calibration_matrix(p: Path, m: Any, xyzrpy: tuple[float, ...]) -> None:
+    """A calibration file's ``vehicle_T_camera``: finite, rigid, and the vector's matrix."""
+    key = CALIBRATION_MATRIX_KEY
+    ok = (
+        isinstance(m, list)
+        and len(m) == 4
+        and all(isinstance(row, list) and len(row) == 4 for row in m)
+        and all(
+            isinstance(a, int | float) and not isinstance(a, bool) and math.isfinite(a)
+            for row in m
+            for a in row
+        )
+    )
+    if not ok:
+        raise CalibrationFileError(
+            f"{p}: key {key!r} must be a 4x4 list of finite numbers, got {m!r}"
+        )
+    T = np.asarray(m, dtype=np.float64)
+    R = T[:3, :3]
+    if not np.array_equal(T[3], [0.0, 0.0, 0.0, 1.0]):
+        raise CalibrationFileError(f"{p}: key {key!r}: last row must be [0, 0, 0, 1], got {m[3]}")
+    off = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if off > CALIBRATION_RIGID_TOL or det < 0:
+        raise CalibrationFileError(
+            f"{p}: key {key!r} is not a rigid transform: its rotation part is "
+            f"{'not orthonormal' if off > CALIBRATION_RIGID_TOL else 'a reflection'} "
+            f"(max |R^T R - I| = {off:.3g}, det = {det:.6g})"
+        )
+    expected = aligned_xyzrpy_deg_to_camera(xyzrpy)
+    dr = float(np.abs(R - expected[:3, :3]).max())
+    dt = float(np.abs(T[:3, 3] - expected[:3, 3]).max())
+    if dr > CALIBRATION_AGREE_TOL or dt > CALIBRATION_AGREE_TOL:
+        raise CalibrationFileError(
+            f"{p}: key {key!r} disagrees with key {CALIBRATION_KEY!r} "
+            f"(rotation entries differ by up to {dr:.3g}, translation by up to {dt:.3g} m)"
+        )
 
 

@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import TrackerConfig
+from stereoloc_gym.config.validation import check_tracker_config  # re-exported
 from stereoloc_gym.core.geometry import (
     matrix_to_xyzrpy,
     perturb,
@@ -61,23 +62,6 @@ from stereoloc_gym.tracking.policy import BootstrapPolicy, Mode
 from stereoloc_gym.tracking.task import make_frame_task
 
 FloatArray = NDArray[np.float64]
-
-
-def check_tracker_config(cfg: TrackerConfig) -> None:
-    """Semantic checks of a :class:`TrackerConfig`; raises ``ValueError`` naming the key."""
-    positive = (
-        "budget", "bootstrap_frames", "max_speed_mps", "max_yaw_rate_dps",
-        "max_roll_pitch_deg", "kalman_accel_sigma_mps2", "kalman_yaw_accel_sigma_dps2",
-        "kalman_heading_sigma_deg",
-    )  # fmt: skip
-    for key in positive:
-        v = getattr(cfg, key)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"tracker.{key} must be > 0, got {v!r}")
-    for key in ("lateral_fraction", "min_lateral_m", "motion_sigma_fraction"):
-        v = getattr(cfg, key)
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"tracker.{key} must be >= 0, got {v!r}")
 
 
 # --------------------------------------------------------------------------- Kalman
