@@ -476,3 +476,24 @@ def test_written_calibration_file_is_what_the_scenario_reads(tmp_path):
     bad = dataclasses.replace(result, vehicle_T_camera=aligned_xyzrpy_deg_to_camera([0.0] * 6))
     with pytest.raises(CalibrationFileError, match="disagrees"):
         write_calibration_file(tmp_path / "bad.json", bad)
+
+
+def test_deprecated_scenario_module_keeps_the_01_names():
+    import importlib
+    import sys
+
+    sys.modules.pop("stereoloc_gym.scenario", None)
+    with pytest.warns(DeprecationWarning, match=r"moved to stereoloc_gym\.config"):
+        old = importlib.import_module("stereoloc_gym.scenario")
+    for name in old.__all__:
+        assert hasattr(old, name), name
+    assert old.load_scenario is load_scenario and old.ScenarioError is ScenarioError
+    s = old.load_scenario("urban_grid")
+    s = dataclasses.replace(
+        s,
+        rig=dataclasses.replace(s.rig, calibration_file="c.json"),
+        world=dataclasses.replace(s.world, mesh_file="m.glb"),
+    )
+    here = Path(s.source_file).parent
+    assert old.resolve_calibration_path(s) == here / "c.json"
+    assert old.resolve_mesh_path(s) == here / "m.glb"
