@@ -107,7 +107,7 @@ def fake_plugins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
         )
     )
     (tmp_path / "fake_plugin_mod.py").write_text(
-        "from optimizers.base import FrameResult, Optimizer\n"
+        "from stereoloc_gym.optimizers.base import FrameResult, Optimizer\n"
         "class Good(Optimizer):\n"
         "    def solve(self, task):\n"
         "        f = task.cost(task.center[None, :])\n"
