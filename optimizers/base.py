@@ -24,10 +24,12 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from stereoloc_gym.errors import StereoLocError
+
 FloatArray = NDArray[np.float64]
 
 
-class OptimizerError(RuntimeError):
+class OptimizerError(StereoLocError, RuntimeError):
     """An optimizer misbehaved (NaN, out of the box, over budget); names it and the frame."""
 
 
@@ -104,11 +106,15 @@ class Optimizer(abc.ABC):
         box_scale: how much wider than the nominal per-frame motion box the tracking
             task should make the search box for this optimizer (local swarms 1-2,
             global searches wider); analytic tasks ignore it.
+        library: the external library an adapter runs (``"nevergrad"``, ``"cma"``), else
+            ``None``; :func:`checked_solve` reports that library's exceptions as
+            :class:`OptimizerError`.
     """
 
     name: ClassVar[str] = ""
     defaults: ClassVar[dict[str, Any]] = {}
     box_scale: ClassVar[float] = 1.0
+    library: ClassVar[str | None] = None
 
     def __init__(self, rng: np.random.Generator, **params: Any) -> None:
         unknown = set(params) - set(self.defaults)
@@ -196,6 +202,31 @@ def resample_out_of_box(
     return np.where(out, fresh, x)
 
 
+def _is_foreign(optimizer: Optimizer) -> bool:
+    """True for optimizers whose code is not stereoloc-gym's: plugins, classes registered
+    by the user, and the adapters that run an external library (``library`` set)."""
+    if type(optimizer).library is not None:
+        return True
+    return not type(optimizer).__module__.startswith("stereoloc_gym.")
+
+
+_PROTOCOL = frozenset({"solve", "start", "ask", "tell", "recommend"})
+"""Methods of the optimizer protocol, for naming the one an exception came from."""
+
+
+def _failing_method(optimizer: Optimizer, exc: BaseException) -> str:
+    """``"ask()"``, ``"tell()"``, ... : the innermost method of ``optimizer`` that ``exc``
+    went through (``"solve()"`` when none is found)."""
+    name = "solve"
+    tb = exc.__traceback__
+    while tb is not None:
+        frame = tb.tb_frame
+        if frame.f_code.co_name in _PROTOCOL and frame.f_locals.get("self") is optimizer:
+            name = frame.f_code.co_name
+        tb = tb.tb_next
+    return f"{name}()"
+
+
 def checked_solve(optimizer: Optimizer, task: FrameTask) -> FrameResult:
     """Run ``optimizer.solve(task)`` with the budget enforced and the result checked.
 
@@ -203,15 +234,23 @@ def checked_solve(optimizer: Optimizer, task: FrameTask) -> FrameResult:
     evaluated; the result must be finite, inside the box, and report the evaluations
     actually spent.
 
+    An exception raised inside a third-party optimizer's ``solve`` (or the ``ask``/``tell``
+    it drives), or inside the library an adapter runs (nevergrad, cma), comes out as
+    :class:`OptimizerError` naming the optimizer, its class and the frame, with the
+    original as ``__cause__``. Errors raised by the task's cost, errors of
+    stereoloc-gym's own (:class:`~stereoloc_gym.errors.StereoLocError`) and exceptions
+    of the built-in optimizers (bugs) pass through unchanged.
+
     Raises:
         OptimizerError: naming the optimizer and the frame.
     """
     who = f"optimizer {optimizer.name!r}, frame {task.frame}"
     spent = 0
     inner = task.cost
+    cost_failure: BaseException | None = None
 
     def counted(x: FloatArray) -> FloatArray:
-        nonlocal spent
+        nonlocal spent, cost_failure
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != task.dim:
             raise OptimizerError(
@@ -224,10 +263,26 @@ def checked_solve(optimizer: Optimizer, task: FrameTask) -> FrameResult:
         if not np.isfinite(x).all():
             raise OptimizerError(f"{who}: cost() called with non-finite candidates")
         spent += len(x)
-        return np.asarray(inner(x), dtype=np.float64)
+        try:
+            return np.asarray(inner(x), dtype=np.float64)
+        except BaseException as exc:  # the cost's own failure is not the optimizer's
+            cost_failure = exc
+            raise
 
     wrapped = FrameTask(**{**task.__dict__, "cost": counted})
-    res = optimizer.solve(wrapped)
+    try:
+        res = optimizer.solve(wrapped)
+    except StereoLocError:
+        raise
+    except Exception as exc:
+        if exc is cost_failure or not _is_foreign(optimizer):
+            raise
+        cls = type(optimizer)
+        where = cls.library or _failing_method(optimizer, exc)
+        raise OptimizerError(
+            f"optimizer {optimizer.name!r} ({cls.__module__}.{cls.__qualname__}), frame "
+            f"{task.frame}: {where} raised {type(exc).__name__}: {exc}"
+        ) from exc
     x = np.asarray(res.x, dtype=np.float64)
     if x.shape != (task.dim,) or not np.isfinite(x).all():
         raise OptimizerError(f"{who}: returned a non-finite or malformed estimate {res.x!r}")

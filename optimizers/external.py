@@ -28,7 +28,13 @@ from stereoloc_gym.optimizers.base import (
     Optimizer,
     require_budget,
 )
-from stereoloc_gym.optimizers.registry import register, register_prefix
+from stereoloc_gym.optimizers.registry import (
+    UnknownOptimizerError,
+    register,
+    register_prefix,
+)
+
+from stereoloc_gym.errors import MissingDependencyError
 
 _EXTRA_HINT = "install the optional extra: pip install 'stereoloc-gym[ng]'"
 
@@ -37,7 +43,7 @@ def _import(module: str, who: str) -> Any:
     try:
         return __import__(module)
     except ImportError as exc:
-        raise ImportError(
+        raise MissingDependencyError(
             f"optimizer {who!r} needs the {module!r} package; {_EXTRA_HINT}"
         ) from exc
 
@@ -70,6 +76,7 @@ class NevergradOptimizer(Optimizer):
     """
 
     defaults: ClassVar[dict[str, Any]] = {"num_workers": 1}
+    library: ClassVar[str | None] = "nevergrad"
 
     def __init__(self, ng_name: str, rng: np.random.Generator, **params: Any) -> None:
         self.name = f"ng:{ng_name}"  # type: ignore[misc]
@@ -77,8 +84,8 @@ class NevergradOptimizer(Optimizer):
         self._ng = _import("nevergrad", self.name)
         if ng_name not in self._ng.optimizers.registry:
             close = sorted(n for n in self._ng.optimizers.registry if n.lower() == ng_name.lower())
-            raise ValueError(
-                f"unknown nevergrad optimizer {ng_name!r}"
+            raise UnknownOptimizerError(
+                f"unknown nevergrad optimizer {ng_name!r} in {self.name!r}"
                 + (f"; did you mean {close[0]!r}?" if close else "")
                 + " (see nevergrad.optimizers.registry)"
             )
@@ -119,6 +126,7 @@ class CMAES(Optimizer):
 
     defaults: ClassVar[dict[str, Any]] = {"popsize": None, "sigma0": 0.25}
     box_scale: ClassVar[float] = 4.0
+    library: ClassVar[str | None] = "cma"
 
     def __init__(self, rng: np.random.Generator, **params: Any) -> None:
         super().__init__(rng, **params)

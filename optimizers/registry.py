@@ -26,7 +26,9 @@ from importlib import metadata
 from typing import Any, TypeVar
 
 import numpy as np
-from stereoloc_gym.optimizers.base import Optimizer
+from stereoloc_gym.optimizers.base import Optimizer, OptimizerError
+
+from stereoloc_gym.errors import StereoLocError
 
 ENTRY_POINT_GROUP = "stereoloc_gym.optimizers"
 """Entry-point group third-party optimizers register under."""
@@ -39,14 +41,14 @@ PrefixFactory = Callable[..., Optimizer]
 T = TypeVar("T")
 
 
-class UnknownOptimizerError(KeyError, ValueError):
+class UnknownOptimizerError(StereoLocError, KeyError, ValueError):
     """No optimizer of that name; the message lists the available ones."""
 
     def __str__(self) -> str:  # KeyError would repr() the message
         return str(self.args[0]) if self.args else ""
 
 
-class PluginLoadError(ImportError):
+class PluginLoadError(StereoLocError, ImportError):
     """An entry-point plugin failed to load; names the plugin and its distribution."""
 
 
@@ -249,21 +251,36 @@ def make_optimizer(name: str, rng: np.random.Generator, **params: Any) -> Optimi
         The optimizer, with ``name`` set to the name asked for.
 
     Raises:
-        UnknownOptimizerError: unknown name (subclass of KeyError and ValueError).
+        UnknownOptimizerError: unknown name (subclass of KeyError and ValueError), also
+            an unknown ``ng:<Name>``.
         PluginLoadError: the plugin of that name failed to load.
-        ValueError: unknown parameters.
-        ImportError: an optional dependency is missing (e.g. the ``ng`` extra).
+        OptimizerError: a third-party factory (a plugin, a class registered from outside
+            stereoloc-gym) raised while building it (the original is the ``__cause__``),
+            or a factory returned something that is not an :class:`Optimizer`.
+        ValueError: unknown parameters of a built-in optimizer.
+        MissingDependencyError: an optional dependency is missing (e.g. the ``ng``
+            extra); a subclass of ImportError.
     """
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"make_optimizer({name!r}): rng must be a numpy Generator, got {rng!r}")
     prefix, sep, qualifier = name.partition(":")
-    if sep and prefix in _PREFIXES and name not in _REGISTRY:
-        opt = _PREFIXES[prefix][0](qualifier, rng, **params)
-    else:
-        factory = get_factory(name)
-        opt = factory(rng, **params)
+    family = bool(sep) and prefix in _PREFIXES and name not in _REGISTRY
+    factory = _PREFIXES[prefix][0] if family else get_factory(name)
+    try:
+        opt = factory(qualifier, rng, **params) if family else factory(rng, **params)
+    except StereoLocError:
+        raise
+    except Exception as exc:
+        origin = _PREFIXES[prefix][1] if family else _REGISTRY[name].origin
+        if origin.startswith("stereoloc_gym."):
+            raise  # ours: a parameter check (ValueError) or a bug
+        if not family and _REGISTRY[name].entry_point is not None:
+            who = origin  # "optimizer plugin 'x' (x = 'module:Class' from distribution ...)"
+        else:
+            who = f"optimizer {name!r} ({origin})"
+        raise OptimizerError(f"{who} could not be built: {type(exc).__name__}: {exc}") from exc
     if not isinstance(opt, Optimizer):
-        raise TypeError(f"optimizer factory for {name!r} returned {opt!r}, not an Optimizer")
+        raise OptimizerError(f"optimizer factory for {name!r} returned {opt!r}, not an Optimizer")
     if opt.name != name:
         opt.name = name  # type: ignore[misc]  # instance name = the name it was asked by
     return opt

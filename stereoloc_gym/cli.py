@@ -31,10 +31,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from stereoloc_gym.errors import StereoLocError
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
-class UsageError(Exception):
+class UsageError(StereoLocError):
     """Bad input from the command line (exit code 2)."""
 
 

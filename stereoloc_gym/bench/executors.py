@@ -8,11 +8,12 @@ from typing import Any
 
 from stereoloc_gym.bench.suites import Cell
 from stereoloc_gym.bench.worker import _error_text, _failed, _worker_init, run_cell
+from stereoloc_gym.errors import StereoLocError
 
 EXECUTORS = ("local", "ray")
 
 
-class BenchError(RuntimeError):
+class BenchError(StereoLocError, RuntimeError):
     """A bench run cannot proceed (bad executor, missing ray, locked directory...)."""
 
 

@@ -2,11 +2,24 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from stereoloc_gym.optimizers.registry import get_factory
 
 
 def check_optimizer_name(name: str) -> None:
-    """Raise ``ValueError`` (the registry's message) unless ``name`` can be built."""
+    """Raise the registry's error unless ``name`` can be built.
+
+    A family name (``"ng:<Name>"``) is checked by building it once, so an unknown
+    qualifier (``ng:NoSuchOpt``) or a missing optional dependency is refused here and
+    not at the first tracked frame.
+
+    Raises:
+        UnknownOptimizerError: an unknown name, family or qualifier (a ``ValueError``).
+        PluginLoadError: the plugin of that name fails to load.
+        MissingDependencyError: the family needs an extra that is not installed.
+        OptimizerError: a third-party family factory raised while building it.
+    """
     from stereoloc_gym import optimizers
 
     prefix, sep, _ = name.partition(":")
@@ -16,7 +29,7 @@ def check_optimizer_name(name: str) -> None:
                 f"unknown optimizer family {prefix!r} in {name!r}; families: "
                 f"{', '.join(optimizers.prefixes()) or 'none'}"
             )
+        optimizers.make_optimizer(name, np.random.default_rng(0))
         return
 
     get_factory(name)
-

@@ -71,6 +71,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stereoloc_gym.errors import StereoLocError
+
 RESULTS_FILE = "results.jsonl"
 STEPS_FILE = "steps.jsonl"
 TRAJECTORIES_DIR = "trajectories"
@@ -88,7 +90,7 @@ STATUSES = ("ok", "failed")
 ArrayLike1D = Any  # a 1-D sequence of floats
 
 
-class ResultsFileError(ValueError):
+class ResultsFileError(StereoLocError, ValueError):
     """A results, steps or TUM file is malformed; the message names the file and line."""
 
 
@@ -551,7 +553,7 @@ class ResultsWriter:
         _append_durable(self.results, dumps_line(row))
 
 
-class OutputLockedError(RuntimeError):
+class OutputLockedError(StereoLocError, RuntimeError):
     """Another process is writing the output directory."""
 
 

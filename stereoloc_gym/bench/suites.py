@@ -19,9 +19,10 @@ from stereoloc_gym.bench.calibration_cells import (
 )
 from stereoloc_gym.bench.names import check_optimizer_name
 from stereoloc_gym.config.paths import read_toml, resolve_shipped_toml, shipped_names
+from stereoloc_gym.errors import StereoLocError
 
 
-class SuiteError(ValueError):
+class SuiteError(StereoLocError, ValueError):
     """A suite file is malformed or unknown; the message names the file and key."""
 
 

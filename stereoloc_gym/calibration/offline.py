@@ -54,6 +54,7 @@ from stereoloc_gym.core.rig import (
     StereoRig,
     read_calibration_file,
 )
+from stereoloc_gym.errors import StereoLocError
 from stereoloc_gym.localization.cost import CostError, pool_observation
 from stereoloc_gym.localization.problem import LocalizationProblem, Prior
 from stereoloc_gym.optimizers import FrameTask, Optimizer, checked_solve, make_optimizer
@@ -73,7 +74,7 @@ DEFAULT_GUESS_ERROR = (0.1, 0.1, 0.1, 1.0, 1.0, 1.0)
 DEFAULT_BUDGET = 500
 
 
-class CalibrationError(ValueError):
+class CalibrationError(StereoLocError, ValueError):
     """A calibration task cannot be built (e.g. too few open-sky frames)."""
 
 

@@ -10,8 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from stereoloc_gym.errors import StereoLocError
 
-class ScenarioError(ValueError):
+
+class ScenarioError(StereoLocError, ValueError):
     """A scenario file or override is malformed; the message names file and key."""
 
 

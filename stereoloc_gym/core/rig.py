@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import RigConfig
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+from stereoloc_gym.errors import StereoLocError
 
 #: ``format`` value of calibration files (written by ``stereoloc calibrate``).
 CALIBRATION_FORMAT = "stereoloc-calibration"
@@ -113,7 +114,7 @@ def aligned_xyzrpy_deg_to_camera(xyzrpy_deg: Any) -> NDArray[np.float64]:
     return aligned @ ALIGNED_T_OPTICAL
 
 
-class CalibrationFileError(ValueError):
+class CalibrationFileError(StereoLocError, ValueError):
     """A calibration file is missing or malformed; the message names the file and key."""
 
 

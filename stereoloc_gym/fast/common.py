@@ -9,9 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import StereoLocError
 
 
-class FastBackendError(ValueError):
+class FastBackendError(StereoLocError, ValueError):
     """The fast backend cannot serve this map or is not installed."""
 
 

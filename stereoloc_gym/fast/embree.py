@@ -37,6 +37,8 @@ from numba import types
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
+from stereoloc_gym.errors import StereoLocError
+
 #: Rays per ``rtcIntersect8`` packet.
 PACKET = 8
 _INVALID = 0xFFFFFFFF
@@ -53,7 +55,7 @@ _SCENE_FLAG_ROBUST = 1 << 2
 _P = ctypes.c_size_t  # every handle and pointer is passed as an address
 
 
-class EmbreeError(RuntimeError):
+class EmbreeError(StereoLocError, RuntimeError):
     """Embree's library cannot be found or loaded, or reported an error."""
 
 

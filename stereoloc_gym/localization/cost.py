@@ -43,12 +43,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import CostConfig
+from stereoloc_gym.errors import StereoLocError
 
 #: Virtual depth beyond this multiple of the rig's ``max_depth_m`` counts as sky.
 VIRTUAL_RANGE_FACTOR = 1.1
 
 
-class CostError(ValueError):
+class CostError(StereoLocError, ValueError):
     """The observation cannot constrain the pose (e.g. no valid depth at all)."""
 
 

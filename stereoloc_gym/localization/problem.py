@@ -19,12 +19,13 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import CostConfig
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import StereoLocError
 from stereoloc_gym.localization.cost import ObservedGrid, depth_cost
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.render.renderer import CameraView, MapRenderer
 
 
-class BudgetExceededError(RuntimeError):
+class BudgetExceededError(StereoLocError, RuntimeError):
     """More cost evaluations were requested than the frame's budget allows."""
 
 

@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from stereoloc_gym.errors import StereoLocError
+
 SUFFIXES = (".ply", ".pcd", ".las", ".laz")
 
 _PLY_TYPES = {
@@ -57,7 +59,7 @@ _PCD_TYPES = {
 }
 
 
-class PointCloudError(ValueError):
+class PointCloudError(StereoLocError, ValueError):
     """A point-cloud file is malformed; the message names the file and the field."""
 
 

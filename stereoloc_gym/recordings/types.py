@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from stereoloc_gym.errors import StereoLocError
 
-class RecordingError(ValueError):
+
+class RecordingError(StereoLocError, ValueError):
     """A recording is missing, malformed or inconsistent; the message names the file
     and, where it applies, the frame or the line."""
 

@@ -7,13 +7,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from stereoloc_gym.errors import StereoLocError
+
 Mode = Literal["bootstrap", "track", "reinit"]
 
 
 MODES: tuple[Mode, ...] = ("bootstrap", "track", "reinit")
 
 
-class BootstrapError(RuntimeError):
+class BootstrapError(StereoLocError, RuntimeError):
     """The tracker cannot bootstrap: no GNSS-INS reading at the episode's first frame."""
 
 

@@ -32,7 +32,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from stereoloc_gym.world import textures as tex
 from stereoloc_gym.world.city import _openness_fn, planar_uv
-from stereoloc_gym.world.cityjson import CityModel
+from stereoloc_gym.world.cityjson import CityJSONError, CityModel
 from stereoloc_gym.world.types import Label, MeshPart, World
 
 F64 = NDArray[np.float64]
@@ -126,14 +126,14 @@ def road_centre_path(
         smallest clearance (distance to the road edge at its cells), metres.
 
     Raises:
-        ValueError: no road cell has that clearance.
+        CityJSONError: no road cell has that clearance (a ``ValueError``).
     """
     # the grid's border is an edge of the road too
     clear = ndimage.distance_transform_edt(np.pad(road_mask, 1))[1:-1, 1:-1] * cell_m
     ok = clear >= min_clearance_m
     lab, n = ndimage.label(ok, structure=np.ones((3, 3)))
     if n == 0:
-        raise ValueError(f"no road surface is {min_clearance_m} m from its edge: no route")
+        raise CityJSONError(f"no road surface is {min_clearance_m} m from its edge: no route")
     sizes = ndimage.sum(ok, lab, index=np.arange(1, n + 1))
     comp = lab == 1 + int(np.argmax(sizes))
     jj, ii = np.nonzero(comp)
@@ -178,7 +178,7 @@ def _ground_lookup(heights: F64, origin_xy: F64, cell_m: float):  # noqa: ANN202
     """A ``(N, 2) -> (N,)`` lookup of the nearest covered cell's height."""
     missing = np.isnan(heights)
     if missing.all():
-        raise ValueError("the city model has no road surfaces: no ground height")
+        raise CityJSONError("the city model has no road surfaces: no ground height")
     _, (nj, ni) = ndimage.distance_transform_edt(missing, return_indices=True)
     filled = heights[nj, ni]
 
@@ -204,7 +204,8 @@ def city_world(model: CityModel, seed: int = 0) -> World:
         where present; no street graph; ``ground_z``, ``route_xy``, ``metadata``).
 
     Raises:
-        ValueError: the model has no road surfaces, or none wide enough for a route.
+        CityJSONError: the model has no road surfaces, or none wide enough for a route
+            (naming its file; a ``ValueError``).
     """
     rng = np.random.default_rng([seed, 0x636A73])
     groups: dict[str, list[F64]] = {}
@@ -250,7 +251,7 @@ def city_world(model: CityModel, seed: int = 0) -> World:
     lo3, hi3 = model.bounds()
     bounds = np.array([lo3[:2], hi3[:2]], dtype=np.float64)
     if not drive:
-        raise ValueError(f"{model.source}: no road surfaces (Road, TransportSquare, ...)")
+        raise CityJSONError(f"{model.source}: no road surfaces (Road, TransportSquare, ...)")
     origin_xy = np.floor(bounds[0])
     shape = tuple(np.ceil((bounds[1] - origin_xy) / ROAD_CELL_M).astype(int)[::-1] + 1)
     heights = rasterise_heights(np.concatenate(drive), origin_xy, ROAD_CELL_M, shape)
@@ -260,7 +261,10 @@ def city_world(model: CityModel, seed: int = 0) -> World:
     if raised:
         tops = rasterise_heights(np.concatenate(raised), origin_xy, ROAD_CELL_M, shape)
         mask &= np.isnan(tops)
-    route, clearance = road_centre_path(mask, origin_xy, ROAD_CELL_M, MIN_CLEARANCE_M)
+    try:
+        route, clearance = road_centre_path(mask, origin_xy, ROAD_CELL_M, MIN_CLEARANCE_M)
+    except CityJSONError as exc:
+        raise CityJSONError(f"{model.source}: {exc}") from None
     if box_lo:
         openness = _openness_fn(np.array(box_lo), np.array(box_hi), bounds, {})
     else:

@@ -52,6 +52,7 @@ import mapbox_earcut
 import numpy as np
 from numpy.typing import NDArray
 
+from stereoloc_gym.errors import MissingFileError, StereoLocError
 from stereoloc_gym.world.types import Label
 
 F64 = NDArray[np.float64]
@@ -102,7 +103,7 @@ GEOGRAPHIC_EPSG = frozenset({4326, 4258, 4269, 4283, 4289, 4937, 4959, 4979, 784
 _EPSG_RE = re.compile(r"EPSG(?:/\d+/|::?)(\d+)\s*$", re.IGNORECASE)
 
 
-class CityJSONError(ValueError):
+class CityJSONError(StereoLocError, ValueError):
     """A CityJSON file is malformed or unusable; the message names the file and object."""
 
 
@@ -370,12 +371,14 @@ def _object_triangles(
 
 def _read_doc(path: Path) -> dict[str, Any]:
     if not path.is_file():
-        raise FileNotFoundError(f"CityJSON file {str(path)!r} does not exist")
+        raise MissingFileError(f"CityJSON file {str(path)!r} does not exist")
     try:
         with open(path, encoding="utf-8") as fh:
             doc = json.load(fh)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise CityJSONError(f"{path}: not valid JSON: {exc}") from None
+    except OSError as exc:
+        raise CityJSONError(f"{path}: cannot be read: {exc.strerror or exc}") from exc
     if not isinstance(doc, dict) or doc.get("type") != "CityJSON":
         raise CityJSONError(f"{path}: not a CityJSON file (field 'type' must be 'CityJSON')")
     version = str(doc.get("version", ""))
@@ -391,7 +394,10 @@ def _read_doc(path: Path) -> dict[str, Any]:
 
 
 def _epsg(doc: dict[str, Any], path: Path) -> int | None:
-    ref = (doc.get("metadata") or {}).get("referenceSystem")
+    meta = doc.get("metadata") or {}
+    if not isinstance(meta, dict):
+        raise CityJSONError(f"{path}: field 'metadata' must be an object")
+    ref = meta.get("referenceSystem")
     if ref is None:
         warnings.warn(
             f"{path}: no metadata.referenceSystem; coordinates are taken as metres",
@@ -430,10 +436,10 @@ def load_cityjson(
         The model; triangles are ``crs - origin`` (x east, y north, z up, metres).
 
     Raises:
-        FileNotFoundError: the file does not exist.
-        CityJSONError: not CityJSON, an unsupported version, a geographic CRS, malformed
-            vertices, transform or boundaries (naming file and object id), or no object
-            with usable triangles.
+        MissingFileError: the file does not exist (a ``FileNotFoundError``).
+        CityJSONError: unreadable, not JSON, not CityJSON, an unsupported version, a
+            geographic CRS, malformed metadata, vertices, transform or boundaries (naming
+            file and object id), or no object with usable triangles.
     """
     path = Path(path)
     doc = _read_doc(path)

@@ -15,9 +15,14 @@ from typing import Literal
 import numpy as np
 import trimesh
 
+from stereoloc_gym.errors import MissingFileError, StereoLocError
 from stereoloc_gym.world.types import Label, MeshPart, World
 
 SUPPORTED_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
+
+
+class MeshFileError(StereoLocError, ValueError):
+    """A world mesh file is unsupported, unreadable or empty; the message names it."""
 
 
 def load_mesh_world(path: Path, up: Literal["z", "y"] = "z") -> World:
@@ -32,34 +37,37 @@ def load_mesh_world(path: Path, up: Literal["z", "y"] = "z") -> World:
         ``bounds_xy`` from the mesh and open sky everywhere.
 
     Raises:
-        FileNotFoundError: the file does not exist.
-        ValueError: unsupported suffix, unreadable file, or no triangles.
+        MissingFileError: the file does not exist (a ``FileNotFoundError``).
+        MeshFileError: unsupported suffix, unreadable file (whatever trimesh raised is the
+            ``__cause__``), no triangles or non-finite vertices (a ``ValueError``).
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"mesh file {str(path)!r} does not exist")
+        raise MissingFileError(f"mesh file {str(path)!r} does not exist")
     if path.suffix.lower() not in SUPPORTED_SUFFIXES:
-        raise ValueError(
+        raise MeshFileError(
             f"mesh file {str(path)!r}: unsupported format {path.suffix!r}; expected one of "
             f"{', '.join(SUPPORTED_SUFFIXES)}"
         )
     try:
         loaded = trimesh.load(str(path), process=False)
     except Exception as exc:  # trimesh raises many kinds on corrupt input
-        raise ValueError(f"mesh file {str(path)!r} could not be read: {exc}") from None
+        raise MeshFileError(
+            f"mesh file {str(path)!r} could not be read: {type(exc).__name__}: {exc}"
+        ) from exc
     if isinstance(loaded, trimesh.Scene):
         meshes = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces)]
         if not meshes:
-            raise ValueError(f"mesh file {str(path)!r} contains no triangles")
+            raise MeshFileError(f"mesh file {str(path)!r} contains no triangles")
         mesh = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
     elif isinstance(loaded, trimesh.Trimesh):
         mesh = loaded
     else:
-        raise ValueError(f"mesh file {str(path)!r} holds {type(loaded).__name__}, not a mesh")
+        raise MeshFileError(f"mesh file {str(path)!r} holds {type(loaded).__name__}, not a mesh")
     if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
-        raise ValueError(f"mesh file {str(path)!r} contains no triangles")
+        raise MeshFileError(f"mesh file {str(path)!r} contains no triangles")
     if not np.all(np.isfinite(mesh.vertices)):
-        raise ValueError(f"mesh file {str(path)!r} has non-finite vertices")
+        raise MeshFileError(f"mesh file {str(path)!r} has non-finite vertices")
     if up == "y":
         mesh = mesh.copy()
         mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))

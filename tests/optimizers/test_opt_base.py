@@ -131,3 +131,59 @@ def test_task_anchor_and_require_budget() -> None:
     np.testing.assert_array_equal(task_anchor(task, "predicted"), (LOW + HIGH) / 2)
     with pytest.raises(OptimizerError, match="budget 0"):
         require_budget(ReturnsNaN(np.random.default_rng(0)), task)
+
+
+# ------------------------------------------- exceptions of third-party optimizer code
+
+
+class RaisesInSolve(Optimizer):
+    """A third-party optimizer (defined outside stereoloc_gym) with a bug in solve()."""
+
+    name = "raises_in_solve"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        task.cost(task.center[None, :])
+        return {}["missing"]  # KeyError
+
+
+class RaisesInTell(AskTellOptimizer):
+    name = "raises_in_tell"
+
+    def start(self, task: FrameTask) -> None:
+        self.task = task
+
+    def ask(self, remaining: int) -> np.ndarray:
+        return self.task.center[None, :]
+
+    def tell(self, x: np.ndarray, costs: np.ndarray) -> None:
+        raise ZeroDivisionError("tell went wrong")
+
+
+class CallsCost(Optimizer):
+    name = "calls_cost"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        f = task.cost(task.center[None, :])
+        return FrameResult(x=task.center, cost=float(f[0]), evaluations=1)
+
+
+def test_foreign_exceptions_become_optimizer_errors() -> None:
+    with pytest.raises(OptimizerError) as err:
+        checked_solve(RaisesInSolve(np.random.default_rng(0)), make_task(sphere, 5, frame=7))
+    msg = str(err.value)
+    assert msg.startswith("optimizer 'raises_in_solve' (")
+    assert "RaisesInSolve), frame 7: solve() raised KeyError: 'missing'" in msg
+    assert isinstance(err.value.__cause__, KeyError)  # kept for --debug
+
+    with pytest.raises(OptimizerError, match=r"frame 2: tell\(\) raised ZeroDivisionError: tell"):
+        checked_solve(RaisesInTell(np.random.default_rng(0)), make_task(sphere, 5, frame=2))
+
+
+def test_the_costs_own_errors_pass_through() -> None:
+    """A failure of the cost is not the optimizer's: it keeps its type (and traceback)."""
+
+    def broken_cost(x: np.ndarray) -> np.ndarray:
+        raise FloatingPointError("renderer fell over")
+
+    with pytest.raises(FloatingPointError, match="renderer fell over"):
+        checked_solve(CallsCost(np.random.default_rng(0)), make_task(broken_cost, 5))

@@ -9,6 +9,8 @@ import pytest
 from opt_testlib import FUNCTIONS, median_cost, median_random, solve, sphere
 from stereoloc_gym.optimizers import make_optimizer
 
+from stereoloc_gym.errors import MissingDependencyError
+
 SEEDS = range(5)
 
 
@@ -62,3 +64,4 @@ def test_missing_package_names_the_extra(
     with pytest.raises(ImportError, match=r"stereoloc-gym\[ng\]") as err:
         make_optimizer(name, np.random.default_rng(0))
     assert name in str(err.value)
+    assert isinstance(err.value, MissingDependencyError)  # one of ours: one line in the CLI

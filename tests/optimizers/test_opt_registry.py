@@ -13,6 +13,7 @@ from stereoloc_gym.optimizers import (
     FrameResult,
     FrameTask,
     Optimizer,
+    OptimizerError,
     PluginLoadError,
     UnknownOptimizerError,
     available,
@@ -154,3 +155,24 @@ def test_pip_installed_plugin(installed_plugin: Path) -> None:
     assert res.evaluations == 100 and res.cost < 0.5  # uniform random: ~7
     with pytest.raises(PluginLoadError, match=r"broken_tracker.*'my-tracker' 0\.1\.0"):
         make_optimizer("broken_tracker", rng)
+
+
+def test_a_foreign_factory_that_raises_is_named(scratch_name: str) -> None:
+    def factory(rng: np.random.Generator, **params: object) -> Optimizer:
+        raise RuntimeError("no licence server")
+
+    register(scratch_name, factory)
+    with pytest.raises(OptimizerError) as err:
+        make_optimizer(scratch_name, np.random.default_rng(0))
+    msg = str(err.value)
+    assert f"optimizer {scratch_name!r} (" in msg and "factory" in msg
+    assert "could not be built: RuntimeError: no licence server" in msg
+    assert isinstance(err.value.__cause__, RuntimeError)
+    with pytest.raises(ValueError, match="unknown parameter"):  # built-ins: unchanged
+        make_optimizer("pso", np.random.default_rng(0), swarm=3)
+
+
+def test_unknown_family_member_is_an_unknown_optimizer() -> None:
+    pytest.importorskip("nevergrad")
+    with pytest.raises(UnknownOptimizerError, match="unknown nevergrad optimizer 'NoSuchOpt'"):
+        make_optimizer("ng:NoSuchOpt", np.random.default_rng(0))

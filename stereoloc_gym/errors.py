@@ -1,0 +1,41 @@
+"""The one error root of stereoloc-gym, and the few errors every stage shares.
+
+Every exception class the package defines (``stereoloc_gym`` and the optimizers
+installed as ``stereoloc_gym.optimizers``) derives from :class:`StereoLocError`, with the
+builtin it has always been as a second base, so both of these work::
+
+    try:
+        env = gymnasium.make("stereoloc_gym:StereoLoc-v0", scenario="my.toml")
+    except StereoLocError as exc:  # anything stereoloc-gym refuses, one message
+        ...
+    except ValueError:  # still catches ScenarioError, CostError, ...
+        ...
+
+Errors that come from outside the package (a third-party optimizer, nevergrad,
+trimesh, the file system) are re-raised as one of ours at the boundary where they
+reach it, with the original as ``__cause__``. The ``stereoloc`` command line prints a
+:class:`StereoLocError` as one line, ``stereoloc: error: <message>``, and exits with
+code 2; anything else is a bug and keeps its traceback.
+
+This module imports nothing of the package, so every stage (``optimizers`` included)
+may import it.
+"""
+
+from __future__ import annotations
+
+__all__ = ["MissingDependencyError", "MissingFileError", "StereoLocError"]
+
+
+class StereoLocError(Exception):
+    """Root of every error stereoloc-gym raises on purpose.
+
+    The message says what is wrong and where: the file, field, frame or optimizer.
+    """
+
+
+class MissingDependencyError(StereoLocError, ImportError):
+    """An optional dependency is not installed; the message names the pip command."""
+
+
+class MissingFileError(StereoLocError, FileNotFoundError):
+    """A file the package was asked to read does not exist; the message names it."""
