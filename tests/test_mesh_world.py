@@ -72,3 +72,20 @@ def test_mesh_world_without_waypoints_is_refused(tmp_path):
     scn.write_text('name = "s"\n[world]\nkind = "mesh"\nmesh_file = "street.ply"\n')
     with pytest.raises(ScenarioError, match=r"s\.toml.*route\.waypoints_xy"):
         gym.make("stereoloc_gym:StereoLoc-v0", scenario=str(scn))
+
+
+def test_unreadable_mesh_files_are_mesh_file_errors(tmp_path):
+    from stereoloc_gym.errors import MissingFileError, StereoLocError
+    from stereoloc_gym.world.mesh_io import MeshFileError, load_mesh_world
+
+    with pytest.raises(MissingFileError, match=r"nope\.ply"):
+        load_mesh_world(tmp_path / "nope.ply")
+    bad = tmp_path / "broken.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\nend_header\n\x00")
+    with pytest.raises(MeshFileError, match=r"broken\.ply.* could not be read: ") as err:
+        load_mesh_world(bad)
+    assert isinstance(err.value, StereoLocError) and isinstance(err.value, ValueError)
+    txt = tmp_path / "world.txt"
+    txt.write_text("x")
+    with pytest.raises(MeshFileError, match="unsupported format '.txt'"):
+        load_mesh_world(txt)

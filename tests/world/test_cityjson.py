@@ -354,3 +354,31 @@ def test_not_cityjson(tmp_path):
         load_cityjson(p)
     with pytest.raises(FileNotFoundError, match="nope.json"):
         load_cityjson(tmp_path / "nope.json")
+
+
+def test_load_errors_are_stereoloc_errors(tmp_path):
+    """Every way a CityJSON file can fail to load is one of ours (one line in the CLI)."""
+    from stereoloc_gym.errors import MissingFileError, StereoLocError
+
+    with pytest.raises(MissingFileError, match="nope.json") as err:
+        load_cityjson(tmp_path / "nope.json")
+    assert isinstance(err.value, FileNotFoundError)  # still what it was
+    p = tmp_path / "m.city.json"
+    p.write_text(json.dumps({"type": "CityJSON", "version": "2.0", "metadata": "EPSG:7415",
+                             "transform": {"scale": [1, 1, 1], "translate": [0, 0, 0]},
+                             "CityObjects": {}, "vertices": [[0, 0, 0]]}))  # fmt: skip
+    with pytest.raises(CityJSONError, match=r"m\.city\.json: field 'metadata' must be an object"):
+        load_cityjson(p)
+    p.write_bytes(b"\xff\xfe not text")
+    with pytest.raises(CityJSONError, match=r"m\.city\.json: not valid JSON"):
+        load_cityjson(p)
+    assert issubclass(CityJSONError, StereoLocError) and issubclass(CityJSONError, ValueError)
+
+
+def test_a_model_without_roads_names_its_file(tmp_path):
+    from stereoloc_gym.world.city_model import city_world
+
+    cube = {"type": "Solid", "lod": "1", "boundaries": [[[f] for f in CUBE_FACES]]}
+    path = _write(tmp_path, {"b-1": {"type": "Building", "geometry": [cube]}}, CUBE_V)
+    with pytest.raises(CityJSONError, match=r"model\.city\.json: no road surfaces"):
+        city_world(load_cityjson(path))
