@@ -1,6 +1,6 @@
 """``stereoloc``: thin command-line parsers over the library.
 
-Commands::
+Commands (``stereoloc [--debug] COMMAND ...``; ``--debug`` may also follow the command)::
 
     stereoloc bench --suite NAME [--group PATTERN ...] [--out DIR] [--workers N]
                     [--executor local|ray] [--address A] [--retry-failed]
@@ -15,21 +15,30 @@ Commands::
     stereoloc export --scenario S --seed N --out DIR [--depth npy|png] [--frames N]
                      [--set KEY=VALUE ...] [--overwrite]
 
-Exit codes: 0 success; 1 the run finished but some cells failed, or it failed while
-running; 2 bad input (unknown suite, scenario or optimizer, malformed files or
-arguments).
+Exit codes: 0 success; 1 the run finished but some cells failed; 2 an error
+stereoloc-gym reports (any :class:`~stereoloc_gym.errors.StereoLocError`: an unknown
+suite, scenario or optimizer, a malformed file or argument, an output path that cannot
+be written, an optimizer that failed), printed as one line
+``stereoloc: error: <message>`` on stderr, with its traceback only under ``--debug``.
+Any other exception is a bug and keeps its traceback.
+
+Every path a command writes (``--out``, ``--gif``, ``--leaderboard``) is checked before
+the work starts (:func:`~stereoloc_gym.config.outputs.check_output_path`).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
 import tomllib
-from collections.abc import Sequence
+import traceback
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from stereoloc_gym.errors import StereoLocError
 
@@ -42,6 +51,37 @@ class UsageError(StereoLocError):
 
 def _err(msg: str) -> None:
     print(f"stereoloc: error: {msg}", file=sys.stderr)
+
+
+def _one_line(exc: BaseException) -> str:
+    """An error's message on one line (its lines joined with ``"; "``), for ``_err``."""
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and len(exc.args) == 1 else str(exc)
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    return "; ".join(lines) or type(exc).__name__
+
+
+def _output(
+    path: str | Path, option: str, kind: Literal["file", "dir"], replace_in_parent: bool = False
+) -> Path:
+    """:func:`~stereoloc_gym.config.outputs.check_output_path` (raises ``OutputPathError``)."""
+    from stereoloc_gym.config.outputs import check_output_path
+
+    return check_output_path(path, option, kind=kind, replace_in_parent=replace_in_parent)
+
+
+@contextmanager
+def _writing(path: str | Path, option: str) -> Iterator[None]:
+    """Turn an ``OSError`` while writing ``path`` into an ``OutputPathError`` naming it."""
+    from stereoloc_gym.config.outputs import OutputPathError
+
+    try:
+        yield
+    except OutputPathError:
+        raise
+    except OSError as exc:
+        raise OutputPathError(
+            f"{option} {str(path)!r}: cannot be written: {exc.strerror or exc}"
+        ) from exc
 
 
 # --------------------------------------------------------------------------- helpers
@@ -86,33 +126,31 @@ def _print_table(pairs: Sequence[tuple[str, Any]]) -> None:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from stereoloc_gym.bench import runner as bench
-    from stereoloc_gym.bench.results import OutputLockedError, ResultsFileError, read_results
+    from stereoloc_gym.bench.results import read_results
 
-    try:
-        suite = bench.load_suite(args.suite)
-        if args.group:
-            suite = bench.select_groups(suite, args.group)
-    except bench.SuiteError as exc:
-        raise UsageError(str(exc)) from None
+    suite = bench.load_suite(args.suite)
+    if args.group:
+        suite = bench.select_groups(suite, args.group)
+    out = Path(args.out) if args.out else bench.default_out_dir(suite)
+    if not args.dry_run:
+        _output(out, "--out" if args.out else "--out (default)", "dir")
+        if args.leaderboard:
+            _output(args.leaderboard, "--leaderboard", "dir")
     for problem in bench.check_suite(suite):
         print(f"stereoloc: warning: {problem} (its cells will be recorded as failed)",
               file=sys.stderr)  # fmt: skip
-    out = Path(args.out) if args.out else bench.default_out_dir(suite)
     if args.dry_run:
         return _dry_run(suite, out)
-    try:
-        path = bench.run_suite(
-            suite,
-            out,
-            workers=args.workers,
-            executor=args.executor,
-            address=args.address,
-            progress=not args.no_progress,
-            retry_failed=args.retry_failed,
-            replay=not args.no_replay,
-        )
-    except (bench.BenchError, OutputLockedError, ResultsFileError) as exc:
-        raise UsageError(str(exc)) from None
+    path = bench.run_suite(
+        suite,
+        out,
+        workers=args.workers,
+        executor=args.executor,
+        address=args.address,
+        progress=not args.no_progress,
+        retry_failed=args.retry_failed,
+        replay=not args.no_replay,
+    )
     st = bench.last_run
     rows = read_results(path)
     failed_total = sum(r["status"] == "failed" for r in rows)
@@ -135,17 +173,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def _dry_run(suite: Any, out: Path) -> int:
     import warnings
 
-    from stereoloc_gym.bench.results import ResultsFileError, read_results, results_path
+    from stereoloc_gym.bench.results import read_results, results_path
 
     rp = results_path(out)
     done: dict[str, str] = {}
     if rp.exists():
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                done = {r["cell_id"]: r["status"] for r in read_results(rp)}
-        except ResultsFileError as exc:
-            raise UsageError(str(exc)) from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            done = {r["cell_id"]: r["status"] for r in read_results(rp)}
     cells = suite.cells()
     for c in cells:
         print(f"{done.get(c.cell_id, 'todo'):<6}  {c.cell_id}")
@@ -174,6 +209,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     if not results.is_file():
         raise UsageError(f"results file {str(results)!r} does not exist")
     out = Path(args.out) if args.out else results.parent / "leaderboard"
+    _output(out, "--out" if args.out else "--out (default)", "dir")
     return _leaderboard(results, out)
 
 
@@ -198,7 +234,7 @@ def _frame_grabber(env: Any) -> Any:
 
 
 def write_gif(path: str | Path, frames: Sequence[Any], fps: float = 10.0) -> Path:
-    """Write ``rgb_array`` frames as an animated GIF (Pillow)."""
+    """Write ``rgb_array`` frames as an animated GIF (Pillow), whatever the file's suffix."""
     from PIL import Image
 
     if not frames:
@@ -206,7 +242,8 @@ def write_gif(path: str | Path, frames: Sequence[Any], fps: float = 10.0) -> Pat
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(f) for f in frames]
-    images[0].save(p, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    images[0].save(p, format="GIF", save_all=True, append_images=images[1:],
+                   duration=int(1000 / fps), loop=0)  # fmt: skip
     return p
 
 
@@ -216,7 +253,6 @@ def cmd_episode(args: argparse.Namespace) -> int:
     import stereoloc_gym  # noqa: F401
     from stereoloc_gym.bench.names import check_optimizer_name
     from stereoloc_gym.config.loading import load_scenario
-    from stereoloc_gym.config.schema import ScenarioError
     from stereoloc_gym.envs.episode import run_episode
 
     overrides = parse_set(args.set or [])
@@ -224,14 +260,10 @@ def cmd_episode(args: argparse.Namespace) -> int:
         overrides["episode_frames"] = args.frames
     if args.budget is not None:
         overrides["tracker__budget"] = args.budget
-    try:
-        load_scenario(args.scenario, **overrides)
-    except ScenarioError as exc:
-        raise UsageError(str(exc)) from None
-    try:
-        check_optimizer_name(args.optimizer)
-    except (KeyError, ValueError, ImportError) as exc:
-        raise UsageError(str(exc.args[0]) if exc.args else str(exc)) from None
+    load_scenario(args.scenario, **overrides)
+    check_optimizer_name(args.optimizer)
+    if args.gif:
+        _output(args.gif, "--gif", "file")
     render_mode = "rgb_array" if args.gif else None
     env = gym.make("stereoloc_gym:StereoLoc-v0", scenario=args.scenario,
                    render_mode=render_mode, **overrides)  # fmt: skip
@@ -245,7 +277,8 @@ def cmd_episode(args: argparse.Namespace) -> int:
     d["diverged"] = bool(d.get("diverged"))
     if args.gif:
         assert grab is not None
-        gif = write_gif(args.gif, grab.frames, fps=env.unwrapped.scenario.rate_hz)
+        with _writing(args.gif, "--gif"):
+            gif = write_gif(args.gif, grab.frames, fps=env.unwrapped.scenario.rate_hz)
         d["gif"] = str(gif)
     if args.json:
         from stereoloc_gym.bench.results import dumps_line
@@ -268,35 +301,32 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     import stereoloc_gym  # noqa: F401  (EGL before any GL import)
     from stereoloc_gym.bench.names import check_optimizer_name
     from stereoloc_gym.calibration.offline import (
-        CalibrationError,
         calibrate_scenario,
         task_json,
         write_calibration_file,
     )
     from stereoloc_gym.config.loading import load_scenario
-    from stereoloc_gym.config.schema import ScenarioError
 
     overrides = parse_set(args.set or [])
-    try:
-        scn = load_scenario(args.scenario, **overrides)
-    except ScenarioError as exc:
-        raise UsageError(str(exc)) from None
-    try:
-        check_optimizer_name(args.optimizer)
-    except (KeyError, ValueError, ImportError) as exc:
-        raise UsageError(str(exc.args[0]) if exc.args else str(exc)) from None
+    scn = load_scenario(args.scenario, **overrides)
+    check_optimizer_name(args.optimizer)
     params = {k.replace("__", "."): v for k, v in parse_set(args.param or []).items()}
+    if args.out:
+        _output(args.out, "--out", "file")
     try:
         res, task = calibrate_scenario(
             scn, args.optimizer, budget=args.budget, seed=args.seed,
             training_seed=args.training_seed, optimizer_params=params or None,
             frames=args.frames, prune=not args.no_prune,
         )  # fmt: skip
-    except (CalibrationError, ValueError) as exc:
-        raise UsageError(str(exc)) from None
+    except StereoLocError:
+        raise
+    except ValueError as exc:  # a built-in optimizer's parameter check (--param)
+        raise UsageError(str(exc)) from exc
     d = {"scenario": scn.name, **res.to_json_dict(), "task": task_json(task)}
     if args.out:
-        d["file"] = str(write_calibration_file(args.out, res, task))
+        with _writing(args.out, "--out"):
+            d["file"] = str(write_calibration_file(args.out, res, task))
     if args.json:
         from stereoloc_gym.bench.results import dumps_line
 
@@ -318,9 +348,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     import stereoloc_gym  # noqa: F401
     from stereoloc_gym.config.loading import load_scenario
-    from stereoloc_gym.config.schema import ScenarioError
     from stereoloc_gym.envs.export import export_episode
-    from stereoloc_gym.recordings.types import RecordingError
 
     overrides = parse_set(args.set or [])
     if args.frames is not None:
@@ -328,11 +356,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise UsageError(f"{out} exists; pass --overwrite to replace it")
-    try:
-        load_scenario(args.scenario, **overrides)
-        env = gym.make("stereoloc_gym:StereoLoc-v0", scenario=args.scenario, **overrides)
-    except (ScenarioError, RecordingError) as exc:
-        raise UsageError(str(exc)) from None
+    _output(out, "--out", "dir", replace_in_parent=True)
+    load_scenario(args.scenario, **overrides)
+    env = gym.make("stereoloc_gym:StereoLoc-v0", scenario=args.scenario, **overrides)
     try:
         path = export_episode(env, args.seed, out, depth=args.depth, overwrite=args.overwrite)
     finally:
@@ -375,14 +401,23 @@ def _positive_int(text: str) -> int:
     return v
 
 
+_DEBUG_HELP = "on an error, print its traceback too (not only the one-line message)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="stereoloc",
         description="Stereo-camera vehicle localization benchmark (stereoloc-gym).",
     )
+    p.add_argument("--debug", action="store_true", help=_DEBUG_HELP)
+    # --debug after the command too; SUPPRESS keeps a subparser from resetting it
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help=_DEBUG_HELP)  # fmt: skip
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_parser = functools.partial(sub.add_parser, parents=[common])
 
-    b = sub.add_parser("bench", help="run a benchmark suite (resumable)")
+    b = add_parser("bench", help="run a benchmark suite (resumable)")
     b.add_argument("--suite", required=True, help="shipped suite name or path to a .toml")
     b.add_argument("--group", action="append", metavar="PATTERN",
                    help="only the groups whose name matches (fnmatch; repeatable)")  # fmt: skip
@@ -399,12 +434,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "into OUT/.replay and replay it for every optimizer)")  # fmt: skip
     b.set_defaults(func=cmd_bench)
 
-    lb = sub.add_parser("leaderboard", help="build the leaderboard page from results")
+    lb = add_parser("leaderboard", help="build the leaderboard page from results")
     lb.add_argument("results", help="results.jsonl (or the directory holding it)")
     lb.add_argument("--out", help="output directory (default: <results dir>/leaderboard)")
     lb.set_defaults(func=cmd_leaderboard)
 
-    e = sub.add_parser("episode", help="run one tracked episode and print its metrics")
+    e = add_parser("episode", help="run one tracked episode and print its metrics")
     e.add_argument("--scenario", required=True)
     e.add_argument("--optimizer", required=True)
     e.add_argument("--seed", type=int, default=0)
@@ -416,7 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--gif", metavar="PATH", help="write the rendered frames as a GIF")
     e.set_defaults(func=cmd_episode)
 
-    c = sub.add_parser("calibrate", help="estimate vehicle_T_camera from a training set")
+    c = add_parser("calibrate", help="estimate vehicle_T_camera from a training set")
     c.add_argument("--scenario", required=True)
     c.add_argument("--optimizer", required=True)
     c.add_argument(
@@ -453,7 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--json", action="store_true", help="one JSON object on stdout")
     c.set_defaults(func=cmd_calibrate)
-    x = sub.add_parser("export", help="write one episode as a native log (for replay)")
+    x = add_parser("export", help="write one episode as a native log (for replay)")
     x.add_argument("--scenario", required=True)
     x.add_argument("--seed", type=int, default=0)
     x.add_argument("--out", required=True, help="log directory to create")
@@ -465,20 +500,27 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
     x.set_defaults(func=cmd_export)
 
-    ls = sub.add_parser("list", help="list scenarios, suites and optimizers")
+    ls = add_parser("list", help="list scenarios, suites and optimizers")
     ls.add_argument("--json", action="store_true")
     ls.set_defaults(func=cmd_list)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``stereoloc``; returns the exit code."""
+    """Entry point of ``stereoloc``; returns the exit code.
+
+    A :class:`~stereoloc_gym.errors.StereoLocError` is printed as one line
+    ``stereoloc: error: <message>`` on stderr (after its traceback with ``--debug``) and
+    gives :data:`EXIT_USAGE`; any other exception propagates with its traceback.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except UsageError as exc:
-        _err(str(exc))
+    except StereoLocError as exc:
+        if args.debug:
+            traceback.print_exception(exc, file=sys.stderr)
+        _err(_one_line(exc))
         return EXIT_USAGE
     except KeyboardInterrupt:
         _err("interrupted")
