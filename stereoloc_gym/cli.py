@@ -127,16 +127,17 @@ def _print_table(pairs: Sequence[tuple[str, Any]]) -> None:
 def cmd_bench(args: argparse.Namespace) -> int:
     from stereoloc_gym.bench import runner as bench
     from stereoloc_gym.bench.results import read_results
+    from stereoloc_gym.bench.suites import check_suite, load_suite, select_groups
 
-    suite = bench.load_suite(args.suite)
+    suite = load_suite(args.suite)
     if args.group:
-        suite = bench.select_groups(suite, args.group)
+        suite = select_groups(suite, args.group)
     out = Path(args.out) if args.out else bench.default_out_dir(suite)
     if not args.dry_run:
         _output(out, "--out" if args.out else "--out (default)", "dir")
         if args.leaderboard:
             _output(args.leaderboard, "--leaderboard", "dir")
-    for problem in bench.check_suite(suite):
+    for problem in check_suite(suite):
         print(f"stereoloc: warning: {problem} (its cells will be recorded as failed)",
               file=sys.stderr)  # fmt: skip
     if args.dry_run:
