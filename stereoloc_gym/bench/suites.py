@@ -27,9 +27,10 @@ from stereoloc_gym.config.paths import (
     shipped_names,
 )
 from stereoloc_gym.config.schema import ScenarioError
+from stereoloc_gym.errors import StereoLocError
 
 
-class SuiteError(ValueError):
+class SuiteError(StereoLocError, ValueError):
     """A suite file is malformed or unknown; the message names the file and key."""
 
 

@@ -17,8 +17,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from stereoloc_gym.errors import StereoLocError
 
-class ScenarioError(ValueError):
+
+class ScenarioError(StereoLocError, ValueError):
     """A scenario file or override is malformed; the message names file and key."""
 
 
