@@ -6,12 +6,11 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.config.schema import RigConfig
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 
 #: ``format`` value of calibration files (written by ``stereoloc calibrate``).
@@ -31,6 +30,65 @@ _PRESETS = {
     "default": dict(width=640, height=192, fx=358.0, fy=358.0, cx=319.5, cy=95.5, baseline_m=0.54),
     "kitti": dict(width=1242, height=375, fx=721.5, fy=721.5, cx=609.6, cy=172.9, baseline_m=0.54),
 }
+
+
+class RigSettings(Protocol):
+    """What :meth:`StereoRig.from_config` reads from a scenario's rig settings.
+
+    :class:`stereoloc_gym.config.RigConfig` has these fields (see it for their
+    meaning); the structural type keeps core free of the config layer above it.
+    """
+
+    @property
+    def preset(self) -> str:
+        """Intrinsics and resolution preset: ``"default"`` or ``"kitti"``."""
+        ...
+
+    @property
+    def width(self) -> int:
+        """Image width, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def height(self) -> int:
+        """Image height, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def fx(self) -> float:
+        """Focal length along x, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def fy(self) -> float:
+        """Focal length along y, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def cx(self) -> float:
+        """Principal point x, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def cy(self) -> float:
+        """Principal point y, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def baseline_m(self) -> float:
+        """Stereo baseline, metres; 0 keeps the preset's."""
+        ...
+
+    @property
+    def vehicle_T_camera(self) -> tuple[float, float, float, float, float, float]:
+        """``[x, y, z, roll, pitch, yaw]`` (m, deg) of the left camera's vehicle-aligned
+        frame in the vehicle frame."""
+        ...
+
+    @property
+    def max_depth_m(self) -> float:
+        """Depth beyond which measurements are invalid, metres."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -60,8 +118,9 @@ class StereoRig:
     camera_height_m: float = 1.6
 
     @classmethod
-    def from_config(cls, cfg: RigConfig) -> StereoRig:
-        """Fill a rig from its preset and the explicit (non-zero) values of ``cfg``."""
+    def from_config(cls, cfg: RigSettings) -> StereoRig:
+        """Fill a rig from its preset and the explicit (non-zero) values of ``cfg``
+        (a :class:`stereoloc_gym.config.RigConfig`)."""
         vals = dict(_PRESETS[cfg.preset])
         for key in vals:
             v = getattr(cfg, key)
@@ -122,7 +181,7 @@ def read_calibration_file(path: str | Path) -> tuple[float, ...]:
 
     The file is JSON with ``"format": "stereoloc-calibration"`` and
     ``"vehicle_T_camera_xyzrpy"``: 6 finite numbers, the camera's vehicle-aligned
-    frame in the vehicle frame (see :class:`~stereoloc_gym.scenario.RigConfig`).
+    frame in the vehicle frame (see :class:`~stereoloc_gym.config.RigConfig`).
 
     Raises:
         CalibrationFileError: naming the file and the key at fault.
