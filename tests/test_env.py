@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import gymnasium as gym
@@ -11,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 from stereoloc_gym.config.paths import scenario_names
 from stereoloc_gym.core.geometry import perturb
+from stereoloc_gym.envs.frame_view import FrameView
 
 SHIPPED = ["urban_grid", "urban_canyon", "tunnel", "dynamic_traffic", "missing_gps"]
 
@@ -165,6 +167,34 @@ def test_rgb_array_render(make_env):
     rig = env.unwrapped.rig
     assert img.dtype == np.uint8 and img.shape == (3 * rig.height, rig.width + 3 * rig.height, 3)
     assert img.std() > 20
+
+
+def test_frame_snapshot_is_what_render_draws(make_env):
+    env = make_env(scenario="urban_grid", episode_frames=3, render_mode="rgb_array")
+    u = env.unwrapped
+    with pytest.raises(RuntimeError, match="before reset"):
+        u.frame_snapshot()
+    env.reset(seed=0)
+    truth = u.source.true_trajectory()
+    _, _, _, _, info = env.step(u.encode_pose(truth[0]))
+    snap = u.frame_snapshot()
+    H, W = u.rig.height, u.rig.width
+    assert snap.frame == 1 and snap.left is not None and snap.left.shape == (H, W, 3)
+    assert snap.stereo_depth_m.shape == snap.stereo_keep.shape == (H, W)
+    assert snap.estimates_xy.shape == (1, 2)
+    assert np.allclose(snap.estimates_xy[0], truth[0][:2, 3], atol=1e-6)
+    assert snap.translation_error_m == info["errors"]["translation_m"]
+    assert snap.rotation_error_deg == info["errors"]["rotation_deg"]
+    assert np.array_equal(snap.true_track_xy, truth[:, :2, 3])
+    assert np.array_equal(snap.track_gnss_valid, u.source.gnss_valid())
+    assert snap.gnss_fixes_xy.shape == (int(u.source.gnss_valid()[:2].sum()), 2)
+    assert snap.virtual_depth_m is not None and (snap.virtual_depth_m > 0).any()
+    # the picture is the snapshot's, drawn by any view
+    assert np.array_equal(env.render(), FrameView().draw(snap))
+    with pytest.raises(ValueError, match="stereo_keep"):
+        dataclasses.replace(snap, stereo_keep=snap.stereo_keep[:-1])
+    with pytest.raises(ValueError, match="track_gnss_valid"):
+        dataclasses.replace(snap, track_gnss_valid=snap.track_gnss_valid[:-1])
 
 
 def test_unknown_backend_and_render_mode_are_refused():

@@ -4,20 +4,21 @@ Left column: the left camera image, the stereo depth (pruned pixels greyed), the
 virtual depth of the map at the current estimate. Right: a top-down map with the
 true track (green), the estimates (red), the GNSS fixes (blue dots) and the frames
 in GNSS outage shaded along the true track (orange).
+
+The env hands the view a :class:`FrameSnapshot` (built by
+:meth:`~stereoloc_gym.envs.stereoloc.StereoLocEnv.frame_snapshot`); a
+:class:`FrameView` draws it and keeps the top-down map between frames.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.world.types import Label, World
-
-if TYPE_CHECKING:
-    from stereoloc_gym.envs.stereoloc import StereoLocEnv
 
 _LABEL_BGR = {
     Label.ROAD: (70, 70, 70),
@@ -90,74 +91,166 @@ def _polyline(img: NDArray[np.uint8], pts: NDArray[np.float64], color, thickness
         cv2.polylines(img, [pts.astype(np.int32)], False, color, thickness, cv2.LINE_AA)
 
 
-def compose_frame(env: StereoLocEnv) -> NDArray[np.uint8]:
-    """The ``(H, W, 3) uint8`` picture of the env's current frame."""
-    f, st = env._frame, env._stereo
-    if f is None or st is None:
-        raise RuntimeError("render() called before reset()")
-    rig = env.rig
-    w, h = rig.width, rig.height
-    left = f.left if f.left is not None else np.zeros((h, w, 3), np.uint8)
-    stereo = depth_to_color(st.depth_m, rig.max_depth_m, st.keep)
-    est = env._estimates[-1] if env._estimates else None
-    if est is None and f.gnss.valid:
-        est = f.gnss.world_T_vehicle
-    if est is not None:
-        cam = est @ env.tracker_rig.vehicle_T_camera
-        vd = env.map_renderer.view(cam, full_resolution=False).depth_m
-        virtual = cv2.resize(
-            depth_to_color(vd, rig.max_depth_m), (w, h), interpolation=cv2.INTER_NEAREST
-        )
-    else:
-        virtual = np.zeros((h, w, 3), np.uint8)
-    column = np.concatenate([left, stereo, virtual], axis=0)
-    for i, text in enumerate(
-        ["left camera", "stereo depth (grey: pruned)", "virtual depth @ estimate"]
-    ):
-        cv2.putText(
-            column, text, (6, i * h + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1
-        )
+@dataclass(frozen=True)
+class FrameSnapshot:
+    """One frame of an env as its picture shows it: the frame, the episode so far and
+    the episode's true track. Positions are east, north in the world frame.
 
-    side = 3 * h
-    tdm = getattr(env, "_topdown", None)
-    if tdm is None or tdm.size != side:
-        world = getattr(env.source, "world", None)
-        truth = env.source.true_trajectory()[:, :2, 3]
-        bounds = np.stack([truth.min(0) - 40, truth.max(0) + 40])
-        tdm = env._topdown = TopDownMap(world, bounds, side)
-    img = tdm.background.copy()
-    truth = env.source.true_trajectory()[:, :2, 3]
-    valid = env.source.gnss_valid()
-    ptrue = tdm.to_px(truth)
-    for i in np.flatnonzero(~valid):
-        cv2.circle(img, tuple(int(c) for c in ptrue[i]), 5, (255, 170, 60), -1)
-    _polyline(img, ptrue, (0, 160, 0), 2)
-    if env._gnss_fixes:
-        for p in tdm.to_px(np.array(env._gnss_fixes)[:, :2]):
-            cv2.circle(img, (int(p[0]), int(p[1])), 1, (30, 60, 220), -1)
-    if env._estimates:
-        _polyline(img, tdm.to_px(np.array(env._estimates)[:, :2, 3]), (220, 20, 20), 2)
-    k = min(f.index, len(ptrue) - 1)
-    cv2.circle(img, tuple(int(c) for c in ptrue[k]), 4, (0, 0, 0), -1)
-    status = "GNSS ok" if f.gnss.valid else "GNSS OUTAGE"
-    cv2.putText(
-        img,
-        f"frame {f.index}  t={f.t_s:.1f}s  {status}",
-        (6, 16),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.45,
-        (0, 0, 0),
-        1,
-    )
-    if env._errors:
-        e = env._errors[-1]
+    Attributes:
+        frame: index of the frame.
+        t_s: timestamp of the frame, seconds from the episode start.
+        gnss_valid: whether the frame has a GNSS-INS fix.
+        left: ``(H, W, 3) uint8`` left camera image, or ``None`` when the source has
+            no images (drawn black).
+        stereo_depth_m: ``(H, W) float32`` stereo depth, metres, 0 where invalid.
+        stereo_keep: ``(H, W) bool`` pixels the cost uses (valid, not pruned).
+        max_depth_m: the rig's maximum depth, metres (the far end of the colour map).
+        virtual_depth_m: ``(h, w) float32`` depth of the prior map at the cost grid's
+            resolution, metres, 0 where empty, seen from the latest estimate (else from
+            the frame's GNSS-INS pose when it is valid); ``None`` when there is neither.
+        estimates_xy: ``(K, 2) float64`` positions of the ``K`` estimates scored so
+            far, metres.
+        gnss_fixes_xy: ``(G, 2) float64`` positions of the valid GNSS-INS fixes of
+            the frames so far, metres.
+        translation_error_m: translation error of the last estimate scored, metres;
+            ``None`` before the first step.
+        rotation_error_deg: rotation error of the last estimate scored, degrees;
+            ``None`` before the first step.
+        true_track_xy: ``(N, 2) float64`` true positions of the episode's ``N``
+            frames, metres.
+        track_gnss_valid: ``(N,) bool`` GNSS validity of each frame of the episode.
+        world: the source's world (the top-down map's background), or ``None``.
+
+    Raises:
+        ValueError: naming the field whose shape does not fit.
+    """
+
+    frame: int
+    t_s: float
+    gnss_valid: bool
+    left: NDArray[np.uint8] | None
+    stereo_depth_m: NDArray[np.float32]
+    stereo_keep: NDArray[np.bool_]
+    max_depth_m: float
+    virtual_depth_m: NDArray[np.float32] | None
+    estimates_xy: NDArray[np.float64]
+    gnss_fixes_xy: NDArray[np.float64]
+    translation_error_m: float | None
+    rotation_error_deg: float | None
+    true_track_xy: NDArray[np.float64]
+    track_gnss_valid: NDArray[np.bool_]
+    world: World | None = None
+
+    def __post_init__(self) -> None:
+        hw = np.shape(self.stereo_depth_m)
+        if len(hw) != 2:
+            raise ValueError(f"FrameSnapshot.stereo_depth_m must be (H, W), got shape {hw}")
+        shapes = {
+            "stereo_keep": (np.shape(self.stereo_keep), hw),
+            "left": (None if self.left is None else np.shape(self.left), (*hw, 3)),
+        }
+        for name, (got, want) in shapes.items():
+            if got is not None and got != want:
+                raise ValueError(f"FrameSnapshot.{name} must have shape {want}, got {got}")
+        for name in ("estimates_xy", "gnss_fixes_xy", "true_track_xy"):
+            got = np.shape(getattr(self, name))
+            if len(got) != 2 or got[1] != 2:
+                raise ValueError(f"FrameSnapshot.{name} must be (N, 2), got shape {got}")
+        n = np.shape(self.true_track_xy)[0]
+        if n == 0:
+            raise ValueError("FrameSnapshot.true_track_xy is empty: the episode has no frames")
+        if np.shape(self.track_gnss_valid) != (n,):
+            raise ValueError(
+                f"FrameSnapshot.track_gnss_valid must have shape ({n},) like true_track_xy, "
+                f"got {np.shape(self.track_gnss_valid)}"
+            )
+
+
+class FrameView:
+    """Draws :class:`FrameSnapshot` s: the env's ``rgb_array`` picture.
+
+    The top-down map (the world rasterised from above) is drawn once and kept; it is
+    drawn again only when the world, the true track's extent or the picture's height
+    changes.
+    """
+
+    def __init__(self) -> None:
+        self._topdown: TopDownMap | None = None
+        self._world: World | None = None
+        self._bounds: NDArray[np.float64] | None = None
+
+    def topdown(self, snap: FrameSnapshot, size_px: int) -> TopDownMap:
+        """The top-down map of ``snap.world`` around ``snap.true_track_xy`` (40 m
+        margin), ``size_px`` square: the kept one when it is of the same world, extent
+        and size, else a new one (then kept)."""
+        track = np.asarray(snap.true_track_xy, np.float64)
+        bounds = np.stack([track.min(0) - 40, track.max(0) + 40])
+        tdm = self._topdown
+        same = (
+            tdm is not None
+            and tdm.size == size_px
+            and snap.world is self._world
+            and self._bounds is not None
+            and np.array_equal(bounds, self._bounds)
+        )
+        if tdm is None or not same:
+            tdm = self._topdown = TopDownMap(snap.world, bounds, size_px)
+            self._world, self._bounds = snap.world, bounds
+        return tdm
+
+    def draw(self, snap: FrameSnapshot) -> NDArray[np.uint8]:
+        """The ``(3 H, W + 3 H, 3) uint8`` picture of ``snap`` (``H, W``: the image
+        size)."""
+        h, w = snap.stereo_depth_m.shape
+        left = snap.left if snap.left is not None else np.zeros((h, w, 3), np.uint8)
+        stereo = depth_to_color(snap.stereo_depth_m, snap.max_depth_m, snap.stereo_keep)
+        if snap.virtual_depth_m is not None:
+            virtual = cv2.resize(
+                depth_to_color(snap.virtual_depth_m, snap.max_depth_m),
+                (w, h),
+                interpolation=cv2.INTER_NEAREST,
+            )
+        else:
+            virtual = np.zeros((h, w, 3), np.uint8)
+        column = np.concatenate([left, stereo, virtual], axis=0)
+        for i, text in enumerate(
+            ["left camera", "stereo depth (grey: pruned)", "virtual depth @ estimate"]
+        ):
+            cv2.putText(
+                column, text, (6, i * h + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1
+            )
+
+        tdm = self.topdown(snap, 3 * h)
+        img = tdm.background.copy()
+        ptrue = tdm.to_px(snap.true_track_xy)
+        for i in np.flatnonzero(~np.asarray(snap.track_gnss_valid, bool)):
+            cv2.circle(img, tuple(int(c) for c in ptrue[i]), 5, (255, 170, 60), -1)
+        _polyline(img, ptrue, (0, 160, 0), 2)
+        if len(snap.gnss_fixes_xy):
+            for p in tdm.to_px(snap.gnss_fixes_xy):
+                cv2.circle(img, (int(p[0]), int(p[1])), 1, (30, 60, 220), -1)
+        if len(snap.estimates_xy):
+            _polyline(img, tdm.to_px(snap.estimates_xy), (220, 20, 20), 2)
+        k = min(snap.frame, len(ptrue) - 1)
+        cv2.circle(img, tuple(int(c) for c in ptrue[k]), 4, (0, 0, 0), -1)
+        status = "GNSS ok" if snap.gnss_valid else "GNSS OUTAGE"
         cv2.putText(
             img,
-            f"err {e['translation_m']:.2f} m  {e['rotation_deg']:.2f} deg",
-            (6, 34),
+            f"frame {snap.frame}  t={snap.t_s:.1f}s  {status}",
+            (6, 16),
             cv2.FONT_HERSHEY_SIMPLEX,
             0.45,
             (0, 0, 0),
             1,
         )
-    return np.ascontiguousarray(np.concatenate([column, img], axis=1))
+        if snap.translation_error_m is not None and snap.rotation_error_deg is not None:
+            cv2.putText(
+                img,
+                f"err {snap.translation_error_m:.2f} m  {snap.rotation_error_deg:.2f} deg",
+                (6, 34),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.45,
+                (0, 0, 0),
+                1,
+            )
+        return np.ascontiguousarray(np.concatenate([column, img], axis=1))

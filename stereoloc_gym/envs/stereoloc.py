@@ -30,6 +30,7 @@ from stereoloc_gym.config.rigs import tracker_rig
 from stereoloc_gym.config.schema import Scenario
 from stereoloc_gym.core.geometry import matrix_to_xyzrpy, xyzrpy_to_matrix
 from stereoloc_gym.core.metrics import step_errors
+from stereoloc_gym.envs.frame_view import FrameSnapshot, FrameView
 from stereoloc_gym.localization.cost import pool_observation
 from stereoloc_gym.localization.problem import LocalizationProblem, Prior
 from stereoloc_gym.render.renderer import MapRenderer
@@ -163,7 +164,7 @@ class StereoLocEnv(gym.Env):
         self._estimates: list[NDArray[np.float64]] = []
         self._errors: list[dict[str, float]] = []
         self._problem: LocalizationProblem | None = None
-        self._topdown = None
+        self._view: FrameView | None = None
         self._caster = None
         if self.cost_backend == "fast":
             _ = self.ray_caster  # fail at make() time if the map cannot be ray cast
@@ -192,7 +193,7 @@ class StereoLocEnv(gym.Env):
         self._estimates = []
         self._errors = []
         self._gnss_fixes: list[NDArray[np.float64]] = []
-        self._topdown = None
+        self._view = None
         self._load_frame(0)
         return self._observation(), self._info()
 
@@ -338,13 +339,53 @@ class StereoLocEnv(gym.Env):
         return self._caster
 
     # ------------------------------------------------------------------ render
+    def frame_snapshot(self) -> FrameSnapshot:
+        """What the picture of the current frame shows (see :class:`FrameSnapshot`).
+
+        The virtual depth is rendered from the map at the latest estimate, else at the
+        frame's GNSS-INS pose when it is valid, with the tracker's ``vehicle_T_camera``.
+
+        Raises:
+            RuntimeError: called before ``reset()``.
+        """
+        f, st = self._frame, self._stereo
+        if f is None or st is None:
+            raise RuntimeError("frame_snapshot() called before reset()")
+        est = self._estimates[-1] if self._estimates else None
+        if est is None and f.gnss.valid:
+            est = f.gnss.world_T_vehicle
+        virtual = None
+        if est is not None:
+            cam = est @ self.tracker_rig.vehicle_T_camera
+            virtual = self.map_renderer.view(cam, full_resolution=False).depth_m
+        last = self._errors[-1] if self._errors else None
+        return FrameSnapshot(
+            frame=f.index,
+            t_s=f.t_s,
+            gnss_valid=bool(f.gnss.valid),
+            left=None if f.left is None else f.left.copy(),
+            stereo_depth_m=st.depth_m.copy(),
+            stereo_keep=st.keep.copy(),
+            max_depth_m=self.rig.max_depth_m,
+            virtual_depth_m=virtual,
+            estimates_xy=np.array(self._estimates, np.float64).reshape(-1, 4, 4)[:, :2, 3],
+            gnss_fixes_xy=np.array(self._gnss_fixes, np.float64).reshape(-1, 3)[:, :2],
+            translation_error_m=None if last is None else last["translation_m"],
+            rotation_error_deg=None if last is None else last["rotation_deg"],
+            true_track_xy=self.source.true_trajectory()[:, :2, 3].copy(),
+            track_gnss_valid=np.asarray(self.source.gnss_valid(), bool).copy(),
+            world=getattr(self.source, "world", None),
+        )
+
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from stereoloc_gym.envs.frame_view import compose_frame
-
-        return compose_frame(self)
+        if self._frame is None:
+            raise RuntimeError("render() called before reset()")
+        if self._view is None:
+            self._view = FrameView()
+        return self._view.draw(self.frame_snapshot())
 
     def close(self) -> None:
         if self._map_renderer is not None:
