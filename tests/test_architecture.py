@@ -24,7 +24,7 @@ PYPROJECT = REPO / "pyproject.toml"
 CONTRACTS = (
     "stage packages import only downward",
     "optimizers import nothing of the package but errors",
-    "no cycles between the packages",
+    "no import cycles between packages, nor between the modules of a package",
 )
 _LINT = (
     "import sys; from importlinter.cli import lint_imports_command; "
@@ -33,20 +33,22 @@ _LINT = (
 
 
 def installed_layout(dest: Path) -> Path:
-    """Copy the package into ``dest`` as it is installed; returns ``dest``."""
+    """Copy the package into ``dest`` as it is installed, with the repository's
+    pyproject.toml (the contracts) beside it; returns ``dest``."""
     skip = shutil.ignore_patterns("__pycache__", "*.pyc")
     pkg = dest / "stereoloc_gym"
     shutil.copytree(REPO / "stereoloc_gym", pkg, ignore=skip)
     shutil.copytree(REPO / "optimizers", pkg / "optimizers", ignore=skip)
     shutil.copytree(REPO / "scenarios", pkg / "scenarios", ignore=skip)
+    shutil.copy(PYPROJECT, dest / "pyproject.toml")
     return dest
 
 
 def lint_imports(tree: Path) -> subprocess.CompletedProcess[str]:
-    """``lint-imports`` with the repository's contracts on the package under ``tree``."""
+    """``lint-imports`` in ``tree`` (its pyproject.toml's contracts, its package)."""
     env = dict(os.environ, PYTHONPATH=str(tree))
     return subprocess.run(
-        [sys.executable, "-c", _LINT, str(PYPROJECT), "--no-cache"],
+        [sys.executable, "-c", _LINT, "--no-cache"],
         cwd=tree,
         env=env,
         capture_output=True,
