@@ -228,3 +228,59 @@ def test_dynamic_imports_are_the_known_ones() -> None:
         "an import by computed name escapes the layers contract; import statically or "
         f"list it here with its reason: {sorted(found ^ DYNAMIC_IMPORTS)}"
     )
+
+
+_OLD_PATHS = """
+import importlib, json, sys, warnings
+out = {}
+for old, names in json.loads(sys.argv[1]).items():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            mod = importlib.import_module(old)
+            missing = [n for n in names if not hasattr(mod, n)]
+        except ModuleNotFoundError:  # a name of a package: stereoloc_gym.tracking.run_episode
+            pkg, name = old.rsplit(".", 1)
+            missing = [] if hasattr(importlib.import_module(pkg), name) else [name]
+    out[old] = {
+        "warnings": [str(w.message) for w in caught if w.category is DeprecationWarning],
+        "missing": missing,
+    }
+print(json.dumps(out))
+"""
+
+#: The 0.1 paths kept for 0.1.x: where each moved, and names 0.1 users imported from it.
+OLD_PATHS = {
+    "stereoloc_gym.env": ("stereoloc_gym.envs.stereoloc", ["StereoLocEnv", "COST_BACKENDS"]),
+    "stereoloc_gym.scenario": (
+        "stereoloc_gym.config",
+        ["Scenario", "ScenarioError", "RigConfig", "load_scenario", "scenario_names", "validate"],
+    ),
+    "stereoloc_gym.logs": ("stereoloc_gym.recordings", ["Recording", "RecordingError"]),
+    "stereoloc_gym.logs.native": (
+        "stereoloc_gym.recordings.native",
+        ["read_native", "write_native", "NativeLogWriter", "POSE_COLUMNS", "frame_name"],
+    ),
+    "stereoloc_gym.logs.replay": ("stereoloc_gym.sources.recorded", ["RecordedSource"]),
+    "stereoloc_gym.logs.export": ("stereoloc_gym.envs.export", ["export_episode"]),
+    "stereoloc_gym.logs.kitti": ("stereoloc_gym.recordings.kitti", ["read_kitti_odometry"]),
+    "stereoloc_gym.tracking.run_episode": ("stereoloc_gym.envs.episode.run_episode", []),
+}
+
+
+def test_old_paths_still_work_with_a_deprecation_warning() -> None:
+    """The 0.1 paths import (for 0.1.x) with their names and a DeprecationWarning that
+    names the new place."""
+    cases = {old: names for old, (_, names) in OLD_PATHS.items()}
+    proc = subprocess.run(
+        [sys.executable, "-c", _OLD_PATHS, json.dumps(cases)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for old, (new, _) in OLD_PATHS.items():
+        assert out[old]["missing"] == [], (old, out[old])
+        assert any(f"{old} moved to {new}" in w for w in out[old]["warnings"]), (old, out[old])

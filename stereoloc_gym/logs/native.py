@@ -6,6 +6,12 @@
 import warnings
 
 from stereoloc_gym.recordings.native import *  # noqa: F401, F403
+from stereoloc_gym.recordings.native import (  # noqa: F401  (0.1 names outside __all__)
+    GNSS_COLUMNS,
+    ODOMETRY_COLUMNS,
+    POSE_COLUMNS,
+    frame_name,
+)
 
 warnings.warn(
     "stereoloc_gym.logs.native moved to stereoloc_gym.recordings.native",
