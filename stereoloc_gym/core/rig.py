@@ -6,12 +6,11 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.config.schema import RigConfig
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 from stereoloc_gym.errors import StereoLocError
 
@@ -41,6 +40,65 @@ _PRESETS = {
 }
 
 
+class RigSettings(Protocol):
+    """What :meth:`StereoRig.from_config` reads from a scenario's rig settings.
+
+    :class:`stereoloc_gym.config.RigConfig` has these fields (see it for their
+    meaning); the structural type keeps core free of the config layer above it.
+    """
+
+    @property
+    def preset(self) -> str:
+        """Intrinsics and resolution preset: ``"default"`` or ``"kitti"``."""
+        ...
+
+    @property
+    def width(self) -> int:
+        """Image width, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def height(self) -> int:
+        """Image height, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def fx(self) -> float:
+        """Focal length along x, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def fy(self) -> float:
+        """Focal length along y, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def cx(self) -> float:
+        """Principal point x, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def cy(self) -> float:
+        """Principal point y, pixels; 0 keeps the preset's."""
+        ...
+
+    @property
+    def baseline_m(self) -> float:
+        """Stereo baseline, metres; 0 keeps the preset's."""
+        ...
+
+    @property
+    def vehicle_T_camera(self) -> tuple[float, float, float, float, float, float]:
+        """``[x, y, z, roll, pitch, yaw]`` (m, deg) of the left camera's vehicle-aligned
+        frame in the vehicle frame."""
+        ...
+
+    @property
+    def max_depth_m(self) -> float:
+        """Depth beyond which measurements are invalid, metres."""
+        ...
+
+
 @dataclass(frozen=True)
 class StereoRig:
     """A rectified stereo pair; the left camera is the stereo frame.
@@ -68,8 +126,9 @@ class StereoRig:
     camera_height_m: float = 1.6
 
     @classmethod
-    def from_config(cls, cfg: RigConfig) -> StereoRig:
-        """Fill a rig from its preset and the explicit (non-zero) values of ``cfg``."""
+    def from_config(cls, cfg: RigSettings) -> StereoRig:
+        """Fill a rig from its preset and the explicit (non-zero) values of ``cfg``
+        (a :class:`stereoloc_gym.config.RigConfig`)."""
         vals = dict(_PRESETS[cfg.preset])
         for key in vals:
             v = getattr(cfg, key)
