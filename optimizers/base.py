@@ -196,46 +196,77 @@ def resample_out_of_box(
     return np.where(out, fresh, x)
 
 
+def _copy(a: Any) -> Any:
+    """A copy of an array that shares no memory with it (``None`` stays ``None``)."""
+    return None if a is None else np.array(a, copy=True)
+
+
 def checked_solve(optimizer: Optimizer, task: FrameTask) -> FrameResult:
     """Run ``optimizer.solve(task)`` with the budget enforced and the result checked.
 
-    The task's cost is wrapped so that a batch exceeding the budget raises before it is
-    evaluated; the result must be finite, inside the box, and report the evaluations
-    actually spent.
+    The optimizer gets a copy of the task: its arrays (``low``, ``high``, the
+    anchors, ``motion``, ``motion_sigma``) are copies, and its cost is wrapped so
+    that a batch exceeding the budget raises before it is evaluated. The result must
+    be finite, inside the box as it was handed over (checked against a snapshot of
+    the caller's box that the optimizer never sees: widening ``task.low`` /
+    ``task.high`` in place or rebinding them does not widen it), and report the
+    evaluations actually spent.
+
+    Args:
+        optimizer: the optimizer.
+        task: the frame's task (not modified; its arrays never reach the optimizer).
+
+    Returns:
+        The optimizer's :class:`FrameResult`.
 
     Raises:
         OptimizerError: naming the optimizer and the frame.
     """
     who = f"optimizer {optimizer.name!r}, frame {task.frame}"
+    dim = task.dim
+    box_low = np.array(task.low, dtype=np.float64)
+    box_high = np.array(task.high, dtype=np.float64)
+    budget = int(task.budget)
     spent = 0
     inner = task.cost
 
     def counted(x: FloatArray) -> FloatArray:
         nonlocal spent
         x = np.asarray(x, dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] != task.dim:
+        if x.ndim != 2 or x.shape[1] != dim:
+            raise OptimizerError(f"{who}: cost() called with shape {x.shape}, expected (n, {dim})")
+        if spent + len(x) > budget:
             raise OptimizerError(
-                f"{who}: cost() called with shape {x.shape}, expected (n, {task.dim})"
-            )
-        if spent + len(x) > task.budget:
-            raise OptimizerError(
-                f"{who}: {spent} + {len(x)} evaluations exceed the budget of {task.budget}"
+                f"{who}: {spent} + {len(x)} evaluations exceed the budget of {budget}"
             )
         if not np.isfinite(x).all():
             raise OptimizerError(f"{who}: cost() called with non-finite candidates")
         spent += len(x)
         return np.asarray(inner(x), dtype=np.float64)
 
-    wrapped = FrameTask(**{**task.__dict__, "cost": counted})
+    wrapped = FrameTask(
+        **{
+            **task.__dict__,
+            "cost": counted,
+            "low": _copy(task.low),
+            "high": _copy(task.high),
+            "anchors": {k: _copy(v) for k, v in task.anchors.items()},
+            "motion": _copy(task.motion),
+            "motion_sigma": _copy(task.motion_sigma),
+        }
+    )
     res = optimizer.solve(wrapped)
     x = np.asarray(res.x, dtype=np.float64)
-    if x.shape != (task.dim,) or not np.isfinite(x).all():
+    if x.shape != (dim,) or not np.isfinite(x).all():
         raise OptimizerError(f"{who}: returned a non-finite or malformed estimate {res.x!r}")
     if not np.isfinite(res.cost):
         raise OptimizerError(f"{who}: returned a non-finite cost {res.cost!r}")
-    tol = 1e-9 * np.maximum(1.0, np.abs(task.high - task.low))
-    if ((x < task.low - tol) | (x > task.high + tol)).any():
-        raise OptimizerError(f"{who}: returned an estimate outside the search box: {x}")
+    tol = 1e-9 * np.maximum(1.0, np.abs(box_high - box_low))
+    if ((x < box_low - tol) | (x > box_high + tol)).any():
+        raise OptimizerError(
+            f"{who}: returned an estimate outside the search box: {x} (box {box_low} .. "
+            f"{box_high})"
+        )
     if res.evaluations != spent:
         raise OptimizerError(
             f"{who}: reported {res.evaluations} evaluations but spent {spent}"

@@ -131,3 +131,62 @@ def test_task_anchor_and_require_budget() -> None:
     np.testing.assert_array_equal(task_anchor(task, "predicted"), (LOW + HIGH) / 2)
     with pytest.raises(OptimizerError, match="budget 0"):
         require_budget(ReturnsNaN(np.random.default_rng(0)), task)
+
+
+class WidensBoxInPlace(Optimizer):
+    """Widens the box it was handed, in place, then returns a point 4x the true box."""
+
+    name = "widens_in_place"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        task.low *= 5
+        task.high *= 5
+        x = 0.8 * task.high  # 4x the true half-width: inside the widened box only
+        f = task.cost(x[None, :])
+        return FrameResult(x=x, cost=float(f[0]), evaluations=1)
+
+
+class WidensBoxByRebinding(WidensBoxInPlace):
+    """Replaces the task's box arrays with wider ones."""
+
+    name = "widens_by_rebinding"
+
+    def solve(self, task: FrameTask) -> FrameResult:
+        task.low = task.low * 5
+        task.high = task.high * 5
+        x = 0.8 * task.high
+        f = task.cost(x[None, :])
+        return FrameResult(x=x, cost=float(f[0]), evaluations=1)
+
+
+@pytest.mark.parametrize("cls", [WidensBoxInPlace, WidensBoxByRebinding])
+def test_widening_the_box_does_not_let_an_outside_estimate_through(cls: type[Optimizer]) -> None:
+    anchors = {"previous": np.zeros(6), "predicted": np.full(6, 0.5)}
+    task = make_task(sphere, budget=10, frame=4, anchors=anchors)
+    before = {"low": task.low.copy(), "high": task.high.copy(), "predicted": np.full(6, 0.5)}
+    with pytest.raises(OptimizerError, match=rf"{cls.name!r}, frame 4: .*outside the search box"):
+        checked_solve(cls(np.random.default_rng(0)), task)
+    # the caller's task is untouched: its arrays never reached the optimizer
+    np.testing.assert_array_equal(task.low, before["low"])
+    np.testing.assert_array_equal(task.high, before["high"])
+    np.testing.assert_array_equal(task.anchors["predicted"], before["predicted"])
+
+
+def test_the_optimizer_gets_copies_of_the_task_arrays() -> None:
+    seen: dict[str, np.ndarray] = {}
+
+    class Records(Optimizer):
+        name = "records"
+
+        def solve(self, task: FrameTask) -> FrameResult:
+            seen.update(low=task.low, high=task.high, motion=task.motion, **task.anchors)
+            f = task.cost(task.center[None, :])
+            return FrameResult(x=task.center, cost=float(f[0]), evaluations=1)
+
+    task = make_task(sphere, budget=3, anchors={"predicted": np.ones(6)}, motion=np.ones(6))
+    res = checked_solve(Records(np.random.default_rng(0)), task)
+    assert res.evaluations == 1
+    for key, mine in (("low", task.low), ("high", task.high), ("motion", task.motion),
+                      ("predicted", task.anchors["predicted"])):  # fmt: skip
+        np.testing.assert_array_equal(seen[key], mine)
+        assert not np.shares_memory(seen[key], mine), key
