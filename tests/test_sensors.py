@@ -7,6 +7,7 @@ import pytest
 
 from stereoloc_gym.config.schema import GnssConfig, OdometryConfig, OutageConfig
 from stereoloc_gym.core.geometry import matrix_to_xyzrpy, wrap_angle, xyzrpy_to_matrix
+from stereoloc_gym.sensing.frames import GnssSample
 from stereoloc_gym.sensing.sensors import (
     GnssReadings,
     Odometry,
@@ -396,3 +397,20 @@ def test_dead_reckon_bad_inputs() -> None:
         dead_reckon([0.0, 0.0, 0.0], od, 0.0)
     with pytest.raises(ValueError, match="x0"):
         dead_reckon([0.0, 0.0], od, 0.1)
+
+
+def test_gnss_sample_from_arrays_takes_one_frame_of_a_series():
+    """The one constructor of a frame's reading from per-frame arrays (both sources)."""
+    valid = np.array([True, False])
+    pos = np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
+    rpy = np.array([[0.01, -0.02, 0.3], [0.0, 0.0, 0.0]], dtype=np.float32)
+    sigma = np.array([0.5, 0.0])
+    g = GnssSample.from_arrays(valid, pos, rpy, sigma, 0)
+    assert g.valid is True and type(g.sigma_m) is float and g.sigma_m == 0.5
+    np.testing.assert_array_equal(g.position_m, pos[0])
+    assert g.rpy_rad.dtype == np.float64 and np.array_equal(g.rpy_rad, rpy[0].astype(np.float64))
+    assert not np.shares_memory(g.position_m, pos) and not np.shares_memory(g.rpy_rad, rpy)
+    np.testing.assert_allclose(g.world_T_vehicle, xyzrpy_to_matrix([*pos[0], *rpy[0]]), atol=1e-7)
+    off = GnssSample.from_arrays(valid, pos, rpy, sigma, 1)
+    assert off.valid is False and off.sigma_m == 0.0
+    np.testing.assert_array_equal(off.world_T_vehicle, np.eye(4))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 
@@ -29,6 +29,37 @@ class GnssSample:
     position_m: NDArray[np.float64]
     rpy_rad: NDArray[np.float64]
     sigma_m: float
+
+    @classmethod
+    def from_arrays(
+        cls,
+        valid: ArrayLike,
+        position_m: ArrayLike,
+        rpy_rad: ArrayLike,
+        sigma_m: ArrayLike,
+        k: int,
+    ) -> GnssSample:
+        """Frame ``k``'s reading from per-frame arrays (a simulated or recorded series).
+
+        The position and attitude are copied, so the sample does not alias the series.
+
+        Args:
+            valid: ``(T,) bool`` fix available per frame.
+            position_m: ``(T, 3)`` antenna positions in the world frame, metres.
+            rpy_rad: ``(T, 3)`` INS roll, pitch, yaw, radians.
+            sigma_m: ``(T,)`` reported horizontal 1-sigma, metres.
+            k: the frame index.
+
+        Returns:
+            The :class:`GnssSample` of frame ``k`` (the series' fill rule is kept:
+            zeros where it has no fix).
+        """
+        return cls(
+            valid=bool(np.asarray(valid)[k]),
+            position_m=np.array(np.asarray(position_m)[k], dtype=np.float64),
+            rpy_rad=np.array(np.asarray(rpy_rad)[k], dtype=np.float64),
+            sigma_m=float(np.asarray(sigma_m)[k]),
+        )
 
     @property
     def world_T_vehicle(self) -> NDArray[np.float64]:

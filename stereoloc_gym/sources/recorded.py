@@ -318,12 +318,7 @@ class RecordedSource:
             left=left,
             right=right,
             depth_m=depth,
-            gnss=GnssSample(
-                valid=bool(g.valid[k]),
-                position_m=np.array(g.position_m[k], dtype=np.float64),
-                rpy_rad=np.array(g.rpy_rad[k], dtype=np.float64),
-                sigma_m=float(g.sigma_m[k]),
-            ),
+            gnss=GnssSample.from_arrays(g.valid, g.position_m, g.rpy_rad, g.sigma_m, k),
             speed_mps=float(odo[k, 0]),
             yaw_rate_rps=float(odo[k, 1]),
             world_T_vehicle_true=self.recording.world_T_vehicle[k].copy(),

@@ -110,12 +110,7 @@ class SyntheticSource:
             left=left.color,
             right=right,
             depth_m=depth,
-            gnss=GnssSample(
-                valid=bool(g.valid[k]),
-                position_m=np.array(g.world_p_antenna[k], dtype=np.float64),
-                rpy_rad=np.array(g.rpy_rad[k], dtype=np.float64),
-                sigma_m=float(g.sigma_m[k]),
-            ),
+            gnss=GnssSample.from_arrays(g.valid, g.world_p_antenna, g.rpy_rad, g.sigma_m, k),
             speed_mps=float(self.odometry.speed_mps[k]),
             yaw_rate_rps=float(self.odometry.yaw_rate_rps[k]),
             world_T_vehicle_true=traj.world_T_vehicle[k].copy(),
