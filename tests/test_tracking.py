@@ -18,7 +18,12 @@ from stereoloc_gym.envs.episode import run_episode
 from stereoloc_gym.sensing.sensors import outage_mask
 from stereoloc_gym.tracking.kalman import PoseKalman
 from stereoloc_gym.tracking.policy import BootstrapError, BootstrapPolicy
-from stereoloc_gym.tracking.task import constant_velocity_prediction, make_frame_task, search_limits
+from stereoloc_gym.tracking.task import (
+    constant_velocity_prediction,
+    make_frame_task,
+    offset_task,
+    search_limits,
+)
 from stereoloc_gym.tracking.tracker import Tracker
 
 BUILTINS = ["pso", "mpml", "spsl", "pf", "apf", "ga", "sa"]
@@ -170,6 +175,34 @@ def test_frame_task_geometry():
     # the default anchor: the previous estimate moved by this frame's odometry
     odo = make_frame_task(prob, opt, TrackerConfig(), np.array([T0, T1]), box_factor=0.5)
     assert np.allclose(odo.anchors["predicted"], odo.motion)
+
+
+def test_offset_task_is_the_box_and_anchors_of_both_tasks():
+    """The builder shared by the tracking and the calibration tasks."""
+    half = np.array([2.0, 0.6, 0.6, 0.01, 0.01, 0.05])
+    t = offset_task(lambda X: np.zeros(len(X)), half, 25, predicted=[9.0, 0, 0, 0, 0, -1.0],
+                    frame=3, reinitialized=False)  # fmt: skip
+    assert np.array_equal(t.low, -half) and np.array_equal(t.high, half)
+    assert not np.shares_memory(t.high, half) and not np.shares_memory(t.low, t.high)
+    assert np.array_equal(t.anchors["previous"], np.zeros(6))
+    assert np.array_equal(t.anchors["predicted"], [2.0, 0, 0, 0, 0, -0.05])  # clipped
+    assert t.budget == 25 and t.frame == 3 and not t.reinitialized and t.motion is None
+    guess = offset_task(lambda X: np.zeros(len(X)), half, 5)  # the calibration's shape
+    assert np.array_equal(guess.anchors["predicted"], np.zeros(6)) and guess.reinitialized
+    with pytest.raises(ValueError, match="half_width"):
+        offset_task(lambda X: X, [1.0, -1.0], 5)
+    with pytest.raises(ValueError, match="predicted has shape"):
+        offset_task(lambda X: X, half, 5, predicted=np.zeros(3))
+    with pytest.raises(ValueError, match="budget"):
+        offset_task(lambda X: X, half, -1)
+
+
+def test_frame_task_refuses_a_negative_box_scale_naming_the_optimizer():
+    opt = make_optimizer("pso", np.random.default_rng(0))
+    opt.box_scale = -1.0
+    T = np.eye(4)
+    with pytest.raises(ValueError, match="optimizer 'pso': box_scale"):
+        make_frame_task(_FakeProblem(T), opt, TrackerConfig(), np.array([T, T]))
 
 
 # --------------------------------------------------------------------------- episodes

@@ -14,6 +14,7 @@ from stereoloc_gym.tracking.task import (
     constant_velocity_prediction,
     make_frame_task,
     odometry_delta,
+    offset_task,
     search_limits,
 )
 from stereoloc_gym.tracking.tracker import Tracker, TrackStep, check_tracker_config
@@ -30,6 +31,7 @@ __all__ = [
     "constant_velocity_prediction",
     "make_frame_task",
     "odometry_delta",
+    "offset_task",
     "search_limits",
 ]
 

@@ -1,13 +1,17 @@
 """One frame's optimizer task: the search box around the previous estimate and the
 constant-velocity and odometry predictions.
+
+:func:`offset_task` is the one builder of a search over offsets from a centre pose;
+:func:`make_frame_task` (tracking) and the calibration task both use it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from stereoloc_gym.config.schema import TrackerConfig
 from stereoloc_gym.core.geometry import (
@@ -88,17 +92,18 @@ def make_frame_task(
         raise ValueError("make_frame_task needs at least one previous estimate")
     if not (math.isfinite(box_factor) and box_factor > 0):
         raise ValueError(f"box_factor must be > 0, got {box_factor!r}")
+    scale = float(optimizer.box_scale)
+    if not (math.isfinite(scale) and scale >= 0):
+        raise ValueError(f"optimizer {optimizer.name!r}: box_scale must be >= 0, got {scale!r}")
     prior: Prior = problem.prior
     centre = prev[-1].copy()
     nominal = search_limits(cfg, prior.dt_s)
-    half = nominal * float(optimizer.box_scale) * float(box_factor)
-    low, high = -half, half
+    half = nominal * scale * float(box_factor)
     motion = odometry_delta(prior.speed_mps, prior.yaw_rate_rps, prior.dt_s)
     if cfg.prediction == "odometry":
-        predicted = np.clip(motion, low, high)
+        predicted = motion
     else:
-        cv = constant_velocity_prediction(prev[-2:])
-        predicted = np.clip(relative_delta(centre, cv), low, high)
+        predicted = relative_delta(centre, constant_velocity_prediction(prev[-2:]))
     if budget is None:
         budget = problem.max_evaluations if problem.max_evaluations is not None else cfg.budget
 
@@ -111,12 +116,11 @@ def make_frame_task(
     def from_pose(T: FloatArray) -> FloatArray:
         return relative_delta(centre, np.asarray(T, dtype=np.float64).reshape(-1, 4, 4))
 
-    return FrameTask(
-        cost=cost,
-        low=low,
-        high=high,
-        budget=int(budget),
-        anchors={"previous": np.zeros(6), "predicted": predicted},
+    return offset_task(
+        cost,
+        half,
+        budget,
+        predicted=predicted,
         motion=motion,
         motion_sigma=cfg.motion_sigma_fraction * nominal,
         frame=prior.frame,
@@ -125,3 +129,69 @@ def make_frame_task(
         from_pose=from_pose,
     )
 
+
+def offset_task(
+    cost: Callable[[FloatArray], FloatArray],
+    half_width: ArrayLike,
+    budget: int,
+    *,
+    predicted: ArrayLike | None = None,
+    motion: FloatArray | None = None,
+    motion_sigma: FloatArray | None = None,
+    frame: int = 0,
+    reinitialized: bool = True,
+    to_pose: Callable[[FloatArray], FloatArray] | None = None,
+    from_pose: Callable[[FloatArray], FloatArray] | None = None,
+) -> FrameTask:
+    """A search over offsets ``X`` from a centre: the one builder of the tracking and
+    calibration tasks.
+
+    ``X = 0`` is the centre (the previous estimate of a tracked frame, the hand-measured
+    guess of a calibration). The box is ``+-half_width``; the anchors are
+    ``"previous"`` (zeros: the centre) and ``"predicted"`` (``predicted`` clipped into
+    the box, zeros when ``None``).
+
+    Args:
+        cost: batched objective ``(N, d) -> (N,)`` of offsets.
+        half_width: ``(d,)`` half-widths of the box, ``>= 0`` (for poses: m, rad).
+        budget: evaluations allowed, ``>= 0``.
+        predicted: ``(d,)`` predicted offset, or ``None``.
+        motion: ``(d,)`` odometry displacement (particle filters), or ``None``.
+        motion_sigma: ``(d,)`` process noise 1-sigma, or ``None``.
+        frame: frame index, for error messages.
+        reinitialized: stateful optimizers drop their state.
+        to_pose, from_pose: offsets to ``(N, 4, 4)`` poses and back, or ``None``.
+
+    Returns:
+        The :class:`~stereoloc_gym.optimizers.FrameTask`.
+
+    Raises:
+        ValueError: a malformed or negative half-width, a predicted offset of another
+            shape, or a negative budget.
+    """
+    half = np.asarray(half_width, dtype=np.float64)
+    if half.ndim != 1 or not np.isfinite(half).all() or (half < 0).any():
+        raise ValueError(f"half_width must be (d,) finite values >= 0, got {half_width!r}")
+    if int(budget) < 0:
+        raise ValueError(f"budget must be >= 0, got {budget!r}")
+    low, high = -half, half.copy()
+    if predicted is None:
+        anchor = np.zeros(len(half))
+    else:
+        p = np.asarray(predicted, dtype=np.float64)
+        if p.shape != half.shape:
+            raise ValueError(f"predicted has shape {p.shape}, the box {half.shape}")
+        anchor = np.clip(p, low, high)
+    return FrameTask(
+        cost=cost,
+        low=low,
+        high=high,
+        budget=int(budget),
+        anchors={"previous": np.zeros(len(half)), "predicted": anchor},
+        motion=motion,
+        motion_sigma=motion_sigma,
+        frame=int(frame),
+        reinitialized=bool(reinitialized),
+        to_pose=to_pose,
+        from_pose=from_pose,
+    )
