@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -63,8 +61,8 @@ def test_fast_cost_ranks_candidates_like_reference(frame):
     _, problems = frame
     p, T = problems[0]
     C = _candidates(T, 200, 2)
-    ref = dataclasses.replace(p, backend="pyrender", _evaluations=0).cost(C)
-    fast = dataclasses.replace(p, backend="fast", _evaluations=0).cost(C)
+    ref = p.variant(backend="pyrender").cost(C)
+    fast = p.variant(backend="fast").cost(C)
     assert spearmanr(ref, fast).statistic >= 0.99
     assert np.abs(ref - fast).max() < 0.02  # pixels of disparity residual
 
@@ -113,8 +111,8 @@ def test_tiled_scene_equals_whole_map_near_tile_borders(frame):
         T[:2, 3] = np.round(T[:2, 3] / 5.0) * 5.0 + rng.normal(0, 0.05, 2)
         cams = _candidates(T, 8, k) @ u.rig.vehicle_T_camera
         before = tiled.rebuilds
-        a = whole.depth_at_cells(cams, p.observed.cells)
-        b = tiled.depth_at_cells(cams, p.observed.cells)
+        a = whole.depth_at_cells(cams, p.cells)
+        b = tiled.depth_at_cells(cams, p.cells)
         crossings += tiled.rebuilds - before
         assert np.array_equal(a, b), k
         assert (a > 0).mean() > 0.5  # the rays do hit the city
@@ -136,9 +134,9 @@ def test_alternating_far_apart_batches_reuse_cached_scenes(frame):
     single = RayCaster(u.source.map_model, rig, tile_m=10.0, threads=1, scene_cache=1)
     for i in range(6):
         cams = _candidates(truth[0 if i % 2 == 0 else far], 4, i) @ u.rig.vehicle_T_camera
-        want = whole.depth_at_cells(cams, p.observed.cells)
-        assert np.array_equal(cached.depth_at_cells(cams, p.observed.cells), want)
-        assert np.array_equal(single.depth_at_cells(cams, p.observed.cells), want)
+        want = whole.depth_at_cells(cams, p.cells)
+        assert np.array_equal(cached.depth_at_cells(cams, p.cells), want)
+        assert np.array_equal(single.depth_at_cells(cams, p.cells), want)
     assert cached.rebuilds == 2
     assert single.rebuilds == 6
     with pytest.raises(ValueError, match="scene_cache"):
@@ -149,7 +147,7 @@ def test_ray_caster_does_not_modify_its_inputs(frame):
     u, problems = frame
     p, T = problems[0]
     cams = _candidates(T, 3, 5) @ u.rig.vehicle_T_camera
-    cells = p.observed.cells.copy()
+    cells = p.cells.copy()
     c0, k0 = cams.copy(), cells.copy()
     u.ray_caster.depth_at_cells(cams, cells)
     assert np.array_equal(cams, c0) and np.array_equal(cells, k0)
@@ -161,7 +159,7 @@ def test_cells_edited_in_place_are_seen(frame):
     p, T = problems[0]
     cams = _candidates(T, 2, 6) @ u.rig.vehicle_T_camera
     rc = RayCaster(u.source.map_model, u.map_renderer.small_rig, threads=1)
-    cells = p.observed.cells.copy()
+    cells = p.cells.copy()
     rc.depth_at_cells(cams, cells)
     cells[:] = cells[::-1]
     got = rc.depth_at_cells(cams, cells)
@@ -173,7 +171,7 @@ def test_cells_outside_the_grid_are_named(frame):
     u, problems = frame
     p, T = problems[0]
     rig = u.map_renderer.small_rig
-    cells = p.observed.cells.copy()
+    cells = p.cells.copy()
     cells[3] = [rig.height, 0]
     with pytest.raises(ValueError, match=r"cell 3 .* outside the"):
         u.ray_caster.depth_at_cells(T[None] @ u.rig.vehicle_T_camera, cells)
@@ -205,8 +203,8 @@ def test_thread_count_does_not_change_results(frame):
     cams = _candidates(T, 30, 3) @ u.rig.vehicle_T_camera
     one = RayCaster(u.source.map_model, u.map_renderer.small_rig, threads=1)
     two = RayCaster(u.source.map_model, u.map_renderer.small_rig, threads=2)
-    a = one.depth_at_cells(cams, p.observed.cells)
-    b = two.depth_at_cells(cams, p.observed.cells)
+    a = one.depth_at_cells(cams, p.cells)
+    b = two.depth_at_cells(cams, p.cells)
     assert np.array_equal(a, b)
 
 
@@ -226,7 +224,7 @@ def _track(u, problems, backend, n_cand, seed):
             offs = rng.normal(0.0, 1.0, (n_cand // 2, 6)) * scale * shrink
             offs[0] = 0.0
             C = perturb(best, offs)
-            costs = dataclasses.replace(p, backend=backend, _evaluations=0).cost(C)
+            costs = p.variant(backend=backend).cost(C)
             best = C[int(np.argmin(costs))]
         est.append(best)
         errors.append(float(np.linalg.norm(best[:3, 3] - truth[k][:3, 3])))

@@ -13,7 +13,9 @@ from stereoloc_gym.optimizers import FrameResult, FrameTask, Optimizer, Optimize
 from stereoloc_gym.optimizers import registry as reg
 
 from stereoloc_gym._registration import ENV_IDS
+from stereoloc_gym.core.geometry import perturb
 from stereoloc_gym.envs.episode import run_episode
+from stereoloc_gym.envs.track import StereoLocTrackEnv
 
 TRACK = "stereoloc_gym:StereoLocTrack-v0"
 FAST = dict(scenario="urban_grid", stereo__mode="noise_model", tracker__budget=10)
@@ -83,7 +85,8 @@ def test_action_scales_box_and_budget(make_env):
 
 
 class _Bad(Optimizer):
-    """Misbehaves on purpose: ``how`` in {"nan", "out", "over"}."""
+    """Misbehaves on purpose: ``how`` in {"nan", "out", "over", "widen"} ("widen": makes
+    its box 5x wider in place and returns a point at 4x the true box)."""
 
     defaults = {"how": "nan"}
 
@@ -91,8 +94,14 @@ class _Bad(Optimizer):
         how = self.params["how"]
         if how == "over":
             task.cost(np.zeros((task.budget + 1, task.dim)))
+        if how == "widen":
+            task.low *= 5
+            task.high *= 5
         f = task.cost(np.zeros((1, task.dim)))
-        x = np.full(task.dim, np.nan) if how == "nan" else task.high * 2.0
+        if how == "nan":
+            x = np.full(task.dim, np.nan)
+        else:
+            x = task.high * (0.8 if how == "widen" else 2.0)
         return FrameResult(x=x, cost=float(f[0]), evaluations=1)
 
 
@@ -105,8 +114,10 @@ def bad_optimizer():
 
 
 @pytest.mark.parametrize(
-    "how, why", [("nan", "non-finite"), ("out", "outside the search box"), ("over", "exceed")]
-)
+    "how, why",
+    [("nan", "non-finite"), ("out", "outside the search box"), ("over", "exceed"),
+     ("widen", "outside the search box")],
+)  # fmt: skip
 def test_misbehaving_optimizer_fails_naming_it_and_the_frame(make_env, bad_optimizer, how, why):
     env = make_env(TRACK, optimizer=bad_optimizer, optimizer_params={"how": how},
                    episode_frames=7, **FAST, **GNSS_OFF)  # fmt: skip
@@ -115,6 +126,37 @@ def test_misbehaving_optimizer_fails_naming_it_and_the_frame(make_env, bad_optim
         env.step(np.array([0.5, 1.0]))
     with pytest.raises(OptimizerError, match=rf"'{bad_optimizer}', frame 5: .*{why}"):
         env.step(np.array([0.5, 1.0]))
+
+
+@pytest.mark.parametrize("env_id", ["stereoloc_gym:StereoLoc-v0", TRACK])
+@pytest.mark.parametrize(
+    "scenario_backend, arg, used",
+    [("fast", None, "fast"), ("fast", "pyrender", "pyrender"), ("pyrender", None, "pyrender")],
+)
+def test_backend_is_the_argument_else_the_scenarios(make_env, env_id, scenario_backend, arg,
+                                                    used):  # fmt: skip
+    """Both envs: ``backend=`` wins, else the scenario's ``cost.backend``; the frame's
+    problem computes its cost with that backend (bit-equal to it, unlike the other)."""
+    kw = {} if arg is None else {"backend": arg}
+    env = make_env(env_id, episode_frames=2, cost__backend=scenario_backend, **FAST, **kw)
+    env.reset(seed=0)
+    u = env.unwrapped
+    inner = u.inner if isinstance(u, StereoLocTrackEnv) else u
+    assert u.cost_backend == used
+    p = inner.problem(max_evaluations=10)  # what StereoLocTrack-v0's step hands the tracker
+    assert p.backend == used
+    T = perturb(p.prior.gnss_world_T_vehicle, np.array([[0.3, 0.1, 0.0, 0.0, 0.0, 0.01]]))
+    got = p.cost(T)
+    by = {b: p.variant(backend=b).cost(T) for b in ("pyrender", "fast")}
+    assert not np.array_equal(by["pyrender"], by["fast"])  # the backends are told apart
+    assert np.array_equal(got, by[used])
+    assert p.evaluations == 3
+
+
+def test_unknown_backend_is_refused_by_both_envs():
+    for env_id in ("stereoloc_gym:StereoLoc-v0", TRACK):
+        with pytest.raises(ValueError, match="unknown backend 'vulkan'"):
+            gym.make(env_id, backend="vulkan", **FAST)
 
 
 def test_unknown_optimizer_or_parameter_fails_at_make():

@@ -21,7 +21,6 @@ map-size table; ``--parts`` picks parts (``mpml,cells,candidates,maps,tracer``).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import gc
 import os
 import statistics
@@ -81,7 +80,7 @@ def collect_frames(n_frames: int, seed: int = 0) -> tuple[gym.Env, list[Frame]]:
         history = np.array(tracker._history[-2:]) if tracker._history else None
         step = tracker.step(p)
         if step.mode == "track" and not step.reinitialized and history is not None:
-            frames.append(Frame(k, dataclasses.replace(p, _evaluations=0), history, truth[k]))
+            frames.append(Frame(k, p, history, truth[k]))
         env.step(u.encode_pose(step.estimate))
         k += 1
     return env, frames
@@ -109,9 +108,7 @@ def bench_mpml(env: gym.Env, frames: Sequence[Frame], backends: Sequence[str]) -
     for f in frames:
         for b in backends:
             opt = make_optimizer("mpml", np.random.default_rng([7, f.k]))
-            task = make_frame_task(
-                dataclasses.replace(f.problem, backend=b, _evaluations=0), opt, cfg, f.history
-            )
+            task = make_frame_task(f.problem.variant(backend=b), opt, cfg, f.history)
             res = None
 
             def solve(task=task, opt=opt) -> None:
@@ -161,7 +158,7 @@ def bench_tracer(env: gym.Env, frames: Sequence[Frame], repeats: int = 5) -> lis
     rc = u.ray_caster
     f = frames[0]
     cams = _cams(u, f, 250, 1)
-    cells = f.problem.observed.cells
+    cells = f.problem.cells
     rc.depth_at_cells(cams[:5], cells)  # the frame's tiles are active
     tris = rc._tris[rc._window.items] if rc._window is not None else rc._tris
     rays_t, range_m = rc._rays_of(cells), rc.range_m
@@ -201,7 +198,7 @@ def bench_cells(env: gym.Env, frames: Sequence[Frame]) -> list[tuple[int, float]
             _mpml_shape(
                 u.ray_caster.depth_at_cells,
                 _cams(u, f, 250, 1),
-                stride_cells(f.problem.observed.used, n),
+                stride_cells(f.problem.used_cells, n),
             )
             for f in frames
         ]
@@ -220,7 +217,7 @@ def bench_candidates(env: gym.Env, frames: Sequence[Frame], reference: bool) -> 
                 continue
             per = []
             for f in frames:
-                p = dataclasses.replace(f.problem, backend=b, _evaluations=0)
+                p = f.problem.variant(backend=b)
                 T = perturb(f.history[-1], np.random.default_rng(f.k).normal(0, 0.1, (n, 6)))
                 per.append(_ms(lambda p=p, T=T: p.cost(T)))
             row.append(statistics.median(per))
@@ -288,7 +285,7 @@ def bench_maps(env: gym.Env, frames: Sequence[Frame], quick: bool, reference: bo
         fast = fast_backend_for(ref)
         build_s = time.perf_counter() - t0
         cams = [_cams(u, f, 250, 2) for f in frames]
-        cells = [f.problem.observed.cells for f in frames]
+        cells = [f.problem.cells for f in frames]
         ms_fast = statistics.median(
             _mpml_shape(fast.depth_at_cells, c, k) for c, k in zip(cams, cells, strict=True)
         )
@@ -333,7 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     n = args.frames or (4 if args.quick else 10)
     env, frames = collect_frames(n)
     cores = len(os.sched_getaffinity(0))
-    cells = len(frames[0].problem.observed.cells)
+    cells = len(frames[0].problem.cells)
     print(f"# cost backends on urban_grid: {len(frames)} tracked frames, {cells} sampled cells, "
           f"{cores} CPU cores, load average {os.getloadavg()[0]:.1f}, "
           f"numba threading layer {_threading_layer()}; reference rendered by "

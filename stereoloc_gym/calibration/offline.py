@@ -54,12 +54,13 @@ from stereoloc_gym.core.rig import (
     StereoRig,
     read_calibration_file,
 )
-from stereoloc_gym.localization.cost import CostError, pool_observation
-from stereoloc_gym.localization.problem import LocalizationProblem, Prior
+from stereoloc_gym.localization.cost import CostError
+from stereoloc_gym.localization.problem import LocalizationProblem, make_problem
 from stereoloc_gym.optimizers import FrameTask, Optimizer, checked_solve, make_optimizer
 from stereoloc_gym.render.renderer import MapRenderer
 from stereoloc_gym.sensing.pipeline import StereoPipeline
 from stereoloc_gym.sources.synthetic import SyntheticSource
+from stereoloc_gym.tracking.task import offset_task
 
 FloatArray = NDArray[np.float64]
 
@@ -193,16 +194,9 @@ class CalibrationTask:
         return self.total_cost(self.vehicle_T_camera(X))
 
     def frame_task(self, budget: int) -> FrameTask:
-        """The optimizer's view: the objective over the box, with the guess as anchor."""
-        return FrameTask(
-            cost=self.objective,
-            low=self.low,
-            high=self.high,
-            budget=int(budget),
-            anchors={"previous": np.zeros(CALIB_DIM), "predicted": np.zeros(CALIB_DIM)},
-            frame=0,
-            reinitialized=True,
-        )
+        """The optimizer's view: the objective over offsets from the guess in
+        ``+-limits``, with the guess as both anchors (``"previous"``, ``"predicted"``)."""
+        return offset_task(self.objective, self.limits, budget, frame=0, reinitialized=True)
 
     def close(self) -> None:
         """Release the map renderer."""
@@ -336,29 +330,17 @@ def make_calibration_task(
             # window would be rebuilt at every frame switch (the result is the same)
             caster = RayCaster(source.map_model, renderer.small_rig, tile_m=None)
         pipeline = StereoPipeline(scn.stereo, rig)
-        grid = (renderer.small_rig.height, renderer.small_rig.width)
         out: list[CalibrationFrame] = []
         for k in idx:
             fr = source.frame(int(k))
-            st = pipeline.process(fr)
-            observed = pool_observation(
-                st.disparity_px, st.keep, renderer.factor, grid,
-                fx=rig.fx, baseline_m=rig.baseline_m, cfg=scn.cost,
-            )  # fmt: skip
-            if len(observed.cells) == 0:
-                raise CostError(f"training frame {int(k)}: no valid stereo depth in the cost grid")
-            W = fr.gnss.world_T_vehicle
-            prior = Prior(
-                frame=int(k), t_s=fr.t_s, dt_s=1.0 / source.rate_hz,
-                previous_estimates=np.zeros((0, 4, 4)), gnss_valid=True,
-                gnss_world_T_vehicle=W, gnss_sigma_m=fr.gnss.sigma_m,
-                speed_mps=fr.speed_mps, yaw_rate_rps=fr.yaw_rate_rps,
-            )  # fmt: skip
-            problem = LocalizationProblem(
-                prior=prior, rig=rig, depth_m=st.depth_m, mask=st.keep, observed=observed,
-                cost_config=scn.cost, renderer=renderer, backend=backend,
+            problem = make_problem(
+                fr, pipeline.process(fr), renderer, rig, scn.cost, dt_s=1.0 / source.rate_hz,
+                backend=backend,
                 caster_factory=(lambda c=caster: c) if caster is not None else None,
             )  # fmt: skip
+            if len(problem.cells) == 0:
+                raise CostError(f"training frame {int(k)}: no valid stereo depth in the cost grid")
+            W = problem.prior.gnss_world_T_vehicle
             out.append(CalibrationFrame(int(k), W, fr.world_T_vehicle_true, float(sky[k]), problem))
     finally:
         source.close()

@@ -30,16 +30,20 @@ from stereoloc_gym.config.rigs import tracker_rig
 from stereoloc_gym.config.schema import Scenario
 from stereoloc_gym.core.geometry import matrix_to_xyzrpy, xyzrpy_to_matrix
 from stereoloc_gym.core.metrics import step_errors
-from stereoloc_gym.localization.cost import pool_observation
-from stereoloc_gym.localization.problem import LocalizationProblem, Prior
+from stereoloc_gym.localization.problem import (
+    COST_BACKENDS,
+    LocalizationProblem,
+    make_problem,
+    resolve_backend,
+)
 from stereoloc_gym.render.renderer import MapRenderer
 from stereoloc_gym.sensing.frames import SensorFrame
 from stereoloc_gym.sensing.pipeline import ProcessedStereo, StereoPipeline
 from stereoloc_gym.sources.factory import make_source
 from stereoloc_gym.sources.protocol import EpisodeSource
 
-#: Virtual depth backends of the cost.
-COST_BACKENDS = ("pyrender", "fast")
+__all__ = ["COST_BACKENDS", "StereoLocEnv"]
+
 _POS_MARGIN_M = 200.0
 _BIG = 1.0e6
 
@@ -59,8 +63,9 @@ class StereoLocEnv(gym.Env):
         scenario: a shipped scenario name or a path to a scenario TOML file.
         backend: virtual depth backend of the cost: ``"pyrender"`` (the reference,
             rasterising the cost grid) or ``"fast"`` (Embree ray casting at the sampled
-            cells); ``None`` takes the scenario's ``cost.backend``. The cameras are
-            always rendered with pyrender.
+            cells); ``None`` takes the scenario's ``cost.backend``
+            (:func:`~stereoloc_gym.localization.problem.resolve_backend`). The cameras
+            are always rendered with pyrender.
         render_mode: ``None`` or ``"rgb_array"``.
         images: include the left and right images in the observation.
         source: an :class:`~stereoloc_gym.source.EpisodeSource` to replay instead of
@@ -107,8 +112,6 @@ class StereoLocEnv(gym.Env):
                 f"render_mode {render_mode!r} not supported; use one of "
                 f"{self.metadata['render_modes']} or None"
             )
-        if backend is not None and backend not in COST_BACKENDS:
-            raise ValueError(f"unknown backend {backend!r}; available: {', '.join(COST_BACKENDS)}")
         if isinstance(scenario, Scenario):
             if overrides:
                 raise ValueError("overrides need a scenario name or path, not a Scenario object")
@@ -116,7 +119,7 @@ class StereoLocEnv(gym.Env):
         else:
             self.scenario = load_scenario(scenario, **overrides)
         self.render_mode = render_mode
-        self.cost_backend = backend or self.scenario.cost.backend
+        self.cost_backend = resolve_backend(backend, self.scenario.cost)
         self.backend = self.cost_backend
         self.images = images
         self.source: EpisodeSource = source or make_source(self.scenario)
@@ -289,39 +292,14 @@ class StereoLocEnv(gym.Env):
             raise RuntimeError("problem() called before reset()")
         if self._problem is not None and self._problem.max_evaluations == max_evaluations:
             return self._problem
-        f, st = self._frame, self._stereo
-        mr = self.map_renderer
-        grid = (mr.small_rig.height, mr.small_rig.width)
-        observed = pool_observation(
-            st.disparity_px,
-            st.keep,
-            mr.factor,
-            grid,
-            fx=self.rig.fx,
-            baseline_m=self.rig.baseline_m,
-            cfg=self.scenario.cost,
-        )
-        prev = np.array(self._estimates[-2:]).reshape(-1, 4, 4)
-        dt = 1.0 / self.source.rate_hz
-        prior = Prior(
-            frame=f.index,
-            t_s=f.t_s,
-            dt_s=dt,
-            previous_estimates=prev,
-            gnss_valid=f.gnss.valid,
-            gnss_world_T_vehicle=f.gnss.world_T_vehicle,
-            gnss_sigma_m=f.gnss.sigma_m,
-            speed_mps=f.speed_mps,
-            yaw_rate_rps=f.yaw_rate_rps,
-        )
-        self._problem = LocalizationProblem(
-            prior=prior,
-            rig=self.tracker_rig,
-            depth_m=st.depth_m,
-            mask=st.keep,
-            observed=observed,
-            cost_config=self.scenario.cost,
-            renderer=mr,
+        self._problem = make_problem(
+            self._frame,
+            self._stereo,
+            self.map_renderer,
+            self.tracker_rig,
+            self.scenario.cost,
+            dt_s=1.0 / self.source.rate_hz,
+            previous_estimates=np.array(self._estimates[-2:]).reshape(-1, 4, 4),
             max_evaluations=max_evaluations,
             backend=self.cost_backend,
             caster_factory=lambda: self.ray_caster,

@@ -53,9 +53,17 @@ class StereoLocTrackEnv(gym.Env):
         scenario: a shipped scenario name, a path or a :class:`Scenario`.
         optimizer: registry name; ``None`` takes the scenario's ``tracker.optimizer``.
         optimizer_params: the optimizer's parameters (not in the scenario schema).
-        backend, render_mode, images, source: as for :class:`StereoLocEnv`.
+        backend: virtual depth backend of the cost, ``"pyrender"`` or ``"fast"``;
+            ``None`` takes the scenario's ``cost.backend``, exactly as
+            :class:`StereoLocEnv` (one rule:
+            :func:`~stereoloc_gym.localization.problem.resolve_backend`).
+        render_mode, images, source: as for :class:`StereoLocEnv`.
         budget_penalty_m: reward penalty (m) for spending the whole budget.
         **overrides: scenario overrides (``episode_frames=6``, ``tracker__budget=50``).
+
+    Attributes:
+        inner: the :class:`StereoLocEnv` that makes the frames and scores them.
+        cost_backend: the backend the frames' problems use (``"pyrender"``/``"fast"``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -65,7 +73,7 @@ class StereoLocTrackEnv(gym.Env):
         scenario: str | Scenario = "urban_grid",
         optimizer: str | None = None,
         optimizer_params: dict[str, Any] | None = None,
-        backend: str = "pyrender",
+        backend: str | None = None,
         render_mode: str | None = None,
         images: bool = False,
         source: EpisodeSource | None = None,
@@ -78,6 +86,7 @@ class StereoLocTrackEnv(gym.Env):
         )  # fmt: skip
         self.render_mode = self.inner.render_mode
         self.scenario = self.inner.scenario
+        self.cost_backend = self.inner.cost_backend
         self.tracker_config = self.scenario.tracker
         check_tracker_config(self.tracker_config)
         self.optimizer_name = optimizer or self.tracker_config.optimizer

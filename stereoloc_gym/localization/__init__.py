@@ -7,17 +7,23 @@ from stereoloc_gym.localization.cost import (
     pool_observation,
 )
 from stereoloc_gym.localization.problem import (
+    COST_BACKENDS,
     BudgetExceededError,
     LocalizationProblem,
     Prior,
+    make_problem,
+    resolve_backend,
 )
 
 __all__ = [
+    "COST_BACKENDS",
     "BudgetExceededError",
     "CostError",
     "LocalizationProblem",
     "ObservedGrid",
     "Prior",
     "depth_cost",
+    "make_problem",
     "pool_observation",
+    "resolve_backend",
 ]

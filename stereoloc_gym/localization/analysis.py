@@ -100,9 +100,12 @@ def argmin_bias(
 
 
 def with_comparison(problem: LocalizationProblem, comparison: str) -> LocalizationProblem:
-    """The same problem scored with another comparison (``"disparity"``/``"depth"``)."""
+    """The same problem scored with another comparison (``"disparity"``/``"depth"``).
+
+    The variant spends the problem's budget (:meth:`LocalizationProblem.variant`).
+    """
     cfg = dataclasses.replace(problem.cost_config, comparison=comparison)
-    return dataclasses.replace(problem, cost_config=cfg, max_evaluations=None, _evaluations=0)
+    return problem.variant(cost_config=cfg)
 
 
 def survey(scenario: str = "urban_grid", frames: int = 8, stride: int = 25, seed: int = 0):

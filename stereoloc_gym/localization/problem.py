@@ -4,13 +4,15 @@
 poses, a counter of evaluations (budgets are counted in evaluations, never in wall
 time), the frame's prior (previous estimates, GNSS-INS reading when there is one,
 odometry) and access to the map: virtual images and depth at any pose. Ground
-truth is never reachable from it.
+truth is never reachable from it, and every way to a cost value (the cost, the
+virtual depth at the cost's cells, a virtual view) is counted against the budget.
+:func:`make_problem` assembles one from a frame's sensor data.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numba
@@ -19,9 +21,14 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import CostConfig
 from stereoloc_gym.core.rig import StereoRig
-from stereoloc_gym.localization.cost import ObservedGrid, depth_cost
+from stereoloc_gym.localization.cost import ObservedGrid, depth_cost, pool_observation
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.render.renderer import CameraView, MapRenderer
+from stereoloc_gym.sensing.frames import SensorFrame
+from stereoloc_gym.sensing.pipeline import ProcessedStereo
+
+#: Virtual depth backends of the cost.
+COST_BACKENDS = ("pyrender", "fast")
 
 
 class BudgetExceededError(RuntimeError):
@@ -89,62 +96,255 @@ def _pose_defects(T: NDArray[np.float64]) -> NDArray[np.int8]:  # pragma: no cov
     return out
 
 
-def _check_poses(world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
+def _check_poses(
+    world_T_vehicle: NDArray[np.float64], what: str = "cost()"
+) -> NDArray[np.float64]:
+    """``(N, 4, 4) float64`` validated rigid poses (a single ``(4, 4)`` is ``N = 1``)."""
     T = np.asarray(world_T_vehicle, dtype=np.float64)
     if T.ndim == 2:
         T = T[None]
     if T.ndim != 3 or T.shape[1:] != (4, 4):
-        raise ValueError(f"cost() takes (N, 4, 4) poses, got shape {np.shape(world_T_vehicle)}")
+        raise ValueError(f"{what} takes (N, 4, 4) poses, got shape {np.shape(world_T_vehicle)}")
     defects = _pose_defects(T)
     if defects.any():
         bad = np.flatnonzero(defects == 1)
         if len(bad):
-            raise ValueError(f"cost() got non-finite poses at batch indices {bad[:10]}")
+            raise ValueError(f"{what} got non-finite poses at batch indices {bad[:10]}")
         i = int(np.flatnonzero(defects)[0])
-        raise ValueError(f"cost() got a non-rigid transform at batch index {i}")
+        raise ValueError(f"{what} got a non-rigid transform at batch index {i}")
     return T
 
 
-@dataclass
+def resolve_backend(backend: str | None, cost_config: CostConfig) -> str:
+    """The cost backend a frame's problem uses: ``backend`` if given, else the
+    scenario's ``cost.backend``.
+
+    Args:
+        backend: ``"pyrender"``, ``"fast"`` or ``None``.
+        cost_config: the scenario's cost section.
+
+    Returns:
+        One of :data:`COST_BACKENDS`.
+
+    Raises:
+        ValueError: an unknown backend (naming where it came from).
+    """
+    if backend is not None:
+        if backend not in COST_BACKENDS:
+            raise ValueError(
+                f"unknown backend {backend!r}; available: {', '.join(COST_BACKENDS)}"
+            )
+        return backend
+    if cost_config.backend not in COST_BACKENDS:
+        raise ValueError(
+            f"cost.backend: unknown backend {cost_config.backend!r}; available: "
+            f"{', '.join(COST_BACKENDS)}"
+        )
+    return cost_config.backend
+
+
+def _read_only(a: NDArray[Any]) -> NDArray[Any]:
+    """A read-only view of ``a`` (the caller's array stays writeable)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+class _Counter:
+    """Evaluations spent on one frame's problem, shared by its variants."""
+
+    __slots__ = ("spent",)
+
+    def __init__(self) -> None:
+        self.spent = 0
+
+
 class LocalizationProblem:
     """One frame's localization problem.
 
-    Attributes:
+    Every way to a cost value is counted, one evaluation per candidate pose, and
+    refused past ``max_evaluations``: :meth:`cost`, :meth:`virtual_depth_at_cells` and
+    :meth:`render_virtual`. The renderer, the fast backend and the pooled observation
+    are private; :meth:`variant` gives the same frame with another backend or cost
+    configuration that spends the same budget. The rest is read-only data.
+
+    Args:
         prior: see :class:`Prior`.
-        rig: the stereo rig (full resolution).
-        depth_m: ``(H, W) float32`` observed stereo depth, 0 where invalid.
+        rig: the tracker's stereo rig (full resolution; its ``vehicle_T_camera`` may be
+            a calibrated one).
+        depth_m: ``(H, W) float32`` observed stereo depth, metres, 0 where invalid.
         mask: ``(H, W) bool`` pixels the cost uses (valid and kept by pruning).
+        observed: the observation pooled to the cost grid
+            (:func:`~stereoloc_gym.localization.cost.pool_observation`).
+        cost_config: the scenario's cost section.
+        renderer: the prior map's renderer (virtual depth of the ``"pyrender"``
+            backend, virtual views).
         max_evaluations: budget of cost evaluations for this frame, or ``None``.
         backend: virtual depth backend of :meth:`cost`: ``"pyrender"`` (reference)
             or ``"fast"`` (virtual depth at the sampled cells only: ray casting for
             mesh maps, point splats for point maps).
         caster_factory: builds (once) the object serving ``"fast"`` (a
-            :class:`~stereoloc_gym.raycast.RayCaster` or
-            :class:`~stereoloc_gym.pointcast.PointCaster`).
+            :class:`~stereoloc_gym.fast.raycast.RayCaster` or
+            :class:`~stereoloc_gym.fast.pointcast.PointCaster`); ``None``: no fast
+            backend.
+
+    Raises:
+        ValueError: an unknown backend or a negative budget.
     """
 
-    prior: Prior
-    rig: StereoRig
-    depth_m: NDArray[np.float32]
-    mask: NDArray[np.bool_]
-    observed: ObservedGrid
-    cost_config: CostConfig
-    renderer: MapRenderer = field(repr=False)
-    max_evaluations: int | None = None
-    backend: str = "pyrender"
-    caster_factory: Callable[[], Any] | None = field(default=None, repr=False)
-    _evaluations: int = 0
+    __slots__ = (
+        "_backend", "_caster_factory", "_cost_config", "_counter", "_depth_m", "_mask",
+        "_max_evaluations", "_observed", "_prior", "_renderer", "_rig",
+    )  # fmt: skip
+
+    def __init__(
+        self,
+        *,
+        prior: Prior,
+        rig: StereoRig,
+        depth_m: NDArray[np.float32],
+        mask: NDArray[np.bool_],
+        observed: ObservedGrid,
+        cost_config: CostConfig,
+        renderer: MapRenderer,
+        max_evaluations: int | None = None,
+        backend: str = "pyrender",
+        caster_factory: Callable[[], Any] | None = None,
+    ) -> None:
+        if backend not in COST_BACKENDS:
+            raise ValueError(
+                f"unknown cost backend {backend!r}; expected one of {', '.join(COST_BACKENDS)}"
+            )
+        if max_evaluations is not None and max_evaluations < 0:
+            raise ValueError(f"max_evaluations must be >= 0 or None, got {max_evaluations!r}")
+        self._prior = prior
+        self._rig = rig
+        self._depth_m = _read_only(np.asarray(depth_m))
+        self._mask = _read_only(np.asarray(mask))
+        self._observed = observed
+        self._cost_config = cost_config
+        self._renderer = renderer
+        self._max_evaluations = None if max_evaluations is None else int(max_evaluations)
+        self._backend = backend
+        self._caster_factory = caster_factory
+        self._counter = _Counter()
+
+    def __repr__(self) -> str:
+        return (
+            f"LocalizationProblem(frame={self._prior.frame}, backend={self._backend!r}, "
+            f"evaluations={self.evaluations}, max_evaluations={self._max_evaluations}, "
+            f"cells={len(self._observed.cells)})"
+        )
+
+    # ------------------------------------------------------------------ data
+    @property
+    def prior(self) -> Prior:
+        """What is known before searching (see :class:`Prior`)."""
+        return self._prior
 
     @property
-    def evaluations(self) -> int:
-        """Cost evaluations spent on this frame so far (one per candidate pose)."""
-        return self._evaluations
+    def rig(self) -> StereoRig:
+        """The tracker's stereo rig (full resolution)."""
+        return self._rig
+
+    @property
+    def depth_m(self) -> NDArray[np.float32]:
+        """``(H, W) float32`` observed stereo depth, metres, 0 where invalid (read-only)."""
+        return self._depth_m
+
+    @property
+    def mask(self) -> NDArray[np.bool_]:
+        """``(H, W) bool`` pixels the cost uses: valid and kept by pruning (read-only)."""
+        return self._mask
+
+    @property
+    def cost_config(self) -> CostConfig:
+        """The cost section the cost is computed with."""
+        return self._cost_config
+
+    @property
+    def backend(self) -> str:
+        """Virtual depth backend of :meth:`cost`: ``"pyrender"`` or ``"fast"``."""
+        return self._backend
+
+    @property
+    def cells(self) -> NDArray[np.int64]:
+        """``(M, 2) int64`` ``(row, col)`` cost-grid cells the cost evaluates (a copy)."""
+        return self._observed.cells.copy()
+
+    @property
+    def used_cells(self) -> NDArray[np.bool_]:
+        """``(h, w) bool`` cost-grid cells with a valid, unpruned observation (a copy);
+        :attr:`cells` is these, stride-subsampled to at most ``cost.sample_cells``."""
+        return self._observed.used.copy()
 
     @property
     def map(self) -> MapModel:
         """The prior map (mesh or point cloud) for trackers that work on geometry."""
-        return self.renderer.map
+        return self._renderer.map
 
+    # ------------------------------------------------------------------ budget
+    @property
+    def max_evaluations(self) -> int | None:
+        """Budget of cost evaluations of this frame, ``None`` when unlimited."""
+        return self._max_evaluations
+
+    @property
+    def evaluations(self) -> int:
+        """Cost evaluations spent on this frame so far (one per candidate pose),
+        through this problem and its :meth:`variant` s."""
+        return self._counter.spent
+
+    @property
+    def remaining(self) -> int | None:
+        """Evaluations left in the budget, ``None`` when unlimited."""
+        if self._max_evaluations is None:
+            return None
+        return max(0, self._max_evaluations - self._counter.spent)
+
+    def _spend(self, n: int) -> None:
+        """Count ``n`` evaluations, or refuse them all past the budget."""
+        spent = self._counter.spent
+        if self._max_evaluations is not None and spent + n > self._max_evaluations:
+            raise BudgetExceededError(
+                f"frame {self._prior.frame}: {spent} + {n} evaluations exceed the "
+                f"budget of {self._max_evaluations}"
+            )
+        self._counter.spent = spent + n
+
+    def variant(
+        self, *, backend: str | None = None, cost_config: CostConfig | None = None
+    ) -> LocalizationProblem:
+        """The same frame's problem with another backend or cost configuration.
+
+        The variant spends this problem's budget: both count into one evaluation
+        counter, so a variant is never a way around the budget.
+
+        Args:
+            backend: ``"pyrender"`` or ``"fast"``; ``None`` keeps this one's.
+            cost_config: e.g. another ``comparison``; ``None`` keeps this one's.
+
+        Returns:
+            A :class:`LocalizationProblem` sharing the observation, the map, the
+            budget and the counter.
+
+        Raises:
+            ValueError: an unknown backend.
+        """
+        if backend is not None and backend not in COST_BACKENDS:
+            raise ValueError(
+                f"unknown cost backend {backend!r}; expected one of {', '.join(COST_BACKENDS)}"
+            )
+        new = object.__new__(LocalizationProblem)
+        for name in self.__slots__:
+            object.__setattr__(new, name, getattr(self, name))
+        if backend is not None:
+            new._backend = backend
+        if cost_config is not None:
+            new._cost_config = cost_config
+        return new
+
+    # ------------------------------------------------------------------ cost
     def cost(self, world_T_vehicle: NDArray[np.float64]) -> NDArray[np.float64]:
         """Depth cost of candidate vehicle poses.
 
@@ -154,59 +354,156 @@ class LocalizationProblem:
 
         Returns:
             ``(N,) float64`` truncated mean disparity residual in pixels (see
-            :mod:`stereoloc_gym.cost`); lower is better.
+            :mod:`stereoloc_gym.localization.cost`); lower is better. Counts ``N``
+            evaluations.
 
         Raises:
             ValueError: malformed or non-finite poses.
             BudgetExceededError: the batch would exceed ``max_evaluations``.
         """
         T = _check_poses(world_T_vehicle)
-        n = len(T)
-        if self.max_evaluations is not None and self._evaluations + n > self.max_evaluations:
-            raise BudgetExceededError(
-                f"frame {self.prior.frame}: {self._evaluations} + {n} evaluations exceed the "
-                f"budget of {self.max_evaluations}"
-            )
-        self._evaluations += n
-        virtual = self._virtual_at_cells(T, self.backend)
+        self._spend(len(T))
+        virtual = self._virtual_at_cells(T, self._backend)
         return depth_cost(
-            self.observed,
+            self._observed,
             virtual,
-            fx=self.rig.fx,
-            baseline_m=self.rig.baseline_m,
-            max_depth_m=self.rig.max_depth_m,
-            cfg=self.cost_config,
-            map_kind=self.renderer.map.kind,
+            fx=self._rig.fx,
+            baseline_m=self._rig.baseline_m,
+            max_depth_m=self._rig.max_depth_m,
+            cfg=self._cost_config,
+            map_kind=self._renderer.map.kind,
         )
 
     def virtual_depth_at_cells(
         self, world_T_vehicle: NDArray[np.float64], backend: str | None = None
     ) -> NDArray[np.float32]:
-        """``(N, M)`` virtual depth at the cost's sampled cells (not counted as evaluations).
+        """Virtual depth of the map at the cost's sampled cells (:attr:`cells`).
+
+        It is what the cost compares against, so each pose counts as one evaluation.
 
         Args:
-            world_T_vehicle: ``(N, 4, 4)`` vehicle poses.
+            world_T_vehicle: ``(N, 4, 4)`` vehicle poses (a ``(4, 4)`` is ``N = 1``).
             backend: ``"pyrender"`` or ``"fast"``; default: the problem's backend.
+
+        Returns:
+            ``(N, M) float32`` z-depth, metres, 0 where the map has no surface.
+
+        Raises:
+            ValueError: malformed poses or an unknown backend.
+            BudgetExceededError: the poses would exceed ``max_evaluations``.
         """
-        return self._virtual_at_cells(_check_poses(world_T_vehicle), backend or self.backend)
+        which = backend or self._backend
+        if which not in COST_BACKENDS:
+            raise ValueError(
+                f"unknown cost backend {which!r}; expected one of {', '.join(COST_BACKENDS)}"
+            )
+        T = _check_poses(world_T_vehicle, "virtual_depth_at_cells()")
+        self._spend(len(T))
+        return self._virtual_at_cells(T, which)
 
     def _virtual_at_cells(self, T: NDArray[np.float64], which: str) -> NDArray[np.float32]:
-        """Virtual depth of already validated ``(N, 4, 4)`` poses (the cost's hot path)."""
-        cams = T @ self.rig.vehicle_T_camera
+        """Virtual depth of already validated and counted ``(N, 4, 4)`` poses."""
+        cams = T @ self._rig.vehicle_T_camera
         if which == "fast":
-            if self.caster_factory is None:
+            if self._caster_factory is None:
                 raise ValueError("backend 'fast' requested but the problem has no fast backend")
-            return self.caster_factory().depth_at_cells(cams, self.observed.cells)
-        if which != "pyrender":
-            raise ValueError(f"unknown cost backend {which!r}; expected 'pyrender' or 'fast'")
-        return self.renderer.depth_at_cells(cams, self.observed.cells)
+            return self._caster_factory().depth_at_cells(cams, self._observed.cells)
+        return self._renderer.depth_at_cells(cams, self._observed.cells)
 
     def render_virtual(
         self, world_T_vehicle: NDArray[np.float64], *, full_resolution: bool = True
     ) -> CameraView:
-        """Virtual left-camera image and depth of the map at a vehicle pose.
+        """Virtual left-camera image and depth of the map at one vehicle pose.
 
-        Not counted as a cost evaluation: it is the map, not the cost.
+        The virtual depth is what the cost compares against, so the view counts as
+        one evaluation.
+
+        Args:
+            world_T_vehicle: ``(4, 4)`` (or ``(1, 4, 4)``) vehicle pose.
+            full_resolution: render at the rig's resolution, else at the cost grid's.
+
+        Returns:
+            The :class:`~stereoloc_gym.render.renderer.CameraView` (color, z-depth in
+            metres).
+
+        Raises:
+            ValueError: not exactly one well-formed pose.
+            BudgetExceededError: the view would exceed ``max_evaluations``.
         """
-        T = _check_poses(world_T_vehicle)[0]
-        return self.renderer.view(T @ self.rig.vehicle_T_camera, full_resolution=full_resolution)
+        T = _check_poses(world_T_vehicle, "render_virtual()")
+        if len(T) != 1:
+            raise ValueError(f"render_virtual() takes one pose, got {len(T)}")
+        self._spend(1)
+        cam = T[0] @ self._rig.vehicle_T_camera
+        return self._renderer.view(cam, full_resolution=full_resolution)
+
+
+def make_problem(
+    frame: SensorFrame,
+    stereo: ProcessedStereo,
+    renderer: MapRenderer,
+    rig: StereoRig,
+    cost_config: CostConfig,
+    *,
+    dt_s: float,
+    previous_estimates: NDArray[np.float64] | None = None,
+    max_evaluations: int | None = None,
+    backend: str = "pyrender",
+    caster_factory: Callable[[], Any] | None = None,
+) -> LocalizationProblem:
+    """One frame's problem from its sensor data: pool the observation, build the prior.
+
+    Args:
+        frame: the sensor frame (its index, time, GNSS-INS reading and odometry are
+            used; its ground truth is not).
+        stereo: the frame's processed stereo (disparity and the pixels kept).
+        renderer: the prior map's renderer; its ``factor`` and ``small_rig`` define
+            the cost grid.
+        rig: the tracker's rig (full resolution; its focal length and baseline pool
+            the disparity, its ``vehicle_T_camera`` places the virtual camera).
+        cost_config: the scenario's cost section.
+        dt_s: time since the previous frame, seconds.
+        previous_estimates: ``(k, 4, 4)`` the last ``k <= 2`` estimates, oldest first;
+            ``None`` or empty at the first frame.
+        max_evaluations: the frame's budget, ``None`` for unlimited.
+        backend: ``"pyrender"`` or ``"fast"``.
+        caster_factory: builds the fast backend (needed for ``backend="fast"``).
+
+    Returns:
+        The frame's :class:`LocalizationProblem`.
+    """
+    grid = (renderer.small_rig.height, renderer.small_rig.width)
+    observed = pool_observation(
+        stereo.disparity_px,
+        stereo.keep,
+        renderer.factor,
+        grid,
+        fx=rig.fx,
+        baseline_m=rig.baseline_m,
+        cfg=cost_config,
+    )
+    prev = np.zeros((0, 4, 4)) if previous_estimates is None else previous_estimates
+    g = frame.gnss
+    prior = Prior(
+        frame=frame.index,
+        t_s=frame.t_s,
+        dt_s=dt_s,
+        previous_estimates=np.asarray(prev, dtype=np.float64).reshape(-1, 4, 4),
+        gnss_valid=g.valid,
+        gnss_world_T_vehicle=g.world_T_vehicle,
+        gnss_sigma_m=g.sigma_m,
+        speed_mps=frame.speed_mps,
+        yaw_rate_rps=frame.yaw_rate_rps,
+    )
+    return LocalizationProblem(
+        prior=prior,
+        rig=rig,
+        depth_m=stereo.depth_m,
+        mask=stereo.keep,
+        observed=observed,
+        cost_config=cost_config,
+        renderer=renderer,
+        max_evaluations=max_evaluations,
+        backend=backend,
+        caster_factory=caster_factory,
+    )

@@ -7,8 +7,6 @@ tables, come from ``python -m stereoloc_gym.benchmarks.cost``.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from stereoloc_gym.optimizers import checked_solve, make_optimizer
@@ -33,7 +31,7 @@ def test_bench_mpml_frame(benchmark, tracked, backend):
 
     def solve():
         opt = make_optimizer("mpml", np.random.default_rng([7, f.k]))
-        p = dataclasses.replace(f.problem, backend=backend, _evaluations=0)
+        p = f.problem.variant(backend=backend)
         return checked_solve(opt, make_frame_task(p, opt, cfg, f.history))
 
     benchmark.extra_info["evaluations_per_frame"] = 250

@@ -6,8 +6,6 @@ run (``--benchmark-disable``) each benchmark body runs once as a smoke test.
 
 from __future__ import annotations
 
-import dataclasses
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -47,7 +45,7 @@ def test_bench_cost_evaluation(benchmark, env, batch, backend):
     """Cost of ``batch`` candidate poses at the sampled cells of the 1/4-resolution grid:
     rasterised per candidate (pyrender, the reference) or ray cast (fast)."""
     u = env.unwrapped
-    p = dataclasses.replace(u.problem(), backend=backend)
+    p = u.problem().variant(backend=backend)
     T = u.source.true_trajectory()[u._k]
     rng = np.random.default_rng(0)
     cands = perturb(T, rng.normal(0, 0.1, (batch, 6)))
