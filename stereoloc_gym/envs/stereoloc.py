@@ -287,6 +287,15 @@ class StereoLocEnv(gym.Env):
 
         Args:
             max_evaluations: evaluation budget of the frame; ``None`` for unlimited.
+
+        Returns:
+            The frame's :class:`~stereoloc_gym.localization.problem.LocalizationProblem`
+            (built by :func:`~stereoloc_gym.localization.problem.make_problem`): the
+            same object while the frame and the budget stay the same; another budget
+            builds a new problem, which counts its own evaluations.
+
+        Raises:
+            RuntimeError: called before ``reset()``.
         """
         if self._frame is None or self._stereo is None:
             raise RuntimeError("problem() called before reset()")

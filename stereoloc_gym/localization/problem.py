@@ -165,8 +165,16 @@ class LocalizationProblem:
     Every way to a cost value is counted, one evaluation per candidate pose, and
     refused past ``max_evaluations``: :meth:`cost`, :meth:`virtual_depth_at_cells` and
     :meth:`render_virtual`. The renderer, the fast backend and the pooled observation
-    are private; :meth:`variant` gives the same frame with another backend or cost
-    configuration that spends the same budget. The rest is read-only data.
+    are private (the object has fixed slots and read-only properties, and is not a
+    dataclass to be copied with a fresh counter); :meth:`variant` gives the same frame
+    with another backend or cost configuration that spends the same budget. The rest
+    is data: :attr:`prior`, :attr:`rig`, the observation (:attr:`depth_m`,
+    :attr:`mask`, read-only views; :attr:`cells`, :attr:`used_cells`, copies), and
+    :attr:`map` for trackers that work on the map's geometry themselves.
+
+    Each problem object counts its own evaluations: ``StereoLoc-v0``'s ``problem()``
+    called again with another ``max_evaluations`` builds a new problem with its own
+    counter.
 
     Args:
         prior: see :class:`Prior`.
