@@ -2,7 +2,7 @@
 
 Optimizers know nothing of poses. A tracking step hands one a :class:`FrameTask`: a
 batched cost over a box in R^d (a d-vector is a small perturbation of the frame's
-centre pose; :mod:`stereoloc_gym.geometry` ``perturb``), named anchor points (the
+centre pose; :mod:`stereoloc_gym.core.geometry` ``perturb``), named anchor points (the
 previous estimate, the constant-velocity prediction), the motion predicted by
 odometry, and a budget of cost evaluations. The optimizer returns a
 :class:`FrameResult`. Budgets are counted in evaluations; exceeding one is an error.

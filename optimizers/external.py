@@ -21,6 +21,8 @@ import warnings
 from typing import Any, ClassVar
 
 import numpy as np
+
+from stereoloc_gym.errors import MissingDependencyError
 from stereoloc_gym.optimizers.base import (
     FloatArray,
     FrameResult,
@@ -33,8 +35,6 @@ from stereoloc_gym.optimizers.registry import (
     register,
     register_prefix,
 )
-
-from stereoloc_gym.errors import MissingDependencyError
 
 _EXTRA_HINT = "install the optional extra: pip install 'stereoloc-gym[ng]'"
 

@@ -4,7 +4,7 @@ A generational GA at the frame's budget: the initial population is uniform in th
 box; each generation keeps the ``elitism`` best individuals (not re-evaluated) and
 breeds ``population - elitism`` children by binary tournament selection, crossover
 and Gaussian mutation. Out-of-box genes are redrawn uniformly in the box
-(:func:`~optimizers.base.resample_out_of_box`). The mutation step shrinks
+(:func:`~stereoloc_gym.optimizers.base.resample_out_of_box`). The mutation step shrinks
 geometrically with the fraction of the budget spent (non-uniform mutation), from
 ``mutation_frac * (high - low)`` to ``mutation_final`` times that.
 """
@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
+
 from stereoloc_gym.optimizers.base import (
     AskTellOptimizer,
     FloatArray,

@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
+
 from stereoloc_gym.optimizers.base import (
     FloatArray,
     FrameResult,

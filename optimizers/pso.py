@@ -4,8 +4,8 @@
 
 .. math:: v \\leftarrow w v + c_1 r_1 (p - x) + c_2 r_2 (g - x), \\quad x \\leftarrow x + v
 
-with velocity clamping and reflective bounds (:func:`~optimizers.base.clip_reverse`).
-The local-swarm trackers (``mpml``, ``spsl``, :mod:`optimizers.mpml`) reuse it.
+with velocity clamping and reflective bounds (:func:`~stereoloc_gym.optimizers.base.clip_reverse`).
+The local-swarm trackers (``mpml``, ``spsl``, :mod:`stereoloc_gym.optimizers.mpml`) reuse it.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
+
 from stereoloc_gym.optimizers.base import AskTellOptimizer, FloatArray, FrameTask, clip_reverse
 from stereoloc_gym.optimizers.registry import register
 

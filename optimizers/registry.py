@@ -3,7 +3,7 @@
 Built-in optimizers register with the :func:`register` class decorator when the
 :mod:`optimizers` package is imported. Third-party optimizers are discovered through
 the entry-point group ``stereoloc_gym.optimizers``: each entry point's name is the
-optimizer name and it must load to an :class:`~optimizers.base.Optimizer` subclass (or
+optimizer name and it must load to an :class:`~stereoloc_gym.optimizers.base.Optimizer` subclass (or
 a factory ``(rng, **params) -> Optimizer``). Plugins are discovered on the first lookup
 and each is imported only when its name is requested, so a broken plugin fails with an
 error naming it and its distribution, and never breaks the rest of the registry.
@@ -26,9 +26,9 @@ from importlib import metadata
 from typing import Any, TypeVar
 
 import numpy as np
-from stereoloc_gym.optimizers.base import Optimizer, OptimizerError
 
 from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.optimizers.base import Optimizer, OptimizerError
 
 ENTRY_POINT_GROUP = "stereoloc_gym.optimizers"
 """Entry-point group third-party optimizers register under."""

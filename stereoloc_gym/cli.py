@@ -216,7 +216,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 def _frame_grabber(env: Any) -> Any:
     """Wrap a StereoLoc-v0 env so that it renders an ``rgb_array`` frame after each step
-    (``.frames``); :func:`~stereoloc_gym.tracking.run_episode` drives it unchanged."""
+    (``.frames``); :func:`~stereoloc_gym.envs.episode.run_episode` drives it unchanged."""
     import gymnasium as gym
 
     class FrameGrabber(gym.Wrapper):

@@ -41,6 +41,7 @@ def installed_plugin(tmp_path, monkeypatch):
     """``tests/optimizers/plugin_pkg`` pip-installed into a scratch ``--target`` on
     ``sys.path``, with the optimizer registry rescanned; undone afterwards."""
     import setuptools
+
     from stereoloc_gym.optimizers.registry import refresh_plugins
 
     major, minor = (int(p) for p in setuptools.__version__.split(".")[:2])

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from stereoloc_gym.optimizers import FrameResult, FrameTask, Optimizer, OptimizerError
 
 from stereoloc_gym.calibration.offline import (
     CalibrationError,
@@ -24,6 +23,7 @@ from stereoloc_gym.calibration.offline import (
     write_calibration_file,
 )
 from stereoloc_gym.core.rig import read_calibration_file
+from stereoloc_gym.optimizers import FrameResult, FrameTask, Optimizer, OptimizerError
 
 SURVEY_GNSS = {
     "gnss__sigma_m": 0.005,

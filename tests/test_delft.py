@@ -11,13 +11,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from stereoloc_gym.optimizers import registry
 
 from stereoloc_gym.config.loading import load_scenario
 from stereoloc_gym.config.schema import ScenarioError
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 from stereoloc_gym.envs.episode import run_episode
 from stereoloc_gym.maps.pointcloud_io import write_point_cloud
+from stereoloc_gym.optimizers import registry
 from stereoloc_gym.sources.scene import build_map
 from stereoloc_gym.sources.synthetic import SyntheticSource
 

@@ -100,10 +100,9 @@ def test_every_exception_derives_from_stereoloc_error() -> None:
 
 
 def test_builtin_bases_are_kept() -> None:
-    from stereoloc_gym.optimizers import OptimizerError, PluginLoadError, UnknownOptimizerError
-
     from stereoloc_gym.bench.results import OutputLockedError
     from stereoloc_gym.config.schema import ScenarioError
+    from stereoloc_gym.optimizers import OptimizerError, PluginLoadError, UnknownOptimizerError
 
     assert issubclass(ScenarioError, ValueError)
     assert issubclass(OutputLockedError, RuntimeError)

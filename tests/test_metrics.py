@@ -1,4 +1,4 @@
-"""Tests of the localization error metrics (stereoloc_gym.metrics)."""
+"""Tests of the localization error metrics (stereoloc_gym.core.metrics)."""
 
 from __future__ import annotations
 

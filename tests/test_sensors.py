@@ -1,4 +1,4 @@
-"""Tests of the GNSS, outage and odometry models (stereoloc_gym.sensors)."""
+"""Tests of the GNSS, outage and odometry models (stereoloc_gym.sensing.sensors)."""
 
 from __future__ import annotations
 
@@ -414,3 +414,10 @@ def test_gnss_sample_from_arrays_takes_one_frame_of_a_series():
     off = GnssSample.from_arrays(valid, pos, rpy, sigma, 1)
     assert off.valid is False and off.sigma_m == 0.0
     np.testing.assert_array_equal(off.world_T_vehicle, np.eye(4))
+
+
+def test_gnss_sample_without_a_fix_follows_the_fill_rule():
+    g = GnssSample.no_fix()
+    assert g.valid is False and g.sigma_m == 0.0
+    assert np.array_equal(g.position_m, np.zeros(3)) and np.array_equal(g.rpy_rad, np.zeros(3))
+    assert np.array_equal(g.world_T_vehicle, np.eye(4))

@@ -1,4 +1,4 @@
-"""Tests of :mod:`stereoloc_gym.stereo` on real pyrender renderings and real OpenCV SGBM.
+"""Tests of :mod:`stereoloc_gym.sensing.stereo` on real pyrender renderings and real OpenCV SGBM.
 
 The scenes are built here with trimesh + pyrender (independent of the package's own
 city generator and renderer): textured quads for a road, building walls, a pole and

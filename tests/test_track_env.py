@@ -9,13 +9,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from stereoloc_gym.optimizers import FrameResult, FrameTask, Optimizer, OptimizerError, register
-from stereoloc_gym.optimizers import registry as reg
 
 from stereoloc_gym._registration import ENV_IDS
 from stereoloc_gym.core.geometry import perturb
 from stereoloc_gym.envs.episode import run_episode
 from stereoloc_gym.envs.track import StereoLocTrackEnv
+from stereoloc_gym.optimizers import FrameResult, FrameTask, Optimizer, OptimizerError, register
+from stereoloc_gym.optimizers import registry as reg
 
 TRACK = "stereoloc_gym:StereoLocTrack-v0"
 FAST = dict(scenario="urban_grid", stereo__mode="noise_model", tracker__budget=10)

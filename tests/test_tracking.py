@@ -9,12 +9,12 @@ import time
 
 import numpy as np
 import pytest
-from stereoloc_gym.optimizers import make_optimizer
 
 from stereoloc_gym.config.loading import load_scenario
 from stereoloc_gym.config.schema import ScenarioError, TrackerConfig
 from stereoloc_gym.core.geometry import perturb, relative_delta, xyzrpy_to_matrix
 from stereoloc_gym.envs.episode import run_episode
+from stereoloc_gym.optimizers import make_optimizer
 from stereoloc_gym.sensing.sensors import outage_mask
 from stereoloc_gym.tracking.kalman import PoseKalman
 from stereoloc_gym.tracking.policy import BootstrapError, BootstrapPolicy
@@ -289,7 +289,7 @@ def test_mpml_tracks_urban_grid_with_sgbm():
     Kalman bootstrap on the scenario's GNSS-INS (itself ~0.5 m off), then 30 frames
     on depth alone. The criterion is the mean over all 120 tracked frames; measured
     per seed: 0.42, 0.56, 0.22, 0.55 m (mean 0.44 m). The fast backend is used for
-    speed; ``test_backends_track_alike`` shows the reference gives the same.
+    speed; ``test_backends_score_a_drive_alike_and_both_track`` shows the reference scores alike.
     """
     rows = [_tracked_table("mpml", seed=s, cost={"backend": "fast"}) for s in MPML_SEEDS]
     print("\n" + HEADER)
@@ -321,7 +321,7 @@ def test_pf_tracks_urban_grid_with_sgbm_from_an_accurate_bootstrap():
 @pytest.mark.parametrize("bootstrap", ["scenario_gnss", "rtk_gnss"])
 def test_every_builtin_optimizer_tracks_urban_grid(bootstrap):
     extra = RTK_GNSS if bootstrap == "rtk_gnss" else {}
-    # the fast backend: equal to the reference (test_raycast.py, test_backends_track_alike)
+    # the fast backend scores like the reference (test_raycast.py, test_backends_score_...)
     rows = {name: _tracked_table(name, cost={"backend": "fast"}, **extra) for name in BUILTINS}
     print(f"\nbootstrap: {bootstrap}\n" + HEADER)
     for name, d in rows.items():
@@ -330,10 +330,45 @@ def test_every_builtin_optimizer_tracks_urban_grid(bootstrap):
 
 
 @pytest.mark.slow
-def test_backends_track_alike():
-    """Tracking 30 frames with the reference and with the fast backend: mean errors
-    within 2 cm of each other (the costs agree to ~0.002 px, see test_raycast.py)."""
-    ref = _tracked_table("mpml", seed=0, cost={"backend": "pyrender"})
-    fast = _tracked_table("mpml", seed=0, cost={"backend": "fast"})
-    print("\n" + HEADER + "\n" + _row("ref", ref) + "\n" + _row("fast", fast))
-    assert abs(ref["mean_translation_m_tracked"] - fast["mean_translation_m_tracked"]) < 0.02
+def test_backends_score_a_drive_alike_and_both_track():
+    """The reference and the fast backend along a whole drive (urban_grid, real SGBM,
+    35 frames): on the same candidate poses around the truth at every frame they pick
+    the same best candidate and agree on every cost to a small fraction of its spread;
+    and MPML tracks the 30 depth-only frames with either backend.
+
+    The two backends' mean tracking errors are not compared: a tracker is chaotic, so
+    last-bit differences in the costs move one seed's mean error by tens of centimetres
+    (0.42 m with the reference, 0.34 m with the fast backend on seed 0, the same at the
+    commit before the stage layout); only many seeds and a paired test compare them."""
+    import gymnasium as gym
+
+    kw = dict(scenario="urban_grid", episode_frames=35, **GNSS_OFF_AFTER_BOOTSTRAP)
+    envs = {
+        b: gym.make("stereoloc_gym:StereoLoc-v0", backend=b, **kw) for b in ("pyrender", "fast")
+    }
+    for e in envs.values():
+        e.reset(seed=0)
+    rng = np.random.default_rng(7)
+    same_best, rel_err = [], []
+    for k in range(34):
+        truth = envs["pyrender"].unwrapped.source.true_trajectory()[k]
+        d = np.concatenate([rng.normal(0, 0.4, (24, 3)), rng.normal(0, 0.01, (24, 3))], axis=1)
+        cand = np.concatenate([truth[None], perturb(truth, d)])
+        costs = {b: e.unwrapped.problem().cost(cand) for b, e in envs.items()}
+        same_best.append(costs["pyrender"].argmin() == costs["fast"].argmin())
+        rel_err.append(np.abs(costs["pyrender"] - costs["fast"]).max() / np.ptp(costs["pyrender"]))
+        for e in envs.values():
+            e.step(e.unwrapped.encode_pose(truth))
+    for e in envs.values():
+        e.close()
+    print(
+        f"\nsame best candidate at {np.mean(same_best):.0%} of frames; max |cost "
+        f"difference| / cost spread: median {np.median(rel_err):.4f}, max {np.max(rel_err):.4f}"
+    )
+    assert np.mean(same_best) >= 0.9
+    assert np.max(rel_err) < 0.05
+
+    for backend in ("pyrender", "fast"):
+        d = _tracked_table("mpml", seed=0, cost={"backend": backend})
+        print(HEADER + "\n" + _row(backend[:6], d))
+        assert not d["diverged"] and d["mean_translation_m_tracked"] < 0.75

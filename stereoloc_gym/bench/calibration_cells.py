@@ -1,7 +1,7 @@
 """Calibration cells of benchmark suites: their parameters and how one runs.
 
 A suite group with ``task = "calibration"`` (see :mod:`stereoloc_gym.bench`) runs
-:func:`~stereoloc_gym.calibration.calibrate_scenario` per (optimizer, seed); its
+:func:`~stereoloc_gym.calibration.offline.calibrate_scenario` per (optimizer, seed); its
 ``[groups.calibration]`` table takes the keys of :data:`CALIBRATION_DEFAULTS`.
 """
 
@@ -80,7 +80,7 @@ def run_calibration_cell(spec: dict[str, Any]) -> dict[str, Any]:
     """One calibration cell: build the training set, calibrate, summarise.
 
     Args:
-        spec: the cell's :meth:`~stereoloc_gym.bench.Cell.spec`.
+        spec: the cell's :meth:`~stereoloc_gym.bench.suites.Cell.spec`.
 
     Returns:
         The JSON-friendly summary of the results row.

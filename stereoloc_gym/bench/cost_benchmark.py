@@ -1,6 +1,6 @@
 """Benchmark of the cost backends: reference (pyrender) against fast (ray casting, splats).
 
-``python -m stereoloc_gym.benchmarks.cost`` prints, in one run and on the same frames
+``python -m stereoloc_gym.bench.cost_benchmark`` prints, in one run and on the same frames
 of the ``urban_grid`` scenario (SGBM stereo):
 
 a. MPML at 250 evaluations per frame: ms per frame with each backend and the ratio
@@ -317,7 +317,7 @@ def _fmt(v: float | None, spec: str = ".1f") -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its tables (Markdown)."""
-    ap = argparse.ArgumentParser(prog="python -m stereoloc_gym.benchmarks.cost")
+    ap = argparse.ArgumentParser(prog="python -m stereoloc_gym.bench.cost_benchmark")
     ap.add_argument("--quick", action="store_true", help="fewer frames, no 1M maps")
     ap.add_argument("--parts", default=",".join(PARTS), help=f"comma list of {PARTS}")
     ap.add_argument("--frames", type=int, default=None, help="tracked frames (default 10, quick 4)")

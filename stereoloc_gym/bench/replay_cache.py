@@ -2,8 +2,8 @@
 
 Every optimizer cell of a (scenario, seed) sees the same sensor data, so the runner
 renders and matches each (scenario content, seed) once, as a native log
-(:func:`~stereoloc_gym.logs.export.export_episode`) under a cache directory, and
-runs every cell from that log (:class:`~stereoloc_gym.logs.replay.RecordedSource`).
+(:func:`~stereoloc_gym.envs.export.export_episode`) under a cache directory, and
+runs every cell from that log (:class:`~stereoloc_gym.sources.recorded.RecordedSource`).
 The replay reproduces the live observations bit for bit, so the results are those
 of live episodes. The cache key is the SHA-1 of the loaded scenario's content (all
 keys after overrides, not its path), of the files it reads its world and map from,
@@ -34,7 +34,7 @@ def scenario_hash(scenario: Any) -> str:
     bytes of its world and map files, and the package version.
 
     Args:
-        scenario: a loaded :class:`~stereoloc_gym.scenario.Scenario`.
+        scenario: a loaded :class:`~stereoloc_gym.config.schema.Scenario`.
     """
     from stereoloc_gym import __version__
     from stereoloc_gym.config.paths import resolve_relative, resolve_world_path

@@ -18,15 +18,15 @@ table tag, ``""`` if none), ``tables`` (list of str), ``dataset`` (str), ``scena
 (str), ``optimizer`` (str), ``seed`` (int), ``overrides`` (nested dict of scenario
 overrides), ``optimizer_params`` (dict), ``status`` (``"ok"`` | ``"failed"``), ``error``
 (``null`` or a one-line message followed by the traceback summary), ``summary``
-(``null`` for failed cells, else every :class:`~stereoloc_gym.metrics.EpisodeSummary`
+(``null`` for failed cells, else every :class:`~stereoloc_gym.core.metrics.EpisodeSummary`
 metric (NaN written as ``null``) plus ``ms_per_frame``, ``evaluations_per_frame``,
 ``frames``, ``frames_tracked``, ``init_frames``, ``terminated`` and the ``*_tracked``
-statistics of :meth:`~stereoloc_gym.tracking.EpisodeResult.to_json_dict`),
+statistics of :meth:`~stereoloc_gym.envs.episode.EpisodeResult.to_json_dict`),
 ``wall_time_s`` (float), ``finished_at`` (ISO-8601 UTC), ``executor`` (str) and
 ``versions`` (``stereoloc_gym``, ``numpy``, ``opencv``, ``pyrender``, ``python``).
-Calibration cells (:mod:`stereoloc_gym.bench_calib`) add ``task`` (``"calibration"``)
+Calibration cells (:mod:`stereoloc_gym.bench.calibration_cells`) add ``task`` (``"calibration"``)
 and ``calibration`` (the group's calibration parameters); their ``summary`` holds the
-:class:`~stereoloc_gym.calibration.CalibrationResult` (``feature_space``,
+:class:`~stereoloc_gym.calibration.offline.CalibrationResult` (``feature_space``,
 ``translation_mm``, ``rotation_deg``, ``evaluations``, ``wall_time_s`` of the search,
 ``vehicle_T_camera_xyzrpy`` ...) and the training set (``frames``,
 ``training_frames``, ``prune``, ``guess_xyzrpy``, ``limits_xyzrpy``,
@@ -44,7 +44,7 @@ per scored frame: ``frame`` (int), ``t_s`` (float, s), ``mode`` (``"bootstrap"``
 **TUM** files: an optional ``#`` comment line, then one line per frame
 ``timestamp tx ty tz qx qy qz qw`` (seconds, metres, unit quaternion with ``qw >= 0``),
 space separated: the format ``evo`` and the TUM RGB-D tools read (8 columns). The pose
-is ``world_T_vehicle`` of :mod:`stereoloc_gym.env`.
+is ``world_T_vehicle`` of :mod:`stereoloc_gym.envs.stereoloc`.
 
 **Commit order.** Per cell: the trajectories (each written to a temporary file and
 renamed), then the steps line, then the results row last; each line is appended in one

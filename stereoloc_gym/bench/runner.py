@@ -3,11 +3,11 @@
 A *suite* (``scenarios/suites/NAME.toml``, shipped in ``stereoloc_gym.scenarios``, or a
 path) lists *groups*; each group crosses one scenario (with overrides) with optimizers
 and seeds, and every (group, optimizer, seed) is a *cell*: one
-:func:`~stereoloc_gym.tracking.run_episode`. :func:`run_suite` runs the cells that have
+:func:`~stereoloc_gym.envs.episode.run_episode`. :func:`run_suite` runs the cells that have
 no results row yet (a finished cell is never recomputed), in a ``spawn`` process pool
 or as Ray tasks, and only the parent process writes the output (through
-:mod:`stereoloc_gym.results_io`). Local runs render each (scenario content, seed) once
-and replay it for every optimizer (:mod:`stereoloc_gym.logs.replay_cache`).
+:mod:`stereoloc_gym.bench.results`). Local runs render each (scenario content, seed) once
+and replay it for every optimizer (:mod:`stereoloc_gym.bench.replay_cache`).
 
 Suite schema (unknown keys and wrong types are errors naming the file and key)::
 
@@ -55,7 +55,7 @@ so the trials of a group share it::
     backend = "fast"
 
 Override *values* are checked when the cell runs (by
-:func:`~stereoloc_gym.scenario.load_scenario`): a cell whose scenario or optimizer is
+:func:`~stereoloc_gym.config.loading.load_scenario`): a cell whose scenario or optimizer is
 broken is recorded with ``status = "failed"`` and the suite goes on;
 :func:`check_suite` lists such problems up front.
 
@@ -136,7 +136,7 @@ def run_suite(
     With ``replay`` (the default, local executor), each (scenario content, seed) is
     rendered once into ``out_dir/.replay/`` and every optimizer cell of it runs from
     that log; the results equal live episodes bit for bit
-    (:mod:`stereoloc_gym.logs.replay_cache`). An edited scenario is rendered again.
+    (:mod:`stereoloc_gym.bench.replay_cache`). An edited scenario is rendered again.
 
     Args:
         suite: a :class:`Suite`, a shipped suite name or a path.

@@ -60,7 +60,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
 
     Args:
         spec: :meth:`Cell.spec`, optionally with ``"replay_dir"``: run the episode from
-            the replay cache there (:mod:`stereoloc_gym.logs.replay_cache`).
+            the replay cache there (:mod:`stereoloc_gym.bench.replay_cache`).
 
     Returns:
         ``{"cell_id", "status", "error", "summary", "records", "t_s", "est", "gt",

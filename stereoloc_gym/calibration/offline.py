@@ -14,19 +14,19 @@ the GNSS-INS reading as the sensors give it (noisy), never the truth.
 **Parametrisation.** 6-dim ``X = [dx, dy, dz, droll, dpitch, dyaw]`` (m, rad): an
 additive offset of the ``[x, y, z, roll, pitch, yaw]`` of the left camera's
 vehicle-aligned frame (x forward, y left, z up; the rig's convention, see
-:class:`~stereoloc_gym.scenario.RigConfig`) from a rough hand-measured *guess*; the
+:class:`~stereoloc_gym.config.schema.RigConfig`) from a rough hand-measured *guess*; the
 search box is ``+-limits``. The optical ``vehicle_T_camera`` is derived from it
 (``aligned @ ALIGNED_T_OPTICAL``).
 
 **Objective.** ``J(C) = sum_k cost_k(W_k @ C @ inv(C_rig))``: each training frame's
-:class:`~stereoloc_gym.problem.LocalizationProblem` renders at ``world_T_vehicle @
+:class:`~stereoloc_gym.localization.problem.LocalizationProblem` renders at ``world_T_vehicle @
 rig.vehicle_T_camera``, so a candidate camera ``C`` for the frame of GNSS-INS pose
 ``W_k`` is scored by passing ``W_k @ C @ inv(rig.vehicle_T_camera)``. One candidate
 costs one evaluation, whatever the number of frames.
 
 **Errors** (:class:`CalibrationResult`): of the estimated optical ``vehicle_T_camera``
 against the true one: translation (mm), rotation angle (deg) and the paper's 7-dim
-feature-space distance (:mod:`stereoloc_gym.metrics`), computed on the optical
+feature-space distance (:mod:`stereoloc_gym.core.metrics`), computed on the optical
 transform, whose rotation (about 120 deg) keeps the axis-angle vector well defined.
 """
 
@@ -427,7 +427,7 @@ def calibrate(
 ) -> CalibrationResult:
     """Solve a calibration task with a registered optimizer.
 
-    The optimizer runs through :func:`~optimizers.checked_solve`, so the budget, the
+    The optimizer runs through :func:`~stereoloc_gym.optimizers.checked_solve`, so the budget, the
     box and finiteness are enforced and errors name the optimizer.
 
     Args:

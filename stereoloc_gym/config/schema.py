@@ -184,7 +184,7 @@ class MapConfig:
             this many of those frames (removes matching outliers).
 
     Map kinds built from a log (``world.kind = "log"``, see
-    :mod:`stereoloc_gym.logs.mapping`): ``"stereo"``, the log's own stereo depth
+    :mod:`stereoloc_gym.sources.log_maps`): ``"stereo"``, the log's own stereo depth
     (matched and pruned like the env's observations) back-projected with the
     ground-truth poses, up to ``max_range_m`` from the camera: a *self-map*, made
     from the very frames the episode replays; ``"lidar"``, the log's lidar scans
@@ -394,7 +394,7 @@ class ClutterConfig:
 
 @dataclass(frozen=True)
 class CostConfig:
-    """The depth cost trackers minimise (see :mod:`stereoloc_gym.cost`).
+    """The depth cost trackers minimise (see :mod:`stereoloc_gym.localization.cost`).
 
     Attributes:
         downsample: the virtual depth is rendered at ``1/downsample`` of the rig
@@ -442,7 +442,7 @@ class TrackerConfig:
     optimizer_params={"inertia": 0.2})``.
 
     Attributes:
-        optimizer: registry name of the optimizer (``optimizers.available()``).
+        optimizer: registry name of the optimizer (``stereoloc_gym.optimizers.available()``).
         budget: cost evaluations per tracked frame.
         prediction: the ``"predicted"`` anchor (MPML's second swarm):
             ``"odometry"`` (default), the previous estimate moved by the frame's wheel

@@ -6,7 +6,7 @@ Per frame (:func:`step_errors`, :func:`step_errors_batch`):
 * ``rotation_deg``: angle of the relative rotation ``R_true^T R_est``, degrees.
 * ``feature_space``: the paper's metric, the Euclidean norm of the difference of the
   7-dim vectors ``[e_x, e_y, e_z, theta, t_x, t_y, t_z]`` of the two poses (see
-  :func:`stereoloc_gym.geometry.matrix_to_feature7`), mixing a unit axis, radians
+  :func:`stereoloc_gym.core.geometry.matrix_to_feature7`), mixing a unit axis, radians
   and metres.
 
   The axis-angle pair is not unique: ``(e, theta)``, ``(-e, -theta)`` and their

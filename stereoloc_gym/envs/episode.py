@@ -45,7 +45,7 @@ class EpisodeResult:
         seed: episode seed.
         records: one :class:`StepRecord` per scored frame.
         estimates: ``(T, 4, 4)`` the scored estimates.
-        summary: :func:`~stereoloc_gym.metrics.summarize` over all frames.
+        summary: :func:`~stereoloc_gym.core.metrics.summarize` over all frames.
         summary_tracked: the same over the tracked frames only (``None`` if none).
         init_frames: frames where the tracker was (re)initialised from the Kalman state.
         ms_per_frame: mean search wall time over tracked frames, ms (0 if none).

@@ -13,7 +13,7 @@ frame and writes what the sensors gave (see :mod:`stereoloc_gym.logs.native`):
 * the world's extent (``bounds_xy``), so the replaying env encodes actions in the
   same pose box as the live one.
 
-A replay (:class:`~stereoloc_gym.logs.replay.RecordedSource` with the same
+A replay (:class:`~stereoloc_gym.sources.recorded.RecordedSource` with the same
 scenario) then reproduces the live observations bit for bit (with ``depth="npy"``;
 ``"png"`` stores millimetres).
 """

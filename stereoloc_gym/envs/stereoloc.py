@@ -4,7 +4,7 @@ Each step the env hands out the observation of frame ``k`` (stereo depth, the
 pruning mask, the GNSS-INS reading and its validity, odometry, optionally the
 images), takes the caller's pose estimate of that frame as the action, scores it
 against the hidden ground truth and moves on to frame ``k + 1``. Trackers get the
-frame's :class:`~stereoloc_gym.problem.LocalizationProblem` from
+frame's :class:`~stereoloc_gym.localization.problem.LocalizationProblem` from
 ``env.unwrapped.problem()``.
 
 **Action encoding.** The action is the pose estimate ``[x, y, z, roll, pitch, yaw]``
@@ -27,7 +27,8 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.loading import load_scenario
 from stereoloc_gym.config.rigs import tracker_rig
-from stereoloc_gym.config.schema import Scenario
+from stereoloc_gym.config.schema import Scenario, ScenarioError
+from stereoloc_gym.config.validation import validate
 from stereoloc_gym.core.geometry import matrix_to_xyzrpy, xyzrpy_to_matrix
 from stereoloc_gym.core.metrics import step_errors
 from stereoloc_gym.envs.frame_view import FrameSnapshot, FrameView
@@ -69,7 +70,7 @@ class StereoLocEnv(gym.Env):
             are always rendered with pyrender.
         render_mode: ``None`` or ``"rgb_array"``.
         images: include the left and right images in the observation.
-        source: an :class:`~stereoloc_gym.source.EpisodeSource` to replay instead of
+        source: an :class:`~stereoloc_gym.sources.protocol.EpisodeSource` to replay instead of
             the scenario's own source (its synthetic world, or its log for
             ``world.kind = "log"``) (the scenario still sets the cost, the
             stereo matcher and the divergence threshold).
@@ -115,7 +116,8 @@ class StereoLocEnv(gym.Env):
             )
         if isinstance(scenario, Scenario):
             if overrides:
-                raise ValueError("overrides need a scenario name or path, not a Scenario object")
+                raise ScenarioError("overrides need a scenario name or path, not a Scenario object")
+            validate(scenario)  # a Scenario built in code passes the same front door as a file
             self.scenario = scenario
         else:
             self.scenario = load_scenario(scenario, **overrides)

@@ -1,7 +1,7 @@
 """``StereoLocTrack-v0``: the env runs the tracker; the agent tunes its search per frame.
 
 Each step runs the :mod:`stereoloc_gym.tracking` loop on one frame of an inner
-:class:`~stereoloc_gym.env.StereoLocEnv` (bootstrap from GNSS-INS through the Kalman
+:class:`~stereoloc_gym.envs.stereoloc.StereoLocEnv` (bootstrap from GNSS-INS through the Kalman
 filter, then the optimizer on the depth cost) and scores the estimate there::
 
     env = gymnasium.make("stereoloc_gym:StereoLocTrack-v0", scenario="urban_grid",
@@ -12,7 +12,7 @@ filter, then the optimizer on the depth cost) and scores the estimate there::
 ``a[1]`` is the share of the budget, ``max(min(5, budget), round(a1 * budget))``
 evaluations. The action is ignored on bootstrap/reinit frames (no search runs).
 ``[0.5, 1.0]`` is the plain tracker, bit-identical to
-:func:`~stereoloc_gym.tracking.run_episode` with the same seed.
+:func:`~stereoloc_gym.envs.episode.run_episode` with the same seed.
 
 **Observation**: StereoLoc-v0's plus ``estimate`` (the tracker's latest estimate,
 normalised like StereoLoc-v0's action, zeros after ``reset``) and ``mode`` (of the

@@ -1,6 +1,6 @@
 """The fast virtual-depth backend for point maps: a z-buffer of point splats at the cells.
 
-The reference (:class:`stereoloc_gym.render.MapRenderer`) draws a point map as
+The reference (:class:`stereoloc_gym.render.renderer.MapRenderer`) draws a point map as
 OpenGL points of ``point_size_px`` pixels on the cost grid and reads the depth
 buffer. :class:`PointCaster` computes the same z-buffer, but only at the cost's
 sampled cells, for every candidate of a batch (numba, one thread per candidate):
@@ -21,7 +21,7 @@ sampled cells, for every candidate of a batch (numba, one thread per candidate):
 A cell that no splat covers is 0 (a hole in the survey).
 
 **Bounded hot path.** The points are sorted into tiles once
-(:mod:`stereoloc_gym.tiles`); only the tiles within ``cull_radius_m`` of the
+(:mod:`stereoloc_gym.fast.tiles`); only the tiles within ``cull_radius_m`` of the
 vehicle's tile are in the active buffer, rebuilt on tile crossings. Within it a
 *view cull* keeps the points that any camera within ``view_radius_m`` and
 ``view_angle_deg`` of a reference camera can draw (the frustum's side planes
@@ -194,7 +194,7 @@ class PointCaster:
         znear_m, zfar_m: the reference camera's clip planes (default 0.2 m and
             ``4 * max_depth_m``).
         clip_centre: drop points whose centre projects outside the viewport.
-        threads: numba threads (default: :func:`~stereoloc_gym.raycast.default_threads`).
+        threads: numba threads (default: :func:`~stereoloc_gym.fast.common.default_threads`).
         tile_m: tile edge of the active buffer, metres; ``None``: every point.
         view_radius_m, view_angle_deg: bounds of the cached view cull.
 
@@ -222,7 +222,7 @@ class PointCaster:
         if map_model.kind != "points":
             raise FastBackendError(
                 f"the point caster needs a point map; this map is {map_model.kind!r} "
-                "(mesh maps use stereoloc_gym.raycast.RayCaster)"
+                "(mesh maps use stereoloc_gym.fast.raycast.RayCaster)"
             )
         if map_model.points_m is None or len(map_model.points_m) == 0:
             raise FastBackendError("point map has no points (MapModel.points_m is empty)")

@@ -1,6 +1,6 @@
 """The fast virtual-depth backend: Embree ray casting at the sampled cost cells only.
 
-The reference backend (:class:`stereoloc_gym.render.MapRenderer`) rasterises the
+The reference backend (:class:`stereoloc_gym.render.renderer.MapRenderer`) rasterises the
 whole cost grid for every candidate and the cost then reads a thousand or so cells
 of it. :class:`RayCaster` casts exactly one ray per sampled cell and candidate,
 through the same pixel centre of the same scaled camera, against the same mesh,
@@ -9,21 +9,21 @@ and returns the same z-depth (a ray ``o + t d`` with the camera-frame direction
 
 **Range.** Rays end at ``range_m`` of z-depth (default ``VIRTUAL_RANGE_FACTOR *
 max_depth_m``, the range the cost uses; beyond it a surface counts as sky, see
-:mod:`stereoloc_gym.cost`), and a ray that hits nothing before it returns 0.
+:mod:`stereoloc_gym.localization.cost`), and a ray that hits nothing before it returns 0.
 
 **Bounded hot path.** The map's triangles are sorted into square tiles once
-(:mod:`stereoloc_gym.tiles`); the Embree scene holds only the tiles within the
+(:mod:`stereoloc_gym.fast.tiles`); the Embree scene holds only the tiles within the
 rays' reach (``range_m`` times the longest cell ray) of the vehicle's tile and is
 rebuilt when the vehicle crosses into another tile. Per-frame cost therefore does
 not grow with the size of the map, and the result is exactly that of a scene of
 the whole map (``tile_m=None``).
 
-**Tracing** (:mod:`stereoloc_gym.embree`): one compiled loop builds the rays and
+**Tracing** (:mod:`stereoloc_gym.fast.embree`): one compiled loop builds the rays and
 traces them in packets of 8 (``rtcIntersect8``), split over ``threads`` numba
 threads (default: numba's thread count, at most 4) packet by packet, so results
 are identical for any thread count, and equal to one ``rtcIntersect1`` per ray.
 
-Only mesh maps; point maps have their own backend (:mod:`stereoloc_gym.pointcast`).
+Only mesh maps; point maps have their own backend (:mod:`stereoloc_gym.fast.pointcast`).
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def map_triangles(map_model: MapModel) -> NDArray[np.float32]:
     if map_model.kind != "mesh":
         raise FastBackendError(
             f"the ray caster needs a mesh map; this map is {map_model.kind!r} "
-            "(point maps use stereoloc_gym.pointcast.PointCaster)"
+            "(point maps use stereoloc_gym.fast.pointcast.PointCaster)"
         )
     geoms = [p.mesh for p in map_model.parts] or (
         [map_model.mesh] if map_model.mesh is not None else []

@@ -13,13 +13,13 @@ def fast_backend_for(
     """The fast backend serving the same map, grid and range as a reference renderer.
 
     Args:
-        renderer: the reference :class:`~stereoloc_gym.render.MapRenderer` of the cost.
+        renderer: the reference :class:`~stereoloc_gym.render.renderer.MapRenderer` of the cost.
         threads: threads per batch (default: :func:`default_threads`).
         tile_m: tile edge of the active submap, metres (``None``: the whole map).
 
     Returns:
         A :class:`RayCaster` for a mesh map, a
-        :class:`~stereoloc_gym.pointcast.PointCaster` (same splat size and cull
+        :class:`~stereoloc_gym.fast.pointcast.PointCaster` (same splat size and cull
         radius as the renderer) for a point map; both have ``depth_at_cells``.
     """
     if renderer.map.kind == "points":

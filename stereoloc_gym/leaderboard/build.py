@@ -9,10 +9,10 @@ by :mod:`stereoloc_gym.bench`), the ``steps.jsonl`` beside it and the TUM files 
   failed cells as failed rows; a two-sided Mann-Whitney U test of the best optimizer
   against each other one over per-seed mean translation error, Holm-Bonferroni
   corrected; a calibration table for calibration cells (``"task": "calibration"``, see
-  :mod:`stereoloc_gym.leaderboard_calib`); paper-style tables for the cells tagged
+  :mod:`stereoloc_gym.leaderboard.calibration`); paper-style tables for the cells tagged
   ``table1`` .. ``table6``; and how the run was made.
 * ``index.html``: the same tables on a self-contained page (inline CSS, no scripts, no
-  external resources) with the plots of :mod:`stereoloc_gym.plots` as PNGs beside it.
+  external resources) with the plots of :mod:`stereoloc_gym.leaderboard.plots` as PNGs beside it.
 
 The output is a pure function of the input files: the same inputs give byte-identical
 ``README.md`` and ``index.html`` (PNG bytes may differ between matplotlib versions).

@@ -6,7 +6,7 @@ cross streets, poles, trees, parked cars). :func:`observability` measures, at a
 pose, the rise of the cost for offsets along the vehicle's heading (along the
 street), across it, and in yaw, and the curvature in each direction;
 :func:`argmin_bias` finds where the minimum lies along an axis, to compare cost
-variants. ``python -m stereoloc_gym.analysis`` prints the table for sampled poses
+variants. ``python -m stereoloc_gym.localization.analysis`` prints the table for sampled poses
 of ``urban_grid``.
 """
 

@@ -1,7 +1,7 @@
 """Recorded drives: readers of KITTI and of the project's own log format, and the
-episode source that replays them (see :mod:`stereoloc_gym.logs.recording`). The GNSS
-noise fit to real fixes is :mod:`stereoloc_gym.logs.gnss_fit` (not imported here, so
-that ``python -m stereoloc_gym.logs.gnss_fit`` runs it cleanly)."""
+episode source that replays them (see :mod:`stereoloc_gym.recordings.recording`). The GNSS
+noise fit to real fixes is :mod:`stereoloc_gym.recordings.gnss_fit` (not imported here, so
+that ``python -m stereoloc_gym.recordings.gnss_fit`` runs it cleanly)."""
 
 from stereoloc_gym.recordings.frames import load_depth, load_image, read_velodyne_bin
 from stereoloc_gym.recordings.kitti import (

@@ -1,8 +1,8 @@
 """Loading one frame's sensor files: images, depth maps, lidar scans.
 
 The replay reads these lazily, frame by frame, through the paths of
-:class:`~stereoloc_gym.logs.recording.FrameFiles`. Every failure is a
-:class:`~stereoloc_gym.logs.recording.RecordingError` naming the file and the frame.
+:class:`~stereoloc_gym.recordings.types.FrameFiles`. Every failure is a
+:class:`~stereoloc_gym.recordings.types.RecordingError` naming the file and the frame.
 """
 
 from __future__ import annotations

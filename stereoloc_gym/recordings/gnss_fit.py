@@ -1,7 +1,7 @@
 """Fit the scenario's GNSS error model to real fixes recorded against a ground truth.
 
-The model is the one :func:`stereoloc_gym.sensors.simulate_gnss` draws from
-(``[gnss]`` of a scenario, :class:`stereoloc_gym.scenario.GnssConfig`): per horizontal
+The model is the one :func:`stereoloc_gym.sensing.sensors.simulate_gnss` draws from
+(``[gnss]`` of a scenario, :class:`stereoloc_gym.config.schema.GnssConfig`): per horizontal
 axis, error = white noise (``sigma_m``) + a first-order Gauss-Markov bias (stationary
 ``bias_sigma_m``, correlation time ``bias_tau_s``). Its autocovariance is::
 
@@ -15,13 +15,13 @@ fits ``bias_sigma_m`` and ``bias_tau_s`` to ``C(lag > 0)`` by weighted least squ
 ``sigma_m`` is what ``C(0)`` leaves. The alignment absorbs the residuals' mean and a
 small rotation, so a bias that is slow compared with the record is underestimated.
 
-``python -m stereoloc_gym.logs.gnss_fit`` runs it on the shipped real data: the 470
+``python -m stereoloc_gym.recordings.gnss_fit`` runs it on the shipped real data: the 470
 GPS fixes of KITTI raw drive 2011_10_03_0027 (``kitti_gps/KittiGps_converted.txt``,
 about 1 Hz) against the ground truth of the same drive, odometry sequence 00
 (``kitti_odometry/poses/00.txt``, camera-0 poses at 10 Hz nominal; the shipped copy
 has no ``times.txt`` and ``KittiGps_metadata.txt`` is empty, so the clock offset and
 the frame period are searched). The camera poses are moved to the OXTS unit with
-:data:`~stereoloc_gym.logs.kitti_odometry.NOMINAL_VEHICLE_T_CAM0` before the fit.
+:data:`~stereoloc_gym.recordings.kitti_odometry.NOMINAL_VEHICLE_T_CAM0` before the fit.
 """
 
 from __future__ import annotations
@@ -428,7 +428,7 @@ def format_fits(fits: dict[str, GnssFit], gt_period_s: float = 0.1) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Fit the GNSS model to the shipped KITTI GPS fixes and print the table."""
     p = argparse.ArgumentParser(
-        prog="python -m stereoloc_gym.logs.gnss_fit",
+        prog="python -m stereoloc_gym.recordings.gnss_fit",
         description="Fit the [gnss] error model to KITTI GPS fixes against odometry ground truth.",
     )
     p.add_argument("--gps", type=Path, default=_shipped("kitti_gps", "KittiGps_converted.txt"))

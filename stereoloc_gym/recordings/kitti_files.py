@@ -4,7 +4,7 @@ Calibration files (``key: v0 v1 ...`` lines), pose files (12 floats per line, a
 row-major ``3x4`` ``[R | t]``), ``times.txt`` (seconds, one per line) and raw-data
 ``timestamps.txt`` (``YYYY-MM-DD HH:MM:SS.fffffffff``), and the GPS fixes of
 ``kitti_gps/KittiGps_converted.txt`` (``Time,X,Y,Z`` rows). Every error is a
-:class:`~stereoloc_gym.logs.recording.RecordingError` naming the file and the line
+:class:`~stereoloc_gym.recordings.types.RecordingError` naming the file and the line
 or key at fault. All functions are pure (they only read files).
 """
 

@@ -16,7 +16,7 @@ exist (then every frame must have its file), else the :class:`FrameFiles` fields
 ``None``; ``require_images=True`` turns their absence into an error.
 
 Ground truth: the OXTS pose (vehicle = the OXTS IMU: x forward, y left, z up),
-converted as in :mod:`stereoloc_gym.logs.oxts`: world = local east-north-up, origin
+converted as in :mod:`stereoloc_gym.recordings.oxts`: world = local east-north-up, origin
 at the first returned fix (the IMU, not the ground), whose ``(lat, lon, alt)`` is
 ``Recording.geodetic_origin``. The same fixes feed ``Recording.gnss`` (valid where
 ``pos_accuracy`` is finite and positive, ``sigma_m = pos_accuracy``, ``rpy_rad`` the

@@ -54,7 +54,7 @@ frame is at 0) must be the same in every file:
 
 :func:`read_native` checks everything it can without decoding images (files, CSV
 columns and values, rigid poses, timestamps, frame counts, image and depth sizes)
-and raises :class:`~stereoloc_gym.logs.recording.RecordingError` naming the file and
+and raises :class:`~stereoloc_gym.recordings.types.RecordingError` naming the file and
 the frame, line or field. :class:`NativeLogWriter` writes a log frame by frame into a
 temporary directory beside the target and renames it into place at the end, so an
 interrupted write never leaves a half-written log. ``docs/log_format.md`` is the same

@@ -20,7 +20,7 @@ class RecordingError(StereoLocError, ValueError):
 class RecordedGnss:
     """GNSS-INS readings as logged, one per frame.
 
-    Fill rule as :class:`stereoloc_gym.source.GnssSample`: zeros where ``valid`` is
+    Fill rule as :class:`stereoloc_gym.sensing.frames.GnssSample`: zeros where ``valid`` is
     False, never NaN.
 
     Attributes:

@@ -11,7 +11,7 @@ bound to one context only):
   compares against, and a virtual image for trackers that match features.
 
 Camera poses are given in the OpenCV convention (``world_T_camera``); the conversion
-to pyrender's OpenGL camera is :func:`stereoloc_gym.geometry.opengl_T_opencv` alone.
+to pyrender's OpenGL camera is :func:`stereoloc_gym.core.geometry.opengl_T_opencv` alone.
 pyrender places pixel centres at half-integers, OpenCV at integers: the intrinsics
 passed to pyrender are shifted by half a pixel so that a point projecting to OpenCV
 pixel ``(u, v)`` lands in row ``v``, column ``u`` of the rendered image.

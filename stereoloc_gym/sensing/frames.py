@@ -31,6 +31,11 @@ class GnssSample:
     sigma_m: float
 
     @classmethod
+    def no_fix(cls) -> GnssSample:
+        """The reading of a frame without a fix (the fill rule: zeros, ``valid`` False)."""
+        return cls(valid=False, position_m=np.zeros(3), rpy_rad=np.zeros(3), sigma_m=0.0)
+
+    @classmethod
     def from_arrays(
         cls,
         valid: ArrayLike,

@@ -1,7 +1,7 @@
 """Prior maps built from a recorded drive (pure functions of the recording).
 
 * :func:`stereo_mapping_pass`: the log's own stereo depth (SGBM and v-disparity
-  pruning through :class:`~stereoloc_gym.stereo_pipeline.StereoPipeline`, exactly as
+  pruning through :class:`~stereoloc_gym.sensing.pipeline.StereoPipeline`, exactly as
   the env makes its observations) back-projected with the ground-truth poses. Used
   on the frames an episode replays, this is a *self-map*: the map and the
   observations share the stereo errors, so it measures how well a tracker follows a
@@ -120,7 +120,7 @@ def stereo_mapping_pass(
     if not rng_m > 0:
         raise ValueError(f"max_range_m must be > 0, got {max_range_m}")
     pipeline = StereoPipeline(stereo_cfg, rig)
-    no_gnss = GnssSample(False, np.zeros(3), np.zeros(3), 0.0)
+    no_gnss = GnssSample.no_fix()
     chunks = []
     for k in range(0, len(recording), stride):
         left, right, depth, disp = frame_sensor_data(recording, k)

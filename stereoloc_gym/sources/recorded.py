@@ -1,23 +1,23 @@
 """Replaying a recorded drive in the env: :class:`RecordedSource`.
 
-A :class:`~stereoloc_gym.logs.recording.Recording` becomes an
-:class:`~stereoloc_gym.source.EpisodeSource`: every frame's images, depth or
+A :class:`~stereoloc_gym.recordings.recording.Recording` becomes an
+:class:`~stereoloc_gym.sources.protocol.EpisodeSource`: every frame's images, depth or
 disparity come from the log's files; the ground truth from its poses. Per episode
 (:meth:`RecordedSource.reset`) the source draws five child generators from the
-episode generator in the same order as :class:`~stereoloc_gym.source.SyntheticSource`
+episode generator in the same order as :class:`~stereoloc_gym.sources.synthetic.SyntheticSource`
 (route, clutter, GNSS, odometry, stereo), and uses the GNSS and odometry ones:
 
 * GNSS: the log's own readings when it has them and ``log.gnss = "recorded"``,
   else simulated from the ground truth with
-  :func:`~stereoloc_gym.sensors.simulate_gnss` (the scenario's ``[gnss]``, open
+  :func:`~stereoloc_gym.sensing.sensors.simulate_gnss` (the scenario's ``[gnss]``, open
   sky). The scenario's ``[outages]`` script applies in both cases: a recorded fix
   on an outage frame is dropped (readings on invalid frames are zeros).
 * odometry: the log's own when it has it, else
-  :func:`~stereoloc_gym.sensors.simulate_odometry` over the speed and yaw rate
+  :func:`~stereoloc_gym.sensing.sensors.simulate_odometry` over the speed and yaw rate
   derived from the poses (:func:`trajectory_from_poses`).
 
 The map is the scenario's: for ``world.kind = "log"`` one built from the log
-(``map.kind = "stereo"`` or ``"lidar"``, see :mod:`stereoloc_gym.logs.mapping`,
+(``map.kind = "stereo"`` or ``"lidar"``, see :mod:`stereoloc_gym.sources.log_maps`,
 cached per scenario); for a synthetic scenario (replaying an episode exported from
 it) the scenario's own map.
 """
@@ -208,7 +208,7 @@ def _check_rate(recording: Recording, rate_hz: float, where: str) -> None:
 
 
 class RecordedSource:
-    """An :class:`~stereoloc_gym.source.EpisodeSource` replaying a recording.
+    """An :class:`~stereoloc_gym.sources.protocol.EpisodeSource` replaying a recording.
 
     Args:
         recording: the drive (already clipped to the frames to replay).

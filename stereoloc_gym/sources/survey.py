@@ -6,7 +6,7 @@ stop a 360-degree sensor ``survey_height_m`` above the ground scans the *static*
 world: four level pinhole depth cameras at 90-degree yaw steps, each 90 degrees
 wide and seeing ``survey_up_deg`` above and as far (at least ``SURVEY_DOWN_DEG``)
 below the horizon, like a 360-degree lidar, rendered with
-:class:`~stereoloc_gym.render.MapRenderer` from the mesh
+:class:`~stereoloc_gym.render.renderer.MapRenderer` from the mesh
 map. Every depth pixel within ``max_range_m`` (3D range from the sensor) is
 back-projected to a world point (through the position inside the pixel where the
 renderer really samples depth, see :func:`depth_sample_offset_px`). The union of

@@ -9,7 +9,13 @@ import warnings
 from typing import Any
 
 from stereoloc_gym.tracking.kalman import PoseKalman
-from stereoloc_gym.tracking.policy import MODES, BootstrapError, BootstrapPolicy, PolicyDecision
+from stereoloc_gym.tracking.policy import (
+    MODES,
+    BootstrapError,
+    BootstrapPolicy,
+    Mode,
+    PolicyDecision,
+)
 from stereoloc_gym.tracking.task import (
     constant_velocity_prediction,
     make_frame_task,
@@ -17,9 +23,11 @@ from stereoloc_gym.tracking.task import (
     offset_task,
     search_limits,
 )
-from stereoloc_gym.tracking.tracker import Tracker, TrackStep, check_tracker_config
+from stereoloc_gym.tracking.tracker import FloatArray, Tracker, TrackStep, check_tracker_config
 
 __all__ = [
+    "FloatArray",
+    "Mode",
     "BootstrapError",
     "BootstrapPolicy",
     "MODES",
@@ -49,5 +57,7 @@ def __getattr__(name: str) -> Any:
             stacklevel=2,
         )
         # resolved at call time by name: tracking sits below envs in the layers
-        return getattr(importlib.import_module("stereoloc_gym.envs.episode"), name)
+        value = getattr(importlib.import_module("stereoloc_gym.envs.episode"), name)
+        globals()[name] = value  # warn once: ``from ... import`` looks the name up twice
+        return value
     raise AttributeError(f"module 'stereoloc_gym.tracking' has no attribute {name!r}")

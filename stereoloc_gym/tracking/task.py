@@ -85,7 +85,7 @@ def make_frame_task(
         reinitialized: first tracked frame after (re)initialisation.
 
     Returns:
-        The :class:`~optimizers.base.FrameTask`.
+        The :class:`~stereoloc_gym.optimizers.base.FrameTask`.
     """
     prev = np.asarray(previous_estimates, dtype=np.float64).reshape(-1, 4, 4)
     if len(prev) == 0:

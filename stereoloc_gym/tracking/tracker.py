@@ -7,9 +7,9 @@ Pieces, each usable alone:
   it stabilises the readings during bootstrap frames.
 * :class:`BootstrapPolicy`: the seed paper's protocol, frame by frame (below).
 * :func:`search_limits` and :func:`make_frame_task`: one frame's
-  :class:`~optimizers.base.FrameTask` around the previous estimate.
+  :class:`~stereoloc_gym.optimizers.base.FrameTask` around the previous estimate.
 * :class:`Tracker`: one episode's loop; :meth:`Tracker.step` takes the frame's
-  :class:`~stereoloc_gym.problem.LocalizationProblem` and returns a :class:`TrackStep`.
+  :class:`~stereoloc_gym.localization.problem.LocalizationProblem` and returns a :class:`TrackStep`.
 * :func:`run_episode`: a whole ``StereoLoc-v0`` episode with the tracker, summarised.
 
 **Protocol** (:class:`BootstrapPolicy`, ``b = bootstrap_frames``):

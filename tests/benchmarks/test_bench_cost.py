@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from stereoloc_gym.optimizers import checked_solve, make_optimizer
 
 from stereoloc_gym.bench.cost_benchmark import collect_frames, main
+from stereoloc_gym.optimizers import checked_solve, make_optimizer
 from stereoloc_gym.tracking.task import make_frame_task
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+
 from stereoloc_gym.optimizers import FrameResult, FrameTask, checked_solve, make_optimizer
 
 DIM = 6

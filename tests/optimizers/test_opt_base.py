@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import HIGH, LOW, make_task, sphere
+
 from stereoloc_gym.optimizers import (
     AskTellOptimizer,
     FrameResult,

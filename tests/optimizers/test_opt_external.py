@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 from opt_testlib import FUNCTIONS, median_cost, median_random, solve, sphere
-from stereoloc_gym.optimizers import make_optimizer
 
 from stereoloc_gym.errors import MissingDependencyError
+from stereoloc_gym.optimizers import make_optimizer
 
 SEEDS = range(5)
 

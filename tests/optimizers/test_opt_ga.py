@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import FUNCTIONS, SEEDS_TARGET, median_cost, median_random, solve, sphere
+
 from stereoloc_gym.optimizers import make_optimizer
 from stereoloc_gym.optimizers.ga import blx_alpha, sbx
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import DIM, FUNCTIONS, OPTIMUM, SEEDS_TARGET, sphere
+
 from stereoloc_gym.optimizers import FrameTask, checked_solve, make_optimizer
 from stereoloc_gym.optimizers.mpml import MPML, SPSL, gaussian_swarm
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import DIM, HIGH, LOW, make_task, sphere
+
 from stereoloc_gym.optimizers import FrameTask, checked_solve, make_optimizer
 from stereoloc_gym.optimizers.particle import (
     anneal_beta,

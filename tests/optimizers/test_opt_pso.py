@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from opt_testlib import SEEDS_TARGET, make_task, median_cost, solve, sphere
+
 from stereoloc_gym.optimizers import make_optimizer
 from stereoloc_gym.optimizers.pso import PSO, Swarm
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from opt_testlib import BUILTINS, OPTIMUM, make_task, sphere
+
 from stereoloc_gym.optimizers import (
     FrameResult,
     FrameTask,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from opt_testlib import HIGH, LOW, OPTIMUM, SEEDS_TARGET, make_task, median_cost, solve, sphere
+
 from stereoloc_gym.optimizers import checked_solve, make_optimizer
 
 

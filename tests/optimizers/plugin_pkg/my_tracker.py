@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from stereoloc_gym.optimizers.base import FrameResult, FrameTask, Optimizer, task_anchor
 
 
