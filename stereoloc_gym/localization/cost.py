@@ -11,7 +11,7 @@ on the truth. The cost is the truncated mean absolute disparity residual::
     r_i = min(|d_obs_i - fx * B / Z_virt_i|, tau)        (full-resolution pixels)
     cost = mean_i r_i over the valid cells of the observation
 
-``tests/test_cost.py`` re-measures the bias of both comparisons on the shipped
+``tests/localization/test_cost.py`` re-measures the bias of both comparisons on the shipped
 city. Invalid pixels are handled explicitly:
 
 * observation: a cell of the cost grid is used only if at least a quarter of its

@@ -4,7 +4,7 @@
     python tests/data/leaderboard/make_fixture.py --golden   # ... and expected/ (golden)
 
 The golden files (``expected/README.md``, ``expected/index.html``) can also be rebuilt
-from the test: ``STEREOLOC_REGEN_GOLDEN=1 pytest tests/test_leaderboard.py``.
+from the test: ``STEREOLOC_REGEN_GOLDEN=1 pytest tests/leaderboard/test_leaderboard.py``.
 
 Content: scenarios ``urban_grid`` (a GNSS outage at frames 8-13) and ``missing_gps``
 (GNSS 5 frames on, 5 off) x optimizers pso, mpml, pf x seeds 0-2; one failed ``ga``

@@ -23,7 +23,7 @@ from stereoloc_gym.sources.synthetic import SyntheticSource
 
 #: GNSS lost after the 5 bootstrap frames, for the rest of a short episode.
 GNSS_OFF_AFTER_BOOTSTRAP = {"outages": {"intervals_s": [[0.5, 100.0]]}}
-SCENARIOS = Path(__file__).parents[1] / "scenarios"
+SCENARIOS = Path(__file__).parents[2] / "scenarios"
 #: the registry's optimizers that ship with the project (plugins aside)
 BUILTINS = [
     n for n in registry.available() if registry.get_factory(n).__module__.startswith("optimizers.")

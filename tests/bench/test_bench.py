@@ -18,7 +18,7 @@ from stereoloc_gym.bench.results import read_results, read_steps, read_tum, traj
 from stereoloc_gym.bench.runner import run_suite
 from stereoloc_gym.bench.suites import SuiteError, check_suite, load_suite, make_cell_id
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 #: a tiny, fast configuration: 8 frames (3 bootstrap), noise-model stereo, small city.
 TINY_OVERRIDES = """

@@ -4,7 +4,7 @@ The recorded run under ``tests/data/leaderboard/`` is written by its
 ``make_fixture.py``. When a change is meant to move the numbers or the layout, rebuild
 the golden files with::
 
-    STEREOLOC_REGEN_GOLDEN=1 pytest tests/test_leaderboard.py -k golden
+    STEREOLOC_REGEN_GOLDEN=1 pytest tests/leaderboard/test_leaderboard.py -k golden
 
 (or ``python tests/data/leaderboard/make_fixture.py --golden``) and review the diff of
 ``tests/data/leaderboard/expected/``.
@@ -30,7 +30,7 @@ from stereoloc_gym.leaderboard.build import build_leaderboard
 from stereoloc_gym.leaderboard.group_tables import MARK
 from stereoloc_gym.leaderboard.stats import compare_to_best, holm, min_two_sided_p, optimizer_stats
 
-DATA = Path(__file__).parent / "data" / "leaderboard"
+DATA = Path(__file__).parents[1] / "data" / "leaderboard"
 RESULTS = DATA / "results.jsonl"
 EXPECTED = DATA / "expected"
 CHROMIUM = "/usr/bin/chromium"
@@ -65,7 +65,7 @@ def test_golden(built):
         want = (EXPECTED / name).read_text(encoding="utf-8")
         assert got == want, (
             f"{name} differs from tests/data/leaderboard/expected/{name}; if the change is "
-            "intended: STEREOLOC_REGEN_GOLDEN=1 pytest tests/test_leaderboard.py -k golden"
+            "intended: STEREOLOC_REGEN_GOLDEN=1 pytest tests/leaderboard/test_leaderboard.py -k golden"
         )
 
 

@@ -20,7 +20,7 @@ from stereoloc_gym.optimizers import registry as reg
 TRACK = "stereoloc_gym:StereoLocTrack-v0"
 FAST = dict(scenario="urban_grid", stereo__mode="noise_model", tracker__budget=10)
 GNSS_OFF = {"outages": {"intervals_s": [[0.5, 100.0]]}}
-PLUGIN_PKG = Path(__file__).parent / "optimizers" / "plugin_pkg"
+PLUGIN_PKG = Path(__file__).parents[1] / "optimizers" / "plugin_pkg"
 
 
 def test_registered():

@@ -12,7 +12,7 @@ from stereoloc_gym.bench.results import dumps_line
 from stereoloc_gym.leaderboard.build import build_leaderboard
 from stereoloc_gym.leaderboard.calibration import calibration_table, is_calibration
 
-OLD = Path(__file__).parent / "data" / "leaderboard" / "results.jsonl"
+OLD = Path(__file__).parents[1] / "data" / "leaderboard" / "results.jsonl"
 
 
 def _row(group: str, opt: str, seed: int, fs: float, prune: bool = True,

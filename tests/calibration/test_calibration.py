@@ -4,7 +4,7 @@ The training frames are rendered with pyrender (EGL/Mesa), their depth comes fro
 noise model (rendered depth + disparity-domain noise and dropout: the SGBM path is
 exercised by the bench test and ``stereoloc calibrate``), pruned with v-disparity; the
 cost's virtual depth is ray cast (the ``fast`` backend, tested equal to the pyrender
-reference in ``tests/test_raycast.py``). The GNSS-INS is survey grade (5 mm,
+reference in ``tests/fast/test_raycast.py``). The GNSS-INS is survey grade (5 mm,
 0.01 deg) so that the poses of the training set do not dominate the error.
 """
 

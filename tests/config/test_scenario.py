@@ -360,7 +360,7 @@ def test_suite_and_keyword_overrides_nest_and_merge_alike(tmp_path):
 # --------------------------------------------------------------------------- shipped files
 
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_every_shipped_scenario_and_suite_loads():
