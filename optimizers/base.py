@@ -329,6 +329,30 @@ def checked_solve(optimizer: Optimizer, task: FrameTask) -> FrameResult:
     return res
 
 
+def checked_reset(optimizer: Optimizer, frame: int) -> None:
+    """Call ``optimizer.reset()`` (a tracker re-initialised at ``frame``).
+
+    As in :func:`checked_solve`, an exception raised inside a third-party optimizer
+    comes out as :class:`OptimizerError` naming it, its class and the frame, with the
+    original as ``__cause__``; the built-in optimizers' exceptions pass through.
+
+    Raises:
+        OptimizerError: naming the optimizer and the frame.
+    """
+    try:
+        optimizer.reset()
+    except StereoLocError:
+        raise
+    except Exception as exc:
+        if not _is_foreign(optimizer):
+            raise
+        cls = type(optimizer)
+        raise OptimizerError(
+            f"optimizer {optimizer.name!r} ({cls.__module__}.{cls.__qualname__}), frame "
+            f"{frame}: reset() raised {type(exc).__name__}: {exc}"
+        ) from exc
+
+
 def task_anchor(task: FrameTask, *keys: str) -> FloatArray:
     """The first of ``task.anchors[key]`` present (clipped into the box), else the centre."""
     for key in keys:

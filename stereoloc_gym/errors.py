@@ -23,7 +23,7 @@ may import it.
 
 from __future__ import annotations
 
-__all__ = ["MissingDependencyError", "MissingFileError", "StereoLocError"]
+__all__ = ["ExistingOutputError", "MissingDependencyError", "MissingFileError", "StereoLocError"]
 
 
 class StereoLocError(Exception):
@@ -39,3 +39,8 @@ class MissingDependencyError(StereoLocError, ImportError):
 
 class MissingFileError(StereoLocError, FileNotFoundError):
     """A file the package was asked to read does not exist; the message names it."""
+
+
+class ExistingOutputError(StereoLocError, FileExistsError):
+    """An output the package was asked to write exists and may not be replaced; the
+    message names it and how to allow replacing it."""

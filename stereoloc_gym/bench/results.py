@@ -71,7 +71,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import MissingFileError, StereoLocError
 
 RESULTS_FILE = "results.jsonl"
 STEPS_FILE = "steps.jsonl"
@@ -264,7 +264,7 @@ def read_results(path: str | Path) -> list[dict[str, Any]]:
     """
     p = _resolve_results(path)
     if not p.is_file():
-        raise FileNotFoundError(f"results file {str(p)!r} does not exist")
+        raise MissingFileError(f"results file {str(p)!r} does not exist")
     scan = scan_jsonl(p)
     _warn_partial(p, scan)
     seen: dict[str, int] = {}
@@ -295,7 +295,7 @@ def read_steps(path: str | Path) -> dict[str, list[dict[str, Any]]]:
     if p.is_dir():
         p = p / STEPS_FILE
     if not p.is_file():
-        raise FileNotFoundError(f"steps file {str(p)!r} does not exist")
+        raise MissingFileError(f"steps file {str(p)!r} does not exist")
     scan = scan_jsonl(p)
     _warn_partial(p, scan)
     out: dict[str, list[dict[str, Any]]] = {}

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import MissingFileError, StereoLocError
 
 SUFFIXES = (".ply", ".pcd", ".las", ".laz")
 
@@ -243,7 +243,7 @@ def read_point_cloud(
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"point-cloud file {str(path)!r} does not exist")
+        raise MissingFileError(f"point-cloud file {str(path)!r} does not exist")
     suffix = path.suffix.lower()
     if suffix == ".ply":
         pts = _read_ply(path)

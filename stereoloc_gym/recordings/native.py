@@ -78,6 +78,7 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import ExistingOutputError
 from stereoloc_gym.recordings.recording import Recording
 from stereoloc_gym.recordings.types import FrameFiles, RecordedGnss, RecordingError
 
@@ -530,7 +531,7 @@ class NativeLogWriter:
             raise ValueError(f"depth must be 'npy' or 'png', got {depth!r}")
         self.out_dir = Path(out_dir)
         if self.out_dir.exists() and not overwrite:
-            raise FileExistsError(f"{self.out_dir}: exists; pass overwrite=True to replace it")
+            raise ExistingOutputError(f"{self.out_dir}: exists; pass overwrite=True to replace it")
         self.rig = rig
         self.rate_hz = float(rate_hz)
         self.name = name or self.out_dir.name
@@ -731,7 +732,7 @@ class NativeLogWriter:
         old = None
         if out.exists():
             if not self.overwrite:
-                raise FileExistsError(f"{out}: exists; pass overwrite=True to replace it")
+                raise ExistingOutputError(f"{out}: exists; pass overwrite=True to replace it")
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
             os.replace(out, old / out.name)
         try:

@@ -56,7 +56,7 @@ from stereoloc_gym.core.geometry import (
     perturb,
 )
 from stereoloc_gym.localization.problem import LocalizationProblem, Prior
-from stereoloc_gym.optimizers import checked_solve, make_optimizer
+from stereoloc_gym.optimizers import checked_reset, checked_solve, make_optimizer
 from stereoloc_gym.tracking.kalman import PoseKalman
 from stereoloc_gym.tracking.policy import BootstrapPolicy, Mode
 from stereoloc_gym.tracking.task import make_frame_task
@@ -167,7 +167,7 @@ class Tracker:
             assert self.kalman is not None
             rp = self._last_rp
             self._history = [self.kalman.pose_one_step_back(*rp), self.kalman.pose(*rp)]
-            self.optimizer.reset()
+            checked_reset(self.optimizer, prior.frame)
             self.init_frames.append(prior.frame)
         task = make_frame_task(
             problem,

@@ -65,7 +65,8 @@ def test_golden(built):
         want = (EXPECTED / name).read_text(encoding="utf-8")
         assert got == want, (
             f"{name} differs from tests/data/leaderboard/expected/{name}; if the change is "
-            "intended: STEREOLOC_REGEN_GOLDEN=1 pytest tests/leaderboard/test_leaderboard.py -k golden"
+            "intended: STEREOLOC_REGEN_GOLDEN=1 pytest tests/leaderboard/test_leaderboard.py "
+            "-k golden"
         )
 
 

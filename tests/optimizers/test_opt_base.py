@@ -246,3 +246,27 @@ def test_the_optimizer_gets_copies_of_the_task_arrays() -> None:
                       ("predicted", task.anchors["predicted"])):  # fmt: skip
         np.testing.assert_array_equal(seen[key], mine)
         assert not np.shares_memory(seen[key], mine), key
+
+
+class RaisesInReset(Optimizer):
+    """A third-party optimizer whose reset() (called when the tracker re-initialises)
+    fails."""
+
+    name = "raises_in_reset"
+
+    def reset(self) -> None:
+        raise ValueError("reset went wrong")
+
+    def solve(self, task: FrameTask) -> FrameResult:  # pragma: no cover - never reached
+        raise AssertionError
+
+
+def test_a_third_party_reset_failure_names_the_optimizer_and_frame():
+    from stereoloc_gym.optimizers import checked_reset, make_optimizer
+
+    with pytest.raises(OptimizerError) as err:
+        checked_reset(RaisesInReset(np.random.default_rng(0)), frame=15)
+    msg = str(err.value)
+    assert "'raises_in_reset'" in msg and "RaisesInReset), frame 15: reset() raised" in msg
+    assert isinstance(err.value.__cause__, ValueError)
+    checked_reset(make_optimizer("pso", np.random.default_rng(0)), frame=15)  # built-in: fine
