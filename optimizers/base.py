@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidValueError, StereoLocError
 
 FloatArray = NDArray[np.float64]
 
@@ -119,7 +119,7 @@ class Optimizer(abc.ABC):
     def __init__(self, rng: np.random.Generator, **params: Any) -> None:
         unknown = set(params) - set(self.defaults)
         if unknown:
-            raise ValueError(
+            raise InvalidValueError(
                 f"optimizer {self.name!r}: unknown parameter(s) {sorted(unknown)}; "
                 f"known: {sorted(self.defaults)}"
             )

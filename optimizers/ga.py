@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.optimizers.base import (
     AskTellOptimizer,
     FloatArray,
@@ -77,12 +78,12 @@ class GeneticAlgorithm(AskTellOptimizer):
     def __init__(self, rng: np.random.Generator, **params: Any) -> None:
         super().__init__(rng, **params)
         if self.params["crossover"] not in ("blx", "sbx"):
-            raise ValueError(
+            raise InvalidValueError(
                 f"optimizer {self.name!r}: crossover must be 'blx' or 'sbx', "
                 f"got {self.params['crossover']!r}"
             )
         if not 0 <= int(self.params["elitism"]) < int(self.params["population"]):
-            raise ValueError(f"optimizer {self.name!r}: need 0 <= elitism < population")
+            raise InvalidValueError(f"optimizer {self.name!r}: need 0 <= elitism < population")
 
     def start(self, task: FrameTask) -> None:
         self._low, self._high = np.asarray(task.low, float), np.asarray(task.high, float)

@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.optimizers.base import (
     FloatArray,
     FrameResult,
@@ -50,7 +51,9 @@ def systematic_resample(
     """
     w = np.asarray(weights, dtype=np.float64)
     if w.ndim != 1 or len(w) == 0 or not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
-        raise ValueError("weights must be a non-empty 1-D array of finite, non-negative values")
+        raise InvalidValueError(
+            "weights must be a non-empty 1-D array of finite, non-negative values"
+        )
     n = len(w) if n is None else int(n)
     cum = np.cumsum(w / w.sum())
     cum[-1] = 1.0
@@ -122,7 +125,7 @@ class _ParticleOptimizer(Optimizer):
     def __init__(self, rng: np.random.Generator, **params: Any) -> None:
         super().__init__(rng, **params)
         if self.params["estimate"] not in ("map", "mean"):
-            raise ValueError(
+            raise InvalidValueError(
                 f"optimizer {self.name!r}: estimate must be 'map' or 'mean', "
                 f"got {self.params['estimate']!r}"
             )

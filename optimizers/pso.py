@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.optimizers.base import AskTellOptimizer, FloatArray, FrameTask, clip_reverse
 from stereoloc_gym.optimizers.registry import register
 
@@ -111,7 +112,7 @@ class PSO(AskTellOptimizer):
         low, high = np.asarray(task.low, float), np.asarray(task.high, float)
         n = int(p["particles"])
         if n < 1:
-            raise ValueError(f"optimizer {self.name!r}: particles must be >= 1, got {n}")
+            raise InvalidValueError(f"optimizer {self.name!r}: particles must be >= 1, got {n}")
         self._iterations = max(1, task.budget // n)
         self._k = 0
         x = self.rng.uniform(low, high, size=(n, task.dim))

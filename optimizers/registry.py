@@ -27,7 +27,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidTypeError, InvalidValueError, StereoLocError
 from stereoloc_gym.optimizers.base import Optimizer, OptimizerError
 
 ENTRY_POINT_GROUP = "stereoloc_gym.optimizers"
@@ -72,13 +72,13 @@ def _origin_of(obj: object) -> str:
 
 def _check_name(name: object) -> str:
     if not isinstance(name, str) or not NAME_RE.match(name):
-        raise ValueError(
+        raise InvalidValueError(
             f"malformed optimizer name {name!r}: expected a lowercase identifier "
             f"matching {NAME_RE.pattern} (e.g. 'pso', 'my_tracker')"
         )
     prefix = name.split(":", 1)[0]
     if ":" in name and prefix in _PREFIXES:
-        raise ValueError(
+        raise InvalidValueError(
             f"optimizer name {name!r} is in the {prefix!r}: family, resolved by "
             f"{_PREFIXES[prefix][1]}; choose another name"
         )
@@ -87,7 +87,7 @@ def _check_name(name: object) -> str:
 
 def _add(name: str, entry: _Entry) -> None:
     if name in _REGISTRY:
-        raise ValueError(
+        raise InvalidValueError(
             f"duplicate optimizer name {name!r}: already registered by "
             f"{_REGISTRY[name].origin}; refusing {entry.origin}"
         )
@@ -115,7 +115,7 @@ def register(name: str, factory: Factory | None = None) -> Any:
 
     def deco(obj: T) -> T:
         if not callable(obj):
-            raise TypeError(f"register({name!r}): {obj!r} is not a class or factory")
+            raise InvalidTypeError(f"register({name!r}): {obj!r} is not a class or factory")
         if isinstance(obj, type) and issubclass(obj, Optimizer) and not obj.__dict__.get("name"):
             obj.name = name
         _add(name, _Entry(factory=obj, origin=_origin_of(obj)))
@@ -137,9 +137,9 @@ def register_prefix(prefix: str, factory: PrefixFactory) -> None:
         factory: ``(qualifier, rng, **params) -> Optimizer``.
     """
     if not re.match(r"^[a-z][a-z0-9_]*$", prefix):
-        raise ValueError(f"malformed optimizer prefix {prefix!r}")
+        raise InvalidValueError(f"malformed optimizer prefix {prefix!r}")
     if prefix in _PREFIXES:
-        raise ValueError(
+        raise InvalidValueError(
             f"duplicate optimizer prefix {prefix!r}: already registered by "
             f"{_PREFIXES[prefix][1]}; refusing {_origin_of(factory)}"
         )
@@ -262,7 +262,9 @@ def make_optimizer(name: str, rng: np.random.Generator, **params: Any) -> Optimi
             extra); a subclass of ImportError.
     """
     if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"make_optimizer({name!r}): rng must be a numpy Generator, got {rng!r}")
+        raise InvalidTypeError(
+            f"make_optimizer({name!r}): rng must be a numpy Generator, got {rng!r}"
+        )
     prefix, sep, qualifier = name.partition(":")
     family = bool(sep) and prefix in _PREFIXES and name not in _REGISTRY
     factory = _PREFIXES[prefix][0] if family else get_factory(name)

@@ -40,7 +40,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
 
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidValueError, StereoLocError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -239,7 +239,7 @@ def write_gif(path: str | Path, frames: Sequence[Any], fps: float = 10.0) -> Pat
     from PIL import Image
 
     if not frames:
-        raise ValueError("no frames to write")
+        raise InvalidValueError("no frames to write")
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(f) for f in frames]

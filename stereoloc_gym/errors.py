@@ -23,7 +23,16 @@ may import it.
 
 from __future__ import annotations
 
-__all__ = ["ExistingOutputError", "MissingDependencyError", "MissingFileError", "StereoLocError"]
+__all__ = [
+    "ExistingOutputError",
+    "FrameIndexError",
+    "InvalidTypeError",
+    "InvalidValueError",
+    "MissingDependencyError",
+    "MissingFileError",
+    "StateError",
+    "StereoLocError",
+]
 
 
 class StereoLocError(Exception):
@@ -44,3 +53,21 @@ class MissingFileError(StereoLocError, FileNotFoundError):
 class ExistingOutputError(StereoLocError, FileExistsError):
     """An output the package was asked to write exists and may not be replaced; the
     message names it and how to allow replacing it."""
+
+
+class InvalidValueError(StereoLocError, ValueError):
+    """A value handed to the package is outside its domain (a shape, a range, a name, a
+    non-finite number); the message names the argument, key or frame and the value."""
+
+
+class InvalidTypeError(StereoLocError, TypeError):
+    """An argument of the wrong type; the message names it and the type it got."""
+
+
+class StateError(StereoLocError, RuntimeError):
+    """A method was called when its object cannot serve it (before ``reset()``, after
+    ``close()`` or the episode's end); the message says which."""
+
+
+class FrameIndexError(StereoLocError, IndexError):
+    """A frame index outside an episode or a recording; the message gives the range."""

@@ -227,3 +227,41 @@ def test_the_root_imports_nothing_of_the_package() -> None:
     imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
     assert [m for m in imported if m != "__future__"] == []
+
+
+#: Builtin exceptions the package may raise directly: ``AttributeError`` from a module's
+#: ``__getattr__`` (the attribute protocol needs exactly it), ``SystemExit`` of a
+#: script's ``__main__`` block (an exit status, not an error).
+_PROTOCOL_RAISES = {"AttributeError", "SystemExit"}
+
+
+def _builtin_raises(path: Path, root: Path = REPO) -> list[str]:
+    """``file:line name`` of every ``raise <builtin exception>(...)`` in a source file."""
+    import builtins
+
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if not isinstance(node, ast.Raise) or node.exc is None:
+            continue
+        exc = node.exc.func if isinstance(node.exc, ast.Call) else node.exc
+        name = exc.id if isinstance(exc, ast.Name) else None
+        obj = getattr(builtins, name, None) if name else None
+        if isinstance(obj, type) and issubclass(obj, BaseException):
+            if name not in _PROTOCOL_RAISES:
+                found.append(f"{path.relative_to(root)}:{node.lineno} {name}")
+    return found
+
+
+def test_the_package_raises_only_its_own_errors():
+    """No module raises a builtin exception directly: every error it raises is a
+    StereoLocError (each of ours keeps the builtin base it replaces, so ``except
+    ValueError`` still works), which the CLI prints as one line."""
+    sources = [p for d in ("stereoloc_gym", "optimizers") for p in (REPO / d).rglob("*.py")]
+    found = [hit for p in sorted(sources) for hit in _builtin_raises(p)]
+    assert found == [], "raise a StereoLocError subclass instead: " + ", ".join(found)
+
+
+def test_the_builtin_raise_check_can_fail(tmp_path):
+    bad = tmp_path / "probe.py"
+    bad.write_text("def f():\n    raise ValueError('x')\n    raise StereoLocError\n")
+    assert _builtin_raises(bad, tmp_path) == ["probe.py:2 ValueError"]

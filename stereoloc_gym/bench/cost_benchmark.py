@@ -35,6 +35,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from stereoloc_gym.core.geometry import perturb
+from stereoloc_gym.errors import StateError
 from stereoloc_gym.fast import embree
 from stereoloc_gym.fast.select import fast_backend_for
 from stereoloc_gym.localization.problem import LocalizationProblem
@@ -63,7 +64,7 @@ def rss_mb() -> float:
         for line in f:
             if line.startswith("VmRSS:"):
                 return int(line.split()[1]) / 1024.0
-    raise RuntimeError("/proc/self/status has no VmRSS line")
+    raise StateError("/proc/self/status has no VmRSS line")
 
 
 def collect_frames(n_frames: int, seed: int = 0) -> tuple[gym.Env, list[Frame]]:

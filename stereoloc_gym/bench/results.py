@@ -71,7 +71,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.errors import MissingFileError, StereoLocError
+from stereoloc_gym.errors import InvalidValueError, MissingFileError, StereoLocError
 
 RESULTS_FILE = "results.jsonl"
 STEPS_FILE = "steps.jsonl"
@@ -424,9 +424,9 @@ def format_tum(t_s: ArrayLike1D, poses: NDArray[np.float64]) -> str:
     t = np.asarray(t_s, dtype=np.float64).reshape(-1)
     P = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
     if len(t) != len(P):
-        raise ValueError(f"{len(t)} timestamps for {len(P)} poses")
+        raise InvalidValueError(f"{len(t)} timestamps for {len(P)} poses")
     if not (np.isfinite(t).all() and np.isfinite(P).all()):
-        raise ValueError("TUM trajectories need finite timestamps and poses")
+        raise InvalidValueError("TUM trajectories need finite timestamps and poses")
     lines = [TUM_HEADER]
     if len(P):
         q = _rot_to_quat_xyzw(P[:, :3, :3])
@@ -539,9 +539,9 @@ class ResultsWriter:
         """
         missing = [k for k in ROW_KEYS if k not in row]
         if missing:
-            raise ValueError(f"results row lacks {', '.join(missing)}")
+            raise InvalidValueError(f"results row lacks {', '.join(missing)}")
         if row["status"] not in STATUSES:
-            raise ValueError(f"status must be one of {STATUSES}, got {row['status']!r}")
+            raise InvalidValueError(f"status must be one of {STATUSES}, got {row['status']!r}")
         cid = row["cell_id"]
         if est is not None and gt is not None and t_s is not None:
             pe, pg = trajectory_paths(self.out_dir, cid)

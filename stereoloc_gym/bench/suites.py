@@ -27,7 +27,7 @@ from stereoloc_gym.config.paths import (
     shipped_names,
 )
 from stereoloc_gym.config.schema import ScenarioError
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidTypeError, StereoLocError
 
 
 class SuiteError(StereoLocError, ValueError):
@@ -152,7 +152,7 @@ def _check_type(value: Any, kind: Any, where: str, path: Path) -> None:
     elif kind == "groups":
         ok = isinstance(value, list) and all(isinstance(v, dict) for v in value)
     else:  # pragma: no cover
-        raise TypeError(kind)
+        raise InvalidTypeError(kind)
     if not ok:
         raise SuiteError(f"{path}: {where}: expected {_KIND_TEXT[kind]}, got {value!r}")
 

@@ -25,6 +25,7 @@ from stereoloc_gym.config.overrides import deep_merge, nest_overrides
 from stereoloc_gym.config.paths import read_toml, resolve_scenario_path
 from stereoloc_gym.config.schema import Scenario, ScenarioError
 from stereoloc_gym.config.validation import check_ranges, validate
+from stereoloc_gym.errors import InvalidTypeError
 
 
 def _type_name(tp: Any) -> str:
@@ -60,7 +61,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         pairs = enumerate(zip(value, args, strict=True))
         return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in pairs)
     if origin in (typing.Union, types.UnionType):
-        raise TypeError("unions are not used in scenario schemas")
+        raise InvalidTypeError("unions are not used in scenario schemas")
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise bad
@@ -81,7 +82,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         if not isinstance(value, str):
             raise bad
         return value
-    raise TypeError(f"unsupported schema type {tp!r}")
+    raise InvalidTypeError(f"unsupported schema type {tp!r}")
 
 
 def _build(cls: type, table: dict[str, Any], where: str) -> Any:

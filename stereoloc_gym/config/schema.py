@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidTypeError, StereoLocError
 
 
 class ScenarioError(StereoLocError, ValueError):
@@ -44,9 +44,9 @@ class Range:
 
     def __post_init__(self) -> None:
         if self.gt is not None and self.ge is not None:
-            raise TypeError("give gt or ge, not both")
+            raise InvalidTypeError("give gt or ge, not both")
         if self.lt is not None and self.le is not None:
-            raise TypeError("give lt or le, not both")
+            raise InvalidTypeError("give lt or le, not both")
 
     def describe(self) -> str:
         """The bounds as text: ``"> 0"``, ``">= 1"``, ``"in [0, 1]"``, ``""`` (none)."""

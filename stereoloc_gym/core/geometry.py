@@ -22,6 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from stereoloc_gym.errors import InvalidValueError
+
 FloatArray = NDArray[np.float64]
 
 
@@ -42,7 +44,7 @@ def xyzrpy_to_matrix(xyzrpy: ArrayLike) -> FloatArray:
     single = v.ndim == 1
     v = np.atleast_2d(v)
     if v.shape[-1] != 6:
-        raise ValueError(f"xyzrpy must have 6 components, got shape {v.shape}")
+        raise InvalidValueError(f"xyzrpy must have 6 components, got shape {v.shape}")
     out = np.zeros((v.shape[0], 4, 4))
     out[:, :3, :3] = Rotation.from_euler("ZYX", v[:, [5, 4, 3]]).as_matrix()
     out[:, :3, 3] = v[:, :3]
@@ -148,7 +150,7 @@ def feature7_to_matrix(x: ArrayLike) -> FloatArray:
     single = v.ndim == 1
     v = np.atleast_2d(v)
     if v.shape[-1] != 7:
-        raise ValueError(f"feature-space vector must have 7 components, got {v.shape}")
+        raise InvalidValueError(f"feature-space vector must have 7 components, got {v.shape}")
     n = np.linalg.norm(v[:, :3], axis=1, keepdims=True)
     axis = np.where(n > 1e-12, v[:, :3] / np.where(n > 1e-12, n, 1.0), [0.0, 0.0, 1.0])
     out = np.zeros((len(v), 4, 4))

@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereoloc_gym.core.geometry import matrix_to_feature7, rotation_angle_deg
+from stereoloc_gym.errors import InvalidValueError
 
 FloatArray = NDArray[np.float64]
 
@@ -102,10 +103,10 @@ class StepErrorsBatch:
 def _check_poses(T: ArrayLike, name: str) -> FloatArray:
     M = np.asarray(T, dtype=np.float64)
     if M.ndim != 3 or M.shape[1:] != (4, 4):
-        raise ValueError(f"{name} must have shape (T, 4, 4), got {M.shape}")
+        raise InvalidValueError(f"{name} must have shape (T, 4, 4), got {M.shape}")
     bad = np.flatnonzero(~np.isfinite(M).all(axis=(1, 2)))
     if bad.size:
-        raise ValueError(f"{name}[{bad[0]}] (frame {bad[0]}) is not finite")
+        raise InvalidValueError(f"{name}[{bad[0]}] (frame {bad[0]}) is not finite")
     R = M[:, :3, :3]
     ortho = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
     bottom = np.abs(M[:, 3, :] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
@@ -113,7 +114,7 @@ def _check_poses(T: ArrayLike, name: str) -> FloatArray:
     bad = np.flatnonzero((ortho > _RIGID_TOL) | (bottom > _RIGID_TOL) | (det <= 0.0))
     if bad.size:
         k = bad[0]
-        raise ValueError(
+        raise InvalidValueError(
             f"{name}[{k}] (frame {k}) is not a rigid transform "
             f"(max |R^T R - I| = {ortho[k]:.3g}, det R = {det[k]:.3g}, "
             f"bottom row {M[k, 3].tolist()})"
@@ -138,7 +139,9 @@ def feature_space_distance(f_est: ArrayLike, f_true: ArrayLike) -> FloatArray:
     a = np.asarray(f_est, dtype=np.float64)
     b = np.asarray(f_true, dtype=np.float64)
     if a.shape != b.shape or a.shape[-1:] != (7,):
-        raise ValueError(f"feature vectors must both be (..., 7), got {a.shape} and {b.shape}")
+        raise InvalidValueError(
+            f"feature vectors must both be (..., 7), got {a.shape} and {b.shape}"
+        )
     dt2 = np.sum((a[..., 4:7] - b[..., 4:7]) ** 2, axis=-1)
     best = np.full(dt2.shape, np.inf)
     for s in (1.0, -1.0):
@@ -166,7 +169,7 @@ def step_errors_batch(world_T_est: ArrayLike, world_T_true: ArrayLike) -> StepEr
     E = _check_poses(world_T_est, "world_T_est")
     G = _check_poses(world_T_true, "world_T_true")
     if E.shape != G.shape:
-        raise ValueError(
+        raise InvalidValueError(
             f"world_T_est and world_T_true must have the same shape, got {E.shape} and {G.shape}"
         )
     trans = np.linalg.norm(E[:, :3, 3] - G[:, :3, 3], axis=1)
@@ -201,7 +204,7 @@ def step_errors(world_T_est: ArrayLike, world_T_true: ArrayLike) -> StepErrors:
     G = np.asarray(world_T_true, dtype=np.float64)
     for name, M in (("world_T_est", E), ("world_T_true", G)):
         if M.shape != (4, 4):
-            raise ValueError(f"{name} must have shape (4, 4), got {M.shape}")
+            raise InvalidValueError(f"{name} must have shape (4, 4), got {M.shape}")
     return step_errors_batch(E[None], G[None]).at(0)
 
 
@@ -316,18 +319,20 @@ def summarize(
     feat = np.asarray(errors.feature_space, dtype=np.float64)
     n = len(trans)
     if n == 0:
-        raise ValueError("cannot summarize an episode with no frames")
+        raise InvalidValueError("cannot summarize an episode with no frames")
     for name, a in (("translation_m", trans), ("rotation_deg", rot), ("feature_space", feat)):
         if a.shape != (n,):
-            raise ValueError(f"errors.{name} must have shape ({n},), got {a.shape}")
+            raise InvalidValueError(f"errors.{name} must have shape ({n},), got {a.shape}")
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
-            raise ValueError(f"errors.{name}[{bad[0]}] (frame {bad[0]}) is not finite")
+            raise InvalidValueError(f"errors.{name}[{bad[0]}] (frame {bad[0]}) is not finite")
     valid = np.asarray(gnss_valid)
     if valid.shape != (n,) or valid.dtype != np.bool_:
-        raise ValueError(f"gnss_valid must be a ({n},) bool array, got {valid.dtype} {valid.shape}")
+        raise InvalidValueError(
+            f"gnss_valid must be a ({n},) bool array, got {valid.dtype} {valid.shape}"
+        )
     if not (math.isfinite(divergence_m) and divergence_m > 0):
-        raise ValueError(f"divergence_m must be finite and > 0, got {divergence_m!r}")
+        raise InvalidValueError(f"divergence_m must be finite and > 0, got {divergence_m!r}")
 
     over = np.flatnonzero(trans > divergence_m)
     all_stats = _stats(trans, rot)

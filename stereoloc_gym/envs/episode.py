@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from stereoloc_gym.core.metrics import EpisodeSummary, StepErrorsBatch, summarize
+from stereoloc_gym.errors import InvalidTypeError, InvalidValueError
 from stereoloc_gym.tracking.policy import Mode
 from stereoloc_gym.tracking.tracker import FloatArray, Tracker
 
@@ -124,12 +125,12 @@ def run_episode(
     if own:
         env = gym.make(env, scenario=scenario, **overrides)
     elif overrides:
-        raise ValueError("scenario overrides need an env id, not an env instance")
+        raise InvalidValueError("scenario overrides need an env id, not an env instance")
     assert isinstance(env, gym.Env)
     try:
         u = env.unwrapped
         if not isinstance(u, StereoLocEnv):
-            raise TypeError(f"run_episode drives StereoLoc-v0 envs, got {type(u).__name__}")
+            raise InvalidTypeError(f"run_episode drives StereoLoc-v0 envs, got {type(u).__name__}")
         env.reset(seed=seed)
         cfg = u.scenario.tracker
         tracker = Tracker(optimizer, cfg, u.np_random.spawn(1)[0], **(optimizer_params or {}))

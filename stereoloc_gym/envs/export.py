@@ -25,6 +25,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from stereoloc_gym.errors import InvalidTypeError, InvalidValueError
 from stereoloc_gym.recordings.native import NativeLogWriter
 
 __all__ = ["export_episode"]
@@ -62,7 +63,7 @@ def export_episode(
 
     u = env.unwrapped
     if not isinstance(u, StereoLocEnv):
-        raise TypeError(f"export_episode needs a StereoLoc-v0 env, got {type(u).__name__}")
+        raise InvalidTypeError(f"export_episode needs a StereoLoc-v0 env, got {type(u).__name__}")
     s = u.scenario
     env.reset(seed=seed)
     src = u.source
@@ -88,7 +89,7 @@ def export_episode(
         for k in range(src.num_frames):
             f = src.frame(k)
             if f.left is None:
-                raise ValueError(f"frame {k}: the source gave no left image to export")
+                raise InvalidValueError(f"frame {k}: the source gave no left image to export")
             depth_m = f.depth_m
             disp = f.disparity_px
             if depth_m is None and disp is None:

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.world.types import Label, World
 
 _LABEL_BGR = {
@@ -144,23 +145,25 @@ class FrameSnapshot:
     def __post_init__(self) -> None:
         hw = np.shape(self.stereo_depth_m)
         if len(hw) != 2:
-            raise ValueError(f"FrameSnapshot.stereo_depth_m must be (H, W), got shape {hw}")
+            raise InvalidValueError(f"FrameSnapshot.stereo_depth_m must be (H, W), got shape {hw}")
         shapes = {
             "stereo_keep": (np.shape(self.stereo_keep), hw),
             "left": (None if self.left is None else np.shape(self.left), (*hw, 3)),
         }
         for name, (got, want) in shapes.items():
             if got is not None and got != want:
-                raise ValueError(f"FrameSnapshot.{name} must have shape {want}, got {got}")
+                raise InvalidValueError(f"FrameSnapshot.{name} must have shape {want}, got {got}")
         for name in ("estimates_xy", "gnss_fixes_xy", "true_track_xy"):
             got = np.shape(getattr(self, name))
             if len(got) != 2 or got[1] != 2:
-                raise ValueError(f"FrameSnapshot.{name} must be (N, 2), got shape {got}")
+                raise InvalidValueError(f"FrameSnapshot.{name} must be (N, 2), got shape {got}")
         n = np.shape(self.true_track_xy)[0]
         if n == 0:
-            raise ValueError("FrameSnapshot.true_track_xy is empty: the episode has no frames")
+            raise InvalidValueError(
+                "FrameSnapshot.true_track_xy is empty: the episode has no frames"
+            )
         if np.shape(self.track_gnss_valid) != (n,):
-            raise ValueError(
+            raise InvalidValueError(
                 f"FrameSnapshot.track_gnss_valid must have shape ({n},) like true_track_xy, "
                 f"got {np.shape(self.track_gnss_valid)}"
             )

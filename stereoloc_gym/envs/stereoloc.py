@@ -32,6 +32,7 @@ from stereoloc_gym.config.validation import validate
 from stereoloc_gym.core.geometry import matrix_to_xyzrpy, xyzrpy_to_matrix
 from stereoloc_gym.core.metrics import step_errors
 from stereoloc_gym.envs.frame_view import FrameSnapshot, FrameView
+from stereoloc_gym.errors import InvalidValueError, StateError
 from stereoloc_gym.localization.problem import (
     COST_BACKENDS,
     LocalizationProblem,
@@ -110,7 +111,7 @@ class StereoLocEnv(gym.Env):
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
+            raise InvalidValueError(
                 f"render_mode {render_mode!r} not supported; use one of "
                 f"{self.metadata['render_modes']} or None"
             )
@@ -185,7 +186,7 @@ class StereoLocEnv(gym.Env):
         """The ``(4, 4)`` pose estimate a normalised action stands for."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (6,) or not np.isfinite(a).all():
-            raise ValueError(f"action must be 6 finite values, got {action!r}")
+            raise InvalidValueError(f"action must be 6 finite values, got {action!r}")
         xyz = self._pose_centre + a[:3] * self._pose_half
         return xyzrpy_to_matrix(np.concatenate([xyz, a[3:] * np.pi]))
 
@@ -206,9 +207,9 @@ class StereoLocEnv(gym.Env):
         self, action: NDArray[np.float64]
     ) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
         if self._frame is None:
-            raise RuntimeError("step() called before reset()")
+            raise StateError("step() called before reset()")
         if self._k >= self.source.num_frames:
-            raise RuntimeError("step() called after the episode ended; call reset()")
+            raise StateError("step() called after the episode ended; call reset()")
         est = self.decode_action(action)
         err = step_errors(est, self._frame.world_T_vehicle_true)
         errors = {
@@ -301,7 +302,7 @@ class StereoLocEnv(gym.Env):
             RuntimeError: called before ``reset()``.
         """
         if self._frame is None or self._stereo is None:
-            raise RuntimeError("problem() called before reset()")
+            raise StateError("problem() called before reset()")
         if self._problem is not None and self._problem.max_evaluations == max_evaluations:
             return self._problem
         self._problem = make_problem(
@@ -339,7 +340,7 @@ class StereoLocEnv(gym.Env):
         """
         f, st = self._frame, self._stereo
         if f is None or st is None:
-            raise RuntimeError("frame_snapshot() called before reset()")
+            raise StateError("frame_snapshot() called before reset()")
         est = self._estimates[-1] if self._estimates else None
         if est is None and f.gnss.valid:
             est = f.gnss.world_T_vehicle
@@ -371,7 +372,7 @@ class StereoLocEnv(gym.Env):
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
         if self._frame is None:
-            raise RuntimeError("render() called before reset()")
+            raise StateError("render() called before reset()")
         if self._view is None:
             self._view = FrameView()
         return self._view.draw(self.frame_snapshot())

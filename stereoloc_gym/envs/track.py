@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import Scenario
 from stereoloc_gym.envs.stereoloc import StereoLocEnv
+from stereoloc_gym.errors import InvalidValueError, StateError
 from stereoloc_gym.sources.protocol import EpisodeSource
 from stereoloc_gym.tracking.policy import MODES
 from stereoloc_gym.tracking.tracker import Tracker, check_tracker_config
@@ -110,7 +111,7 @@ class StereoLocTrackEnv(gym.Env):
         """``(box_factor, budget)`` of a normalised action (see the module docstring)."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,) or not np.isfinite(a).all():
-            raise ValueError(f"action must be 2 finite values in [0, 1], got {action!r}")
+            raise InvalidValueError(f"action must be 2 finite values in [0, 1], got {action!r}")
         a = np.clip(a, 0.0, 1.0)
         full = self.tracker_config.budget
         budget = max(min(MIN_EVALUATIONS, full), int(round(float(a[1]) * full)))
@@ -132,7 +133,7 @@ class StereoLocTrackEnv(gym.Env):
         self, action: NDArray[np.float64]
     ) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
         if self.tracker is None:
-            raise RuntimeError("step() called before reset()")
+            raise StateError("step() called before reset()")
         box_factor, budget = self.decode_action(action)
         problem = self.inner.problem(max_evaluations=budget)
         ts = self.tracker.step(problem, box_factor=box_factor, budget=budget)

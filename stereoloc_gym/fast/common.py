@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.core.rig import StereoRig
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidValueError, StereoLocError
 
 
 class FastBackendError(StereoLocError, ValueError):
@@ -30,5 +30,5 @@ def check_cells(rig: StereoRig, cells: NDArray[np.int64]) -> None:
     bad = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
+        raise InvalidValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
 

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.fast.common import FastBackendError, check_cells, default_threads
 from stereoloc_gym.fast.tiles import TileIndex, TileWindow
 from stereoloc_gym.maps.model import MapModel
@@ -233,7 +234,7 @@ class PointCaster:
             bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
             raise FastBackendError(f"point map point {bad} has non-finite coordinates")
         if not point_size_px > 0:
-            raise ValueError(f"point_size_px must be > 0, got {point_size_px!r}")
+            raise InvalidValueError(f"point_size_px must be > 0, got {point_size_px!r}")
         r = small_rig
         self.rig = r
         self._pts = pts

@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.fast import embree
 from stereoloc_gym.fast.common import FastBackendError, check_cells, default_threads
 from stereoloc_gym.fast.tiles import TileIndex, TileWindow
@@ -119,7 +120,7 @@ class RayCaster:
         scene_cache: int = 4,
     ) -> None:
         if int(scene_cache) < 1:
-            raise ValueError(f"scene_cache must be >= 1, got {scene_cache!r}")
+            raise InvalidValueError(f"scene_cache must be >= 1, got {scene_cache!r}")
         try:
             embree.device()
         except embree.EmbreeError as exc:
@@ -131,7 +132,7 @@ class RayCaster:
             VIRTUAL_RANGE_FACTOR * small_rig.max_depth_m if range_m is None else range_m
         )
         if not self.range_m > 0:
-            raise ValueError(f"range_m must be > 0, got {range_m!r}")
+            raise InvalidValueError(f"range_m must be > 0, got {range_m!r}")
         self.threads = default_threads(threads)
         self._buffers = embree.PacketBuffers(self.threads)
         self._window: TileWindow | None = None

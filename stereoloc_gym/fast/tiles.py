@@ -24,6 +24,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from stereoloc_gym.errors import InvalidValueError
+
 
 class TileIndex:
     """Primitives sorted into square xy tiles (built once per map).
@@ -41,14 +43,16 @@ class TileIndex:
 
     def __init__(self, lo_xy: NDArray[np.float64], hi_xy: NDArray[np.float64], tile_m: float):
         if not (math.isfinite(tile_m) and tile_m > 0):
-            raise ValueError(f"tile_m must be a positive number of metres, got {tile_m!r}")
+            raise InvalidValueError(f"tile_m must be a positive number of metres, got {tile_m!r}")
         lo = np.asarray(lo_xy, dtype=np.float64)
         hi = np.asarray(hi_xy, dtype=np.float64)
         if lo.ndim != 2 or lo.shape[1] != 2 or lo.shape != hi.shape:
-            raise ValueError(f"tile bounds must be two (K, 2) arrays, got {lo.shape}, {hi.shape}")
+            raise InvalidValueError(
+                f"tile bounds must be two (K, 2) arrays, got {lo.shape}, {hi.shape}"
+            )
         if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
             bad = int(np.flatnonzero(~(np.isfinite(lo).all(1) & np.isfinite(hi).all(1)))[0])
-            raise ValueError(f"map primitive {bad} has non-finite coordinates")
+            raise InvalidValueError(f"map primitive {bad} has non-finite coordinates")
         self.tile_m = float(tile_m)
         key = np.floor((lo + hi) / (2.0 * self.tile_m)).astype(np.int64)
         if len(key):

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import CostConfig
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidValueError, StereoLocError
 
 #: Virtual depth beyond this multiple of the rig's ``max_depth_m`` counts as sky.
 VIRTUAL_RANGE_FACTOR = 1.1
@@ -148,9 +148,9 @@ def depth_cost(
         raise CostError("the observation has no valid stereo depth in the cost grid")
     z = np.asarray(virtual_depth_m, dtype=np.float32)
     if z.ndim != 2 or z.shape[1] != len(observed.cells):
-        raise ValueError(f"virtual depth must be (N, {len(observed.cells)}), got {z.shape}")
+        raise InvalidValueError(f"virtual depth must be (N, {len(observed.cells)}), got {z.shape}")
     if cfg.comparison not in ("disparity", "depth"):
-        raise ValueError(f"unknown cost comparison {cfg.comparison!r}")
+        raise InvalidValueError(f"unknown cost comparison {cfg.comparison!r}")
     depth = cfg.comparison == "depth"
     fb = fx * baseline_m
     tau = cfg.truncation_m if depth else cfg.truncation_px

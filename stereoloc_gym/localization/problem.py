@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import CostConfig
 from stereoloc_gym.core.rig import StereoRig
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidValueError, StereoLocError
 from stereoloc_gym.localization.cost import ObservedGrid, depth_cost, pool_observation
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.render.renderer import CameraView, MapRenderer
@@ -109,14 +109,16 @@ def _check_poses(
     if T.ndim == 2:
         T = T[None]
     if T.ndim != 3 or T.shape[1:] != (4, 4):
-        raise ValueError(f"{what} takes (N, 4, 4) poses, got shape {np.shape(world_T_vehicle)}")
+        raise InvalidValueError(
+            f"{what} takes (N, 4, 4) poses, got shape {np.shape(world_T_vehicle)}"
+        )
     defects = _pose_defects(T)
     if defects.any():
         bad = np.flatnonzero(defects == 1)
         if len(bad):
-            raise ValueError(f"{what} got non-finite poses at batch indices {bad[:10]}")
+            raise InvalidValueError(f"{what} got non-finite poses at batch indices {bad[:10]}")
         i = int(np.flatnonzero(defects)[0])
-        raise ValueError(f"{what} got a non-rigid transform at batch index {i}")
+        raise InvalidValueError(f"{what} got a non-rigid transform at batch index {i}")
     return T
 
 
@@ -225,11 +227,13 @@ class LocalizationProblem:
         caster_factory: Callable[[], Any] | None = None,
     ) -> None:
         if backend not in COST_BACKENDS:
-            raise ValueError(
+            raise InvalidValueError(
                 f"unknown cost backend {backend!r}; expected one of {', '.join(COST_BACKENDS)}"
             )
         if max_evaluations is not None and max_evaluations < 0:
-            raise ValueError(f"max_evaluations must be >= 0 or None, got {max_evaluations!r}")
+            raise InvalidValueError(
+                f"max_evaluations must be >= 0 or None, got {max_evaluations!r}"
+            )
         self._prior = prior
         self._rig = rig
         self._depth_m = _read_only(np.asarray(depth_m))
@@ -345,7 +349,7 @@ class LocalizationProblem:
             ValueError: an unknown backend.
         """
         if backend is not None and backend not in COST_BACKENDS:
-            raise ValueError(
+            raise InvalidValueError(
                 f"unknown cost backend {backend!r}; expected one of {', '.join(COST_BACKENDS)}"
             )
         new = object.__new__(LocalizationProblem)
@@ -407,7 +411,7 @@ class LocalizationProblem:
         """
         which = backend or self._backend
         if which not in COST_BACKENDS:
-            raise ValueError(
+            raise InvalidValueError(
                 f"unknown cost backend {which!r}; expected one of {', '.join(COST_BACKENDS)}"
             )
         T = _check_poses(world_T_vehicle, "virtual_depth_at_cells()")
@@ -419,7 +423,9 @@ class LocalizationProblem:
         cams = T @ self._rig.vehicle_T_camera
         if which == "fast":
             if self._caster_factory is None:
-                raise ValueError("backend 'fast' requested but the problem has no fast backend")
+                raise InvalidValueError(
+                    "backend 'fast' requested but the problem has no fast backend"
+                )
             return self._caster_factory().depth_at_cells(cams, self._observed.cells)
         return self._renderer.depth_at_cells(cams, self._observed.cells)
 
@@ -445,7 +451,7 @@ class LocalizationProblem:
         """
         T = _check_poses(world_T_vehicle, "render_virtual()")
         if len(T) != 1:
-            raise ValueError(f"render_virtual() takes one pose, got {len(T)}")
+            raise InvalidValueError(f"render_virtual() takes one pose, got {len(T)}")
         self._spend(1)
         cam = T[0] @ self._rig.vehicle_T_camera
         return self._renderer.view(cam, full_resolution=full_resolution)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stereoloc_gym.errors import MissingFileError, StereoLocError
+from stereoloc_gym.errors import InvalidValueError, MissingFileError, StereoLocError
 
 SUFFIXES = (".ply", ".pcd", ".las", ".laz")
 
@@ -280,7 +280,7 @@ def write_point_cloud(path: str | Path, points: ArrayLike, *, binary: bool = Tru
     path = Path(path)
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
-        raise ValueError(f"{path}: points must be a finite (N, 3) array, got {pts.shape}")
+        raise InvalidValueError(f"{path}: points must be a finite (N, 3) array, got {pts.shape}")
     n = len(pts)
     suffix = path.suffix.lower()
     f32 = pts.astype("<f4")
@@ -319,7 +319,7 @@ def write_point_cloud(path: str | Path, points: ArrayLike, *, binary: bool = Tru
         las.x, las.y, las.z = pts[:, 0], pts[:, 1], pts[:, 2]
         las.write(str(path))
     else:
-        raise ValueError(
+        raise InvalidValueError(
             f"{path}: unsupported point-cloud format {suffix!r}; expected one of "
             f"{', '.join(SUFFIXES)}"
         )

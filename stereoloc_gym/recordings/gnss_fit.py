@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares, minimize
 
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.recordings.kitti_files import read_kitti_gps
 from stereoloc_gym.recordings.kitti_odometry import kitti_sequence_antenna_track
 
@@ -282,15 +283,15 @@ def fit_gnss_noise(
     gx = np.asarray(gt_xyz_m, dtype=np.float64)
     for name, t, x in (("fix", ft, fx), ("gt", gt, gx)):
         if t.ndim != 1 or x.shape != (len(t), 3):
-            raise ValueError(
+            raise InvalidValueError(
                 f"{name}_t_s must be (N,) and {name}_xyz_m (N, 3); got {t.shape}, {x.shape}"
             )
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(x))):
-            raise ValueError(f"{name} times or positions are not finite")
+            raise InvalidValueError(f"{name} times or positions are not finite")
         if np.any(np.diff(t) <= 0):
-            raise ValueError(f"{name}_t_s must increase")
+            raise InvalidValueError(f"{name}_t_s must increase")
     if len(ft) < 10:
-        raise ValueError(f"need at least 10 fixes, got {len(ft)}")
+        raise InvalidValueError(f"need at least 10 fixes, got {len(ft)}")
     min_used = max(10, int(np.ceil(min_overlap * len(ft))))
     args = (ft, fx, gt, gx, min_used, with_scale)
 
@@ -302,7 +303,7 @@ def fit_gnss_noise(
     costs = np.array([[_alignment_cost((o, s), *args) for o in offsets] for s in scales])
     si, oi = np.unravel_index(np.argmin(costs), costs.shape)
     if costs[si, oi] >= 1e12:
-        raise ValueError(
+        raise InvalidValueError(
             f"no time offset within +-{max_offset_s} s overlaps {min_overlap:.0%} of fixes"
         )
     x0 = np.array([offsets[oi], scales[si]])

@@ -78,7 +78,7 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from stereoloc_gym.core.rig import StereoRig
-from stereoloc_gym.errors import ExistingOutputError
+from stereoloc_gym.errors import ExistingOutputError, InvalidValueError, StateError
 from stereoloc_gym.recordings.recording import Recording
 from stereoloc_gym.recordings.types import FrameFiles, RecordedGnss, RecordingError
 
@@ -528,7 +528,7 @@ class NativeLogWriter:
         notes: tuple[str, ...] | list[str] = (),
     ) -> None:
         if depth not in ("npy", "png"):
-            raise ValueError(f"depth must be 'npy' or 'png', got {depth!r}")
+            raise InvalidValueError(f"depth must be 'npy' or 'png', got {depth!r}")
         self.out_dir = Path(out_dir)
         if self.out_dir.exists() and not overwrite:
             raise ExistingOutputError(f"{self.out_dir}: exists; pass overwrite=True to replace it")
@@ -603,7 +603,7 @@ class NativeLogWriter:
                 differs from the first frame's.
         """
         if self._done:
-            raise RuntimeError(f"{self.out_dir}: the writer is closed")
+            raise StateError(f"{self.out_dir}: the writer is closed")
         k = self._n
         ch = {"left": "png"}
         for nm, v, kind in (
@@ -618,13 +618,13 @@ class NativeLogWriter:
                 ch[nm] = kind
         if self._channels is None:
             if "lidar" in ch and self.vehicle_T_lidar is None:
-                raise ValueError(f"frame {k}: a lidar scan needs vehicle_T_lidar")
+                raise InvalidValueError(f"frame {k}: a lidar scan needs vehicle_T_lidar")
             self._channels = ch
             for nm in ch:
                 if ch[nm] != "csv":
                     (self._tmp / nm).mkdir()
         elif ch != self._channels:
-            raise ValueError(
+            raise InvalidValueError(
                 f"frame {k}: channels {sorted(ch)} differ from the first frame's "
                 f"{sorted(self._channels)}"
             )
@@ -635,12 +635,14 @@ class NativeLogWriter:
                 continue
             a = np.asarray(img)
             if a.dtype != np.uint8 or a.shape[:2] != hw or a.ndim not in (2, 3):
-                raise ValueError(f"frame {k}: {nm} must be {hw} uint8, got {a.dtype} {a.shape}")
+                raise InvalidValueError(
+                    f"frame {k}: {nm} must be {hw} uint8, got {a.dtype} {a.shape}"
+                )
             Image.fromarray(a).save(self._tmp / nm / f"{stem}.png", compress_level=1)
         if depth_m is not None:
             d = np.asarray(depth_m, dtype=np.float32)
             if d.shape != hw:
-                raise ValueError(f"frame {k}: depth must be {hw}, got {d.shape}")
+                raise InvalidValueError(f"frame {k}: depth must be {hw}, got {d.shape}")
             if self.depth == "npy":
                 np.save(self._tmp / "depth" / f"{stem}.npy", d)
             else:
@@ -649,23 +651,23 @@ class NativeLogWriter:
         if disparity_px is not None:
             d = np.asarray(disparity_px, dtype=np.float32)
             if d.shape != hw:
-                raise ValueError(f"frame {k}: disparity must be {hw}, got {d.shape}")
+                raise InvalidValueError(f"frame {k}: disparity must be {hw}, got {d.shape}")
             np.save(self._tmp / "disparity" / f"{stem}.npy", d)
         if lidar is not None:
             s = np.asarray(lidar, dtype=np.float32)
             if s.ndim != 2 or s.shape[1] != 4:
-                raise ValueError(f"frame {k}: lidar scan must be (N, 4), got {s.shape}")
+                raise InvalidValueError(f"frame {k}: lidar scan must be (N, 4), got {s.shape}")
             s.tofile(self._tmp / "lidar" / f"{stem}.bin")
         T = np.asarray(world_T_vehicle, dtype=np.float64)
         if T.shape != (4, 4):
-            raise ValueError(f"frame {k}: world_T_vehicle must be (4, 4), got {T.shape}")
+            raise InvalidValueError(f"frame {k}: world_T_vehicle must be (4, 4), got {T.shape}")
         ts = _num(t_s)
         self._poses.append(",".join([ts, *(_num(v) for v in T[:3].ravel())]))
         if gnss is not None:
             valid, pos, rpy, sigma = gnss
             vals = [*np.asarray(pos, float).ravel(), *np.asarray(rpy, float).ravel(), sigma]
             if len(vals) != 7:
-                raise ValueError(f"frame {k}: gnss needs position (3,) and rpy (3,)")
+                raise InvalidValueError(f"frame {k}: gnss needs position (3,) and rpy (3,)")
             self._gnss.append(",".join([ts, "1" if valid else "0", *(_num(v) for v in vals)]))
         if odometry is not None:
             self._odo.append(",".join([ts, _num(odometry[0]), _num(odometry[1])]))
@@ -688,7 +690,7 @@ class NativeLogWriter:
             return self.out_dir
         try:
             if self._n == 0 or self._channels is None:
-                raise ValueError(f"{self.out_dir}: no frames were added")
+                raise InvalidValueError(f"{self.out_dir}: no frames were added")
             ch = self._channels
             self._write_csv("poses.csv", POSE_COLUMNS, self._poses)
             if "gnss" in ch:

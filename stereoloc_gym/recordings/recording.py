@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import FrameIndexError
 from stereoloc_gym.recordings.types import FrameFiles, RecordedGnss, RecordingError
 
 _WHAT = {
@@ -84,7 +85,7 @@ class Recording:
 
     def _file(self, k: int, kind: str) -> tuple[Path, FrameFiles]:
         if not 0 <= k < len(self.frames):
-            raise IndexError(f"{self.name}: frame index {k} out of range 0..{len(self) - 1}")
+            raise FrameIndexError(f"{self.name}: frame index {k} out of range 0..{len(self) - 1}")
         f = self.frames[k]
         path = getattr(f, kind)
         if path is None:

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from stereoloc_gym import _gl  # noqa: F401  (EGL before OpenGL)
 from stereoloc_gym.core.geometry import opengl_T_opencv
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import InvalidValueError, StateError
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.world.types import Actor, Label, MeshPart
 
@@ -60,7 +61,9 @@ _ZNEAR_M = 0.2
 def check_backend(backend: str) -> str:
     """Validate a rendering backend name; no silent fallback to another one."""
     if backend not in BACKENDS:
-        raise ValueError(f"unknown render backend {backend!r}; available: {', '.join(BACKENDS)}")
+        raise InvalidValueError(
+            f"unknown render backend {backend!r}; available: {', '.join(BACKENDS)}"
+        )
     return backend
 
 
@@ -317,7 +320,7 @@ class MapRenderer:
             elif map_model.mesh is not None:
                 geoms = [map_model.mesh]
             else:
-                raise ValueError("mesh map has neither parts nor a mesh")
+                raise InvalidValueError("mesh map has neither parts nor a mesh")
             verts, faces, off = [], [], 0
             for g in geoms:
                 verts.append(np.asarray(g.vertices, np.float64))
@@ -330,12 +333,14 @@ class MapRenderer:
             self._radii = np.linalg.norm(tri - self._centres[:, None], axis=2).max(axis=1)
         elif map_model.kind == "points":
             if map_model.points_m is None or len(map_model.points_m) == 0:
-                raise ValueError("point map has no points")
+                raise InvalidValueError("point map has no points")
             self._points = np.asarray(map_model.points_m, dtype=np.float32)
             self._centres = self._points[:, :2].astype(np.float64)
             self._radii = np.zeros(len(self._points))
         else:
-            raise ValueError(f"unknown map kind {map_model.kind!r}; expected 'mesh' or 'points'")
+            raise InvalidValueError(
+                f"unknown map kind {map_model.kind!r}; expected 'mesh' or 'points'"
+            )
         self._depth_scene = pyrender.Scene()
         self._depth_cam = self._depth_scene.add(_camera(self.small_rig, self._zfar), pose=np.eye(4))
         self._local_node: pyrender.Node | None = None
@@ -380,7 +385,7 @@ class MapRenderer:
             ``(N, h, w) float32`` z-depth in metres, 0 where the map has nothing.
         """
         if self._renderer is None:
-            raise RuntimeError("MapRenderer used after close()")
+            raise StateError("MapRenderer used after close()")
         poses = np.asarray(world_T_camera, dtype=np.float64).reshape(-1, 4, 4)
         out = np.zeros((len(poses), self.small_rig.height, self.small_rig.width), np.float32)
         if len(poses) == 0:
@@ -449,7 +454,7 @@ class MapRenderer:
         """The OpenGL renderer drawing the virtual depth (see
         :meth:`_OffscreenRenderer.gl_renderer`)."""
         if self._renderer is None:
-            raise RuntimeError("the map renderer is closed")
+            raise StateError("the map renderer is closed")
         return self._renderer.gl_renderer()
 
     def close(self) -> None:

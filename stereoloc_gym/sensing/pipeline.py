@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import StereoConfig
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.sensing.frames import SensorFrame
 from stereoloc_gym.sensing.stereo import (
     SgbmMatcher,
@@ -74,7 +75,7 @@ class StereoPipeline:
             res = self._matcher.match(frame.left, frame.right)
             depth, disp, valid = res.depth_m, res.disparity_px, res.valid
         else:
-            raise ValueError(f"frame {frame.index}: neither a depth map nor a stereo pair")
+            raise InvalidValueError(f"frame {frame.index}: neither a depth map nor a stereo pair")
         if self.cfg.prune:
             pr = vdisparity_prune(
                 disp,

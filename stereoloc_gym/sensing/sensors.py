@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from stereoloc_gym.config.schema import GnssConfig, OdometryConfig, OutageConfig
 from stereoloc_gym.core.geometry import matrix_to_xyzrpy, wrap_angle, xyzrpy_to_matrix
+from stereoloc_gym.errors import FrameIndexError, InvalidTypeError, InvalidValueError
 from stereoloc_gym.world.types import Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -53,15 +54,15 @@ def _readonly(a: NDArray) -> NDArray:
 def _check_times(t_s: ArrayLike, name: str = "t_s") -> FloatArray:
     t = np.asarray(t_s, dtype=np.float64)
     if t.ndim != 1:
-        raise ValueError(f"{name} must be 1-D (T,), got shape {t.shape}")
+        raise InvalidValueError(f"{name} must be 1-D (T,), got shape {t.shape}")
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
-        raise ValueError(f"{name}[{bad[0]}] is not finite ({t[bad[0]]!r})")
+        raise InvalidValueError(f"{name}[{bad[0]}] is not finite ({t[bad[0]]!r})")
     if t.size > 1:
         back = np.flatnonzero(np.diff(t) <= 0.0)
         if back.size:
             k = int(back[0]) + 1
-            raise ValueError(
+            raise InvalidValueError(
                 f"{name} must be strictly increasing; {name}[{k}] = {t[k]!r} <= "
                 f"{name}[{k - 1}] = {t[k - 1]!r}"
             )
@@ -72,17 +73,19 @@ def _check_nonneg(cfg: object, names: tuple[str, ...], section: str) -> None:
     for n in names:
         v = getattr(cfg, n)
         if not np.isfinite(v) or v < 0:
-            raise ValueError(f"{section}.{n} must be finite and >= 0, got {v!r}")
+            raise InvalidValueError(f"{section}.{n} must be finite and >= 0, got {v!r}")
 
 
 def _check_trajectory(traj: Trajectory) -> tuple[FloatArray, FloatArray]:
     t = _check_times(traj.t_s, "traj.t_s")
     T = np.asarray(traj.world_T_vehicle, dtype=np.float64)
     if T.shape != (len(t), 4, 4):
-        raise ValueError(f"traj.world_T_vehicle must have shape ({len(t)}, 4, 4), got {T.shape}")
+        raise InvalidValueError(
+            f"traj.world_T_vehicle must have shape ({len(t)}, 4, 4), got {T.shape}"
+        )
     bad = np.flatnonzero(~np.isfinite(T).all(axis=(1, 2)))
     if bad.size:
-        raise ValueError(f"traj.world_T_vehicle[{bad[0]}] is not finite")
+        raise InvalidValueError(f"traj.world_T_vehicle[{bad[0]}] is not finite")
     return t, T
 
 
@@ -108,11 +111,11 @@ def points_in_polygon(points_xy: ArrayLike, polygon_xy: ArrayLike) -> BoolArray:
     p = np.asarray(points_xy, dtype=np.float64)
     poly = np.asarray(polygon_xy, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
-        raise ValueError(f"points_xy must have shape (N, 2), got {p.shape}")
+        raise InvalidValueError(f"points_xy must have shape (N, 2), got {p.shape}")
     if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3:
-        raise ValueError(f"polygon must have shape (P >= 3, 2), got {poly.shape}")
+        raise InvalidValueError(f"polygon must have shape (P >= 3, 2), got {poly.shape}")
     if not np.isfinite(poly).all():
-        raise ValueError("polygon has non-finite vertices")
+        raise InvalidValueError("polygon has non-finite vertices")
     x = p[:, 0:1]
     y = p[:, 1:2]
     x0, y0 = poly[:, 0], poly[:, 1]
@@ -160,25 +163,25 @@ def outage_mask(
     t = _check_times(t_s)
     xy = np.asarray(positions_xy, dtype=np.float64)
     if xy.shape != (len(t), 2):
-        raise ValueError(f"positions_xy must have shape ({len(t)}, 2), got {xy.shape}")
+        raise InvalidValueError(f"positions_xy must have shape ({len(t)}, 2), got {xy.shape}")
     mask = np.zeros(len(t), dtype=bool)
 
     for i, iv in enumerate(cfg.intervals_s):
         if len(iv) != 2:
-            raise ValueError(f"outages.intervals_s[{i}] must be [t0, t1], got {iv!r}")
+            raise InvalidValueError(f"outages.intervals_s[{i}] must be [t0, t1], got {iv!r}")
         t0, t1 = float(iv[0]), float(iv[1])
         if not (np.isfinite(t0) and np.isfinite(t1)) or t1 <= t0:
-            raise ValueError(f"outages.intervals_s[{i}]: need finite t0 < t1, got {iv!r}")
+            raise InvalidValueError(f"outages.intervals_s[{i}]: need finite t0 < t1, got {iv!r}")
         mask |= (t >= t0) & (t < t1)
 
     on, off, start = cfg.periodic_on_frames, cfg.periodic_off_frames, cfg.periodic_start_frame
     if on < 0 or off < 0 or start < 0:
-        raise ValueError(
+        raise InvalidValueError(
             "outages.periodic_on_frames, periodic_off_frames and periodic_start_frame "
             f"must be >= 0, got {on}, {off}, {start}"
         )
     if (on > 0) != (off > 0):
-        raise ValueError(
+        raise InvalidValueError(
             "outages.periodic_off_frames: set both periodic_on_frames and "
             f"periodic_off_frames (> 0) or neither, got {on} and {off}"
         )
@@ -190,7 +193,9 @@ def outage_mask(
     for name in cfg.zones:
         if name not in zones:
             known = ", ".join(sorted(zones)) or "(none)"
-            raise ValueError(f"outages.zones: unknown zone {name!r}; this world defines: {known}")
+            raise InvalidValueError(
+                f"outages.zones: unknown zone {name!r}; this world defines: {known}"
+            )
         if len(t):
             mask |= points_in_polygon(xy, zones[name])
     return mask
@@ -268,7 +273,7 @@ class GnssReadings:
         """
         n = len(self)
         if not -n <= k < n:
-            raise IndexError(f"frame {k} out of range for {n} GNSS readings")
+            raise FrameIndexError(f"frame {k} out of range for {n} GNSS readings")
         return GnssReading(
             valid=bool(self.valid[k]),
             fix=bool(self.fix[k]),
@@ -294,7 +299,7 @@ def fix_schedule(t_s: ArrayLike, rate_hz: float) -> BoolArray:
     """
     t = _check_times(t_s)
     if not np.isfinite(rate_hz) or rate_hz <= 0:
-        raise ValueError(f"gnss.rate_hz must be > 0, got {rate_hz!r}")
+        raise InvalidValueError(f"gnss.rate_hz must be > 0, got {rate_hz!r}")
     if t.size == 0:
         return np.zeros(0, dtype=bool)
     epoch = np.floor((t - t[0]) * rate_hz + _EPOCH_EPS)
@@ -351,18 +356,18 @@ def simulate_gnss(
     t, W = _check_trajectory(traj)
     n = len(t)
     if n == 0:
-        raise ValueError("traj has no frames")
+        raise InvalidValueError("traj has no frames")
     out_mask = np.asarray(outage)
     if out_mask.shape != (n,) or out_mask.dtype != np.bool_:
-        raise ValueError(
+        raise InvalidValueError(
             f"outage must be a ({n},) bool array, got {out_mask.dtype} {out_mask.shape}"
         )
     sky = np.asarray(sky_openness, dtype=np.float64)
     if sky.shape != (n,):
-        raise ValueError(f"sky_openness must have shape ({n},), got {sky.shape}")
+        raise InvalidValueError(f"sky_openness must have shape ({n},), got {sky.shape}")
     bad = np.flatnonzero(~(np.isfinite(sky) & (sky >= 0.0) & (sky <= 1.0)))
     if bad.size:
-        raise ValueError(f"sky_openness[{bad[0]}] = {sky[bad[0]]!r} is not in [0, 1]")
+        raise InvalidValueError(f"sky_openness[{bad[0]}] = {sky[bad[0]]!r} is not in [0, 1]")
     _check_nonneg(
         cfg,
         (
@@ -376,13 +381,13 @@ def simulate_gnss(
         "gnss",
     )
     if not np.isfinite(cfg.bias_tau_s) or cfg.bias_tau_s <= 0:
-        raise ValueError(f"gnss.bias_tau_s must be finite and > 0, got {cfg.bias_tau_s!r}")
+        raise InvalidValueError(f"gnss.bias_tau_s must be finite and > 0, got {cfg.bias_tau_s!r}")
     if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise InvalidTypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     if n > 1:
         frame_rate = (n - 1) / (t[-1] - t[0])
         if cfg.rate_hz > frame_rate * (1.0 + 1e-6):
-            raise ValueError(
+            raise InvalidValueError(
                 f"gnss.rate_hz = {cfg.rate_hz} exceeds the frame rate {frame_rate:.6g} Hz"
             )
     scheduled = fix_schedule(t, cfg.rate_hz)
@@ -474,16 +479,16 @@ def simulate_odometry(traj: Trajectory, cfg: OdometryConfig, rng: np.random.Gene
     w = np.asarray(traj.yaw_rate_rps, dtype=np.float64)
     for name, a in (("traj.speed_mps", v), ("traj.yaw_rate_rps", w)):
         if a.shape != (n,):
-            raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+            raise InvalidValueError(f"{name} must have shape ({n},), got {a.shape}")
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
-            raise ValueError(f"{name}[{bad[0]}] is not finite")
+            raise InvalidValueError(f"{name}[{bad[0]}] is not finite")
     _check_nonneg(cfg, ("speed_sigma_mps", "yaw_rate_sigma_dps"), "odometry")
     for name in ("speed_scale_bias", "yaw_rate_bias_dps"):
         if not np.isfinite(getattr(cfg, name)):
-            raise ValueError(f"odometry.{name} must be finite")
+            raise InvalidValueError(f"odometry.{name} must be finite")
     if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise InvalidTypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     dv = rng.standard_normal(n)
     dw = rng.standard_normal(n)
     speed = v * (1.0 + cfg.speed_scale_bias) + cfg.speed_sigma_mps * dv
@@ -513,23 +518,23 @@ def dead_reckon(x0_xyyaw: ArrayLike, odometry: Odometry, dt: float | ArrayLike) 
     """
     x0 = np.asarray(x0_xyyaw, dtype=np.float64)
     if x0.shape != (3,) or not np.isfinite(x0).all():
-        raise ValueError(f"x0_xyyaw must be a finite (3,) [x, y, yaw], got {x0!r}")
+        raise InvalidValueError(f"x0_xyyaw must be a finite (3,) [x, y, yaw], got {x0!r}")
     v = np.asarray(odometry.speed_mps, dtype=np.float64)
     w = np.asarray(odometry.yaw_rate_rps, dtype=np.float64)
     n = len(v)
     if v.shape != (n,) or w.shape != (n,):
-        raise ValueError(f"odometry arrays must both be (T,), got {v.shape} and {w.shape}")
+        raise InvalidValueError(f"odometry arrays must both be (T,), got {v.shape} and {w.shape}")
     if n == 0:
-        raise ValueError("odometry has no frames")
+        raise InvalidValueError("odometry has no frames")
     if not (np.isfinite(v).all() and np.isfinite(w).all()):
-        raise ValueError("odometry contains non-finite values")
+        raise InvalidValueError("odometry contains non-finite values")
     h = np.asarray(dt, dtype=np.float64)
     if h.ndim == 0:
         h = np.full(n - 1, float(h))
     elif h.shape != (n - 1,):
-        raise ValueError(f"dt must be a scalar or ({n - 1},), got shape {h.shape}")
+        raise InvalidValueError(f"dt must be a scalar or ({n - 1},), got shape {h.shape}")
     if not (np.isfinite(h).all() and (h > 0).all()):
-        raise ValueError("dt must be finite and > 0")
+        raise InvalidValueError("dt must be finite and > 0")
     vm = 0.5 * (v[1:] + v[:-1])
     wm = 0.5 * (w[1:] + w[:-1])
     dyaw = wm * h

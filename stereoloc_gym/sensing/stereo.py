@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import StereoConfig
+from stereoloc_gym.errors import InvalidTypeError, InvalidValueError
 
 __all__ = [
     "PruneResult",
@@ -90,9 +91,9 @@ def _make_result(disp: F32, fx: float, baseline_m: float) -> StereoResult:
 
 def _check_rig(fx: float, baseline_m: float) -> None:
     if not (np.isfinite(fx) and fx > 0):
-        raise ValueError(f"fx must be a positive focal length in pixels, got {fx!r}")
+        raise InvalidValueError(f"fx must be a positive focal length in pixels, got {fx!r}")
     if not (np.isfinite(baseline_m) and baseline_m > 0):
-        raise ValueError(f"baseline_m must be positive metres, got {baseline_m!r}")
+        raise InvalidValueError(f"baseline_m must be positive metres, got {baseline_m!r}")
 
 
 def min_disparity_px(fx: float, baseline_m: float, max_depth_m: float) -> float:
@@ -108,7 +109,7 @@ def min_disparity_px(fx: float, baseline_m: float, max_depth_m: float) -> float:
     """
     _check_rig(fx, baseline_m)
     if not (np.isfinite(max_depth_m) and max_depth_m > 0):
-        raise ValueError(f"max_depth_m must be positive metres, got {max_depth_m!r}")
+        raise InvalidValueError(f"max_depth_m must be positive metres, got {max_depth_m!r}")
     return float(fx * baseline_m / max_depth_m)
 
 
@@ -157,20 +158,20 @@ def depth_to_disparity(depth_m: NDArray[np.floating], fx: float, baseline_m: flo
 
 def _check_stereo_cfg(cfg: StereoConfig) -> None:
     if cfg.num_disparities <= 0 or cfg.num_disparities % 16:
-        raise ValueError(
+        raise InvalidValueError(
             f"num_disparities must be a positive multiple of 16, got {cfg.num_disparities}"
         )
     if cfg.block_size < 1 or cfg.block_size % 2 == 0:
-        raise ValueError(f"block_size must be a positive odd integer, got {cfg.block_size}")
+        raise InvalidValueError(f"block_size must be a positive odd integer, got {cfg.block_size}")
 
 
 def _check_image(name: str, img: NDArray[np.generic]) -> None:
     if not isinstance(img, np.ndarray):
-        raise TypeError(f"{name} must be a numpy array, got {type(img).__name__}")
+        raise InvalidTypeError(f"{name} must be a numpy array, got {type(img).__name__}")
     if img.dtype != np.uint8:
-        raise TypeError(f"{name} must be uint8, got {img.dtype}")
+        raise InvalidTypeError(f"{name} must be uint8, got {img.dtype}")
     if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3)):
-        raise ValueError(f"{name} must be (H, W) or (H, W, 3), got shape {img.shape}")
+        raise InvalidValueError(f"{name} must be (H, W) or (H, W, 3), got shape {img.shape}")
 
 
 class SgbmMatcher:
@@ -236,7 +237,7 @@ class SgbmMatcher:
         self.lr_check = bool(lr_check)
         self.lr_tol_px = float(lr_tol_px)
         if not texture_threshold >= 0:
-            raise ValueError(f"texture_threshold must be >= 0, got {texture_threshold!r}")
+            raise InvalidValueError(f"texture_threshold must be >= 0, got {texture_threshold!r}")
         self.texture_threshold = float(texture_threshold)
         bs = cfg.block_size
         self._sgbm = cv2.StereoSGBM_create(
@@ -285,11 +286,11 @@ class SgbmMatcher:
         _check_image("left_rgb", left_rgb)
         _check_image("right_rgb", right_rgb)
         if left_rgb.shape != right_rgb.shape:
-            raise ValueError(f"image shapes differ: {left_rgb.shape} vs {right_rgb.shape}")
+            raise InvalidValueError(f"image shapes differ: {left_rgb.shape} vs {right_rgb.shape}")
         h, w = left_rgb.shape[:2]
         nd = self.cfg.num_disparities
         if w <= nd:
-            raise ValueError(f"image width {w} must exceed num_disparities {nd}")
+            raise InvalidValueError(f"image width {w} must exceed num_disparities {nd}")
         left = np.ascontiguousarray(left_rgb)
         right = np.ascontiguousarray(right_rgb)
         disp = self._raw(left, right)
@@ -360,15 +361,15 @@ def noise_model_depth(
     dmin = min_disparity_px(fx, baseline_m, max_depth_m)
     z = np.asarray(true_depth_m)
     if z.ndim != 2:
-        raise ValueError(f"true_depth_m must be (H, W), got shape {z.shape}")
+        raise InvalidValueError(f"true_depth_m must be (H, W), got shape {z.shape}")
     if np.any(z < 0):
-        raise ValueError("true_depth_m must be >= 0 (0 for no geometry)")
+        raise InvalidValueError("true_depth_m must be >= 0 (0 for no geometry)")
     if not 0.0 <= cfg.dropout < 1.0:
-        raise ValueError(f"cfg.dropout must be in [0, 1), got {cfg.dropout}")
+        raise InvalidValueError(f"cfg.dropout must be in [0, 1), got {cfg.dropout}")
     if cfg.noise_px < 0:
-        raise ValueError(f"cfg.noise_px must be >= 0, got {cfg.noise_px}")
+        raise InvalidValueError(f"cfg.noise_px must be >= 0, got {cfg.noise_px}")
     if blob_sigma_px < 0:
-        raise ValueError(f"blob_sigma_px must be >= 0, got {blob_sigma_px}")
+        raise InvalidValueError(f"blob_sigma_px must be >= 0, got {blob_sigma_px}")
     h, w = z.shape
     disp = depth_to_disparity(z, fx, baseline_m)  # fresh array, NaN where no geometry
     noise = rng.standard_normal((h, w), dtype=np.float32)
@@ -635,14 +636,14 @@ def vdisparity_prune(
     _check_rig(fx, baseline_m)
     fy_ = float(fx if fy is None else fy)
     if not fy_ > 0:
-        raise ValueError(f"fy must be positive pixels, got {fy!r}")
+        raise InvalidValueError(f"fy must be positive pixels, got {fy!r}")
     if not (np.isfinite(camera_height_m) and camera_height_m > 0):
-        raise ValueError(f"camera_height_m must be positive metres, got {camera_height_m!r}")
+        raise InvalidValueError(f"camera_height_m must be positive metres, got {camera_height_m!r}")
     if not 0 <= height_range < 1:
-        raise ValueError(f"height_range must be in [0, 1), got {height_range}")
+        raise InvalidValueError(f"height_range must be in [0, 1), got {height_range}")
     d_in = np.asarray(disparity_px)
     if d_in.ndim != 2:
-        raise ValueError(f"disparity_px must be (H, W), got shape {d_in.shape}")
+        raise InvalidValueError(f"disparity_px must be (H, W), got shape {d_in.shape}")
     disp = d_in.astype(np.float32, copy=True)
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(disp) & (disp > 0)

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import StereoConfig
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.maps.voxels import voxel_keys, voxel_thin
 from stereoloc_gym.recordings.native import load_disparity_file
 from stereoloc_gym.recordings.recording import Recording
@@ -110,15 +111,15 @@ def stereo_mapping_pass(
         RecordingError: a frame has no stereo data, or a file is unreadable.
     """
     if not voxel_m > 0:
-        raise ValueError(f"map.voxel_m must be > 0, got {voxel_m}")
+        raise InvalidValueError(f"map.voxel_m must be > 0, got {voxel_m}")
     if stride < 1:
-        raise ValueError(f"map.mapping_stride must be >= 1, got {stride}")
+        raise InvalidValueError(f"map.mapping_stride must be >= 1, got {stride}")
     if min_views < 1:
-        raise ValueError(f"map.mapping_min_views must be >= 1, got {min_views}")
+        raise InvalidValueError(f"map.mapping_min_views must be >= 1, got {min_views}")
     rig = recording.rig
     rng_m = rig.max_depth_m if max_range_m is None else float(max_range_m)
     if not rng_m > 0:
-        raise ValueError(f"max_range_m must be > 0, got {max_range_m}")
+        raise InvalidValueError(f"max_range_m must be > 0, got {max_range_m}")
     pipeline = StereoPipeline(stereo_cfg, rig)
     no_gnss = GnssSample.no_fix()
     chunks = []
@@ -178,9 +179,9 @@ def lidar_map(recording: Recording, *, voxel_m: float, max_range_m: float) -> F3
             or naming the file of an unreadable scan.
     """
     if not voxel_m > 0:
-        raise ValueError(f"map.voxel_m must be > 0, got {voxel_m}")
+        raise InvalidValueError(f"map.voxel_m must be > 0, got {voxel_m}")
     if not max_range_m > 0:
-        raise ValueError(f"map.max_range_m must be > 0, got {max_range_m}")
+        raise InvalidValueError(f"map.max_range_m must be > 0, got {max_range_m}")
     if recording.vehicle_T_lidar is None:
         raise RecordingError(f"{recording.root}: no vehicle_T_lidar: the log has no lidar")
     chunks = []

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from stereoloc_gym.config.paths import resolve_log_path, resolve_log_poses_file
 from stereoloc_gym.config.schema import LogConfig, MapConfig, Scenario, ScenarioError, StereoConfig
 from stereoloc_gym.core.seeding import child_rngs
+from stereoloc_gym.errors import FrameIndexError, InvalidValueError, StateError
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.recordings.recording import Recording
 from stereoloc_gym.recordings.types import RecordedGnss, RecordingError
@@ -75,7 +76,7 @@ def trajectory_from_poses(
     t = np.asarray(t_s, dtype=np.float64)
     W = np.asarray(world_T_vehicle, dtype=np.float64)
     if len(t) < 2:
-        raise ValueError(f"need at least 2 poses to derive speeds, got {len(t)}")
+        raise InvalidValueError(f"need at least 2 poses to derive speeds, got {len(t)}")
     vel = np.gradient(W[:, :3, 3], t, axis=0)
     fwd = W[:, :3, 0]
     speed = np.einsum("ij,ij->i", vel, fwd)
@@ -96,10 +97,10 @@ def clip_recording(recording: Recording, first_frame: int, num_frames: int) -> R
     """
     n = len(recording)
     if not 0 <= first_frame < n:
-        raise ValueError(f"log.first_frame = {first_frame} is outside the log's {n} frames")
+        raise InvalidValueError(f"log.first_frame = {first_frame} is outside the log's {n} frames")
     stop = n if num_frames == 0 else first_frame + num_frames
     if num_frames < 0 or stop > n:
-        raise ValueError(
+        raise InvalidValueError(
             f"log.num_frames = {num_frames} from log.first_frame = {first_frame} asks for "
             f"frames up to {stop - 1}; the log has {n}"
         )
@@ -142,7 +143,7 @@ def load_log(fmt: str, path: str, poses_file: str = "", rate_hz: float = 10.0) -
                                          rate_hz=rate_hz)  # fmt: skip
     if fmt == "kitti_raw":
         return kitti.read_kitti_raw(Path(path))
-    raise ValueError(f"log.format: unknown format {fmt!r}")
+    raise InvalidValueError(f"log.format: unknown format {fmt!r}")
 
 
 def scenario_recording(scenario: Scenario) -> Recording:
@@ -178,7 +179,7 @@ def _log_map(
     elif map_cfg.kind == "lidar":
         pts = lidar_map(rec, voxel_m=map_cfg.voxel_m, max_range_m=map_cfg.max_range_m)
     else:
-        raise ValueError(f"map.kind {map_cfg.kind!r} is not built from a log")
+        raise InvalidValueError(f"map.kind {map_cfg.kind!r} is not built from a log")
     pts.setflags(write=False)
     return MapModel(kind="points", points_m=pts)
 
@@ -303,14 +304,14 @@ class RecordedSource:
 
     def _require_episode(self) -> tuple[RecordedGnss, NDArray[np.float64]]:
         if self.gnss is None or self.odometry is None:
-            raise RuntimeError("RecordedSource.frame() called before reset()")
+            raise StateError("RecordedSource.frame() called before reset()")
         return self.gnss, self.odometry
 
     def frame(self, k: int, *, labels: bool = False) -> SensorFrame:
         """Frame ``k``, loaded from the log's files (``labels`` are never known)."""
         g, odo = self._require_episode()
         if not 0 <= k < self.num_frames:
-            raise IndexError(f"frame {k} outside the episode of {self.num_frames} frames")
+            raise FrameIndexError(f"frame {k} outside the episode of {self.num_frames} frames")
         left, right, depth, disp = frame_sensor_data(self.recording, k)
         return SensorFrame(
             index=k,

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import MapConfig
 from stereoloc_gym.core.rig import StereoRig
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.maps.voxels import voxel_thin
 from stereoloc_gym.render.renderer import MapRenderer
@@ -64,7 +65,7 @@ def survey_rig(max_range_m: float, up_deg: float = 25.0) -> StereoRig:
         the optical axis.
     """
     if not 0.0 < up_deg < 80.0:
-        raise ValueError(f"map.survey_up_deg must be in (0, 80), got {up_deg}")
+        raise InvalidValueError(f"map.survey_up_deg must be in (0, 80), got {up_deg}")
     w = SURVEY_WIDTH_PX
     f = w / 2.0
     up = np.tan(np.radians(up_deg)) * f
@@ -228,13 +229,13 @@ def survey_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> 
             ``map.kind = "mesh"``), or a non-positive density, range or step.
     """
     if world.streets is None:
-        raise ValueError(
+        raise InvalidValueError(
             'map.kind = "points" needs a world with a street graph to survey (a procedural '
             f'city); {world.name or "this world"} has none: use map.kind = "mesh"'
         )
     for key in ("points_per_m2", "max_range_m", "survey_step_m"):
         if not getattr(cfg, key) > 0:
-            raise ValueError(f"map.{key} must be > 0, got {getattr(cfg, key)}")
+            raise InvalidValueError(f"map.{key} must be > 0, got {getattr(cfg, key)}")
     voxel = 1.0 / float(np.sqrt(cfg.points_per_m2))
     rig = survey_rig(cfg.max_range_m, cfg.survey_up_deg)
     du, dv = depth_sample_offset_px(rig)

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from stereoloc_gym.config.schema import Scenario
 from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.core.seeding import child_rngs
+from stereoloc_gym.errors import FrameIndexError, StateError
 from stereoloc_gym.render.renderer import WorldRenderer
 from stereoloc_gym.sensing.frames import GnssSample, SensorFrame
 from stereoloc_gym.sources.scene import scenario_world_and_map
@@ -74,7 +75,7 @@ class SyntheticSource:
 
     def _require_episode(self) -> Trajectory:
         if self.trajectory is None:
-            raise RuntimeError("SyntheticSource.frame() called before reset()")
+            raise StateError("SyntheticSource.frame() called before reset()")
         return self.trajectory
 
     def frame(self, k: int, *, labels: bool = False) -> SensorFrame:
@@ -82,9 +83,9 @@ class SyntheticSource:
 
         traj = self._require_episode()
         if not 0 <= k < len(traj):
-            raise IndexError(f"frame {k} outside the episode of {len(traj)} frames")
+            raise FrameIndexError(f"frame {k} outside the episode of {len(traj)} frames")
         if self._renderer is None:
-            raise RuntimeError("SyntheticSource.frame() called after close()")
+            raise StateError("SyntheticSource.frame() called after close()")
         self._renderer.set_frame(k)
         world_T_left = traj.world_T_vehicle[k] @ self.rig.vehicle_T_camera
         sgbm = self.scenario.stereo.mode == "sgbm"

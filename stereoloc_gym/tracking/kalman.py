@@ -13,6 +13,7 @@ from stereoloc_gym.core.geometry import (
     wrap_angle,
     xyzrpy_to_matrix,
 )
+from stereoloc_gym.errors import InvalidValueError, StateError
 
 FloatArray = NDArray[np.float64]
 
@@ -47,7 +48,7 @@ class PoseKalman:
         heading_sigma_rad: float = math.radians(1.0),
     ) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0):
-            raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
+            raise InvalidValueError(f"dt_s must be > 0, got {dt_s!r}")
         self.dt_s = float(dt_s)
         self.heading_sigma_rad = float(heading_sigma_rad)
         kf = KalmanFilter(dim_x=8, dim_z=4)
@@ -92,7 +93,7 @@ class PoseKalman:
         """Fuse a GNSS-INS reading: position ``(3,)`` m (1-sigma ``sigma_m``), yaw rad."""
         self._need()
         if not (math.isfinite(sigma_m) and sigma_m > 0):
-            raise ValueError(f"GNSS sigma_m must be > 0, got {sigma_m!r}")
+            raise InvalidValueError(f"GNSS sigma_m must be > 0, got {sigma_m!r}")
         yaw = self.kf.x[3] + wrap_angle(yaw_rad - self.kf.x[3])
         z = np.concatenate([np.asarray(position_m, float), [yaw]])
         R = np.diag([sigma_m**2] * 3 + [self.heading_sigma_rad**2])
@@ -142,5 +143,5 @@ class PoseKalman:
 
     def _need(self) -> None:
         if not self.initialized:
-            raise RuntimeError("PoseKalman used before reset()")
+            raise StateError("PoseKalman used before reset()")
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from stereoloc_gym.errors import StereoLocError
+from stereoloc_gym.errors import InvalidValueError, StereoLocError
 
 Mode = Literal["bootstrap", "track", "reinit"]
 
@@ -45,7 +45,7 @@ class BootstrapPolicy:
 
     def __init__(self, bootstrap_frames: int, reinit_on_gnss_return: bool = True) -> None:
         if int(bootstrap_frames) < 1:
-            raise ValueError(f"bootstrap_frames must be >= 1, got {bootstrap_frames!r}")
+            raise InvalidValueError(f"bootstrap_frames must be >= 1, got {bootstrap_frames!r}")
         self.bootstrap_frames = int(bootstrap_frames)
         self.reinit_on_gnss_return = bool(reinit_on_gnss_return)
         self._started = False

@@ -19,6 +19,7 @@ from stereoloc_gym.core.geometry import (
     perturb,
     relative_delta,
 )
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.localization.problem import LocalizationProblem, Prior
 from stereoloc_gym.optimizers import FrameTask, Optimizer
 
@@ -89,12 +90,14 @@ def make_frame_task(
     """
     prev = np.asarray(previous_estimates, dtype=np.float64).reshape(-1, 4, 4)
     if len(prev) == 0:
-        raise ValueError("make_frame_task needs at least one previous estimate")
+        raise InvalidValueError("make_frame_task needs at least one previous estimate")
     if not (math.isfinite(box_factor) and box_factor > 0):
-        raise ValueError(f"box_factor must be > 0, got {box_factor!r}")
+        raise InvalidValueError(f"box_factor must be > 0, got {box_factor!r}")
     scale = float(optimizer.box_scale)
     if not (math.isfinite(scale) and scale >= 0):
-        raise ValueError(f"optimizer {optimizer.name!r}: box_scale must be >= 0, got {scale!r}")
+        raise InvalidValueError(
+            f"optimizer {optimizer.name!r}: box_scale must be >= 0, got {scale!r}"
+        )
     prior: Prior = problem.prior
     centre = prev[-1].copy()
     nominal = search_limits(cfg, prior.dt_s)
@@ -171,16 +174,16 @@ def offset_task(
     """
     half = np.asarray(half_width, dtype=np.float64)
     if half.ndim != 1 or not np.isfinite(half).all() or (half < 0).any():
-        raise ValueError(f"half_width must be (d,) finite values >= 0, got {half_width!r}")
+        raise InvalidValueError(f"half_width must be (d,) finite values >= 0, got {half_width!r}")
     if int(budget) < 0:
-        raise ValueError(f"budget must be >= 0, got {budget!r}")
+        raise InvalidValueError(f"budget must be >= 0, got {budget!r}")
     low, high = -half, half.copy()
     if predicted is None:
         anchor = np.zeros(len(half))
     else:
         p = np.asarray(predicted, dtype=np.float64)
         if p.shape != half.shape:
-            raise ValueError(f"predicted has shape {p.shape}, the box {half.shape}")
+            raise InvalidValueError(f"predicted has shape {p.shape}, the box {half.shape}")
         anchor = np.clip(p, low, high)
     return FrameTask(
         cost=cost,

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from stereoloc_gym.config.schema import CityConfig
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.world import textures as tex
 from stereoloc_gym.world.types import Label, MeshPart, Streets, World
 
@@ -442,7 +443,7 @@ def generate_city(cfg: CityConfig, seed: int) -> World:
         ``zones["tunnel"]``.
     """
     if cfg.blocks_x < 1 or cfg.blocks_y < 1:
-        raise ValueError("world.city.blocks_x and blocks_y must be >= 1")
+        raise InvalidValueError("world.city.blocks_x and blocks_y must be >= 1")
     rng = _seed_rng(seed, cfg)
     trng = np.random.default_rng(rng.integers(2**63))
     streets, pitch = _street_graph(cfg)

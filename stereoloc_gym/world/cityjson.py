@@ -52,7 +52,7 @@ import mapbox_earcut
 import numpy as np
 from numpy.typing import NDArray
 
-from stereoloc_gym.errors import MissingFileError, StereoLocError
+from stereoloc_gym.errors import InvalidValueError, MissingFileError, StereoLocError
 from stereoloc_gym.world.types import Label
 
 F64 = NDArray[np.float64]
@@ -182,7 +182,7 @@ def parse_epsg(reference_system: str) -> int:
     """
     m = _EPSG_RE.search(str(reference_system))
     if m is None:
-        raise ValueError(f"not an EPSG reference system: {reference_system!r}")
+        raise InvalidValueError(f"not an EPSG reference system: {reference_system!r}")
     return int(m.group(1))
 
 
@@ -468,7 +468,7 @@ def load_cityjson(
         raise CityJSONError(f"{path}: no city object with usable surfaces{wanted}")
     if isinstance(origin, str):
         if origin != "centre":
-            raise ValueError(f"origin must be 'centre' or (x, y, z), got {origin!r}")
+            raise InvalidValueError(f"origin must be 'centre' or (x, y, z), got {origin!r}")
         allv = np.concatenate([t.reshape(-1, 3) for *_, t in objects])
         mid = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
         org = np.array([np.round(mid[0]), np.round(mid[1]), 0.0])

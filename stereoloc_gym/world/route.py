@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from stereoloc_gym.config.schema import RouteConfig
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 from stereoloc_gym.core.rig import ANTENNA_HEIGHT_M
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.world.types import Streets, Trajectory, World
 
 F64 = NDArray[np.float64]
@@ -185,7 +186,7 @@ def _zone_street(streets: Streets, zone: F64) -> list[int]:
         if overlap > 0 and (best is None or overlap > best[0]):
             best = (overlap, int(a), int(b))
     if best is None:
-        raise ValueError("route.through_zone: no street runs through the zone")
+        raise InvalidValueError("route.through_zone: no street runs through the zone")
     _, a, b = best
     if nodes[b][ax] < nodes[a][ax]:
         a, b = b, a
@@ -225,7 +226,7 @@ def _plan_through_zone(
     streets = world.streets
     if cfg.through_zone not in world.zones:
         known = ", ".join(sorted(world.zones)) or "none"
-        raise ValueError(
+        raise InvalidValueError(
             f"route.through_zone: the world has no zone {cfg.through_zone!r}; zones: {known}"
         )
     zone = np.asarray(world.zones[cfg.through_zone], dtype=np.float64)
@@ -329,7 +330,7 @@ def _spline_path(xy: F64) -> tuple[F64, F64, F64]:
     keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-6])
     pts = pts[keep]
     if len(pts) < 2:
-        raise ValueError("the world's route_xy needs at least 2 distinct points")
+        raise InvalidValueError("the world's route_xy needs at least 2 distinct points")
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
     cs = CubicSpline(s, pts, axis=0, bc_type="natural")
     su = np.append(np.arange(0.0, s[-1], _DS), s[-1])
@@ -342,13 +343,13 @@ def _spline_path(xy: F64) -> tuple[F64, F64, F64]:
 def _waypoint_path(cfg: RouteConfig) -> tuple[F64, F64, F64]:
     wp = np.asarray(cfg.waypoints_xy, dtype=np.float64).reshape(-1, 2)
     if len(wp) < 2:
-        raise ValueError(
+        raise InvalidValueError(
             f"route.waypoints_xy needs at least 2 points for a world without streets, got {len(wp)}"
         )
     keep = np.concatenate([[True], np.linalg.norm(np.diff(wp, axis=0), axis=1) > 1e-6])
     wp = wp[keep]
     if len(wp) < 2:
-        raise ValueError("route.waypoints_xy: all points coincide")
+        raise InvalidValueError("route.waypoints_xy: all points coincide")
     return _fillet_path(wp, np.full(len(wp), 10.0))
 
 
@@ -423,7 +424,7 @@ def generate_route(
             street runs through, or one set for a world without streets.
     """
     if num_frames < 1 or rate_hz <= 0:
-        raise ValueError("generate_route needs num_frames >= 1 and rate_hz > 0")
+        raise InvalidValueError("generate_route needs num_frames >= 1 and rate_hz > 0")
     t = np.arange(num_frames) / rate_hz
     need = cfg.cruise_speed_mps * float(t[-1]) + 50.0
     if world.streets is not None and cfg.through_zone:
@@ -436,7 +437,7 @@ def generate_route(
         stop_at_end = False
     else:
         if cfg.through_zone:
-            raise ValueError(
+            raise InvalidValueError(
                 "route.through_zone needs a world with a street graph (a procedural city)"
             )
         if cfg.waypoints_xy or world.route_xy is None:
