@@ -26,8 +26,15 @@ GNSS_OFF_AFTER_BOOTSTRAP = {"outages": {"intervals_s": [[0.5, 100.0]]}}
 SCENARIOS = Path(__file__).parents[2] / "scenarios"
 #: the registry's optimizers that ship with the project (plugins aside)
 BUILTINS = [
-    n for n in registry.available() if registry.get_factory(n).__module__.startswith("optimizers.")
+    n
+    for n in registry.available()
+    if registry.get_factory(n).__module__.startswith("stereoloc_gym.optimizers.")
 ]
+
+
+def test_the_builtin_optimizers_are_found():
+    """The slow test below is parametrized over BUILTINS: an empty list would skip it."""
+    assert {"pso", "mpml", "spsl", "pf", "apf", "ga", "sa"} <= set(BUILTINS)
 
 
 @pytest.fixture(autouse=True)
