@@ -227,6 +227,16 @@ def _failing_method(optimizer: Optimizer, exc: BaseException) -> str:
     return f"{name}()"
 
 
+def _foreign_error(optimizer: Optimizer, frame: int, where: str, exc: Exception) -> OptimizerError:
+    """The :class:`OptimizerError` that stands for ``exc``, raised in a third-party
+    optimizer's ``where`` (``"tell()"``, ``"nevergrad"``, ...) at ``frame``."""
+    cls = type(optimizer)
+    return OptimizerError(
+        f"optimizer {optimizer.name!r} ({cls.__module__}.{cls.__qualname__}), frame "
+        f"{frame}: {where} raised {type(exc).__name__}: {exc}"
+    )
+
+
 def _copy(a: Any) -> Any:
     """A copy of an array that shares no memory with it (``None`` stays ``None``)."""
     return None if a is None else np.array(a, copy=True)
@@ -305,12 +315,8 @@ def checked_solve(optimizer: Optimizer, task: FrameTask) -> FrameResult:
     except Exception as exc:
         if exc is cost_failure or not _is_foreign(optimizer):
             raise
-        cls = type(optimizer)
-        where = cls.library or _failing_method(optimizer, exc)
-        raise OptimizerError(
-            f"optimizer {optimizer.name!r} ({cls.__module__}.{cls.__qualname__}), frame "
-            f"{task.frame}: {where} raised {type(exc).__name__}: {exc}"
-        ) from exc
+        where = type(optimizer).library or _failing_method(optimizer, exc)
+        raise _foreign_error(optimizer, task.frame, where, exc) from exc
     x = np.asarray(res.x, dtype=np.float64)
     if x.shape != (dim,) or not np.isfinite(x).all():
         raise OptimizerError(f"{who}: returned a non-finite or malformed estimate {res.x!r}")
@@ -346,11 +352,7 @@ def checked_reset(optimizer: Optimizer, frame: int) -> None:
     except Exception as exc:
         if not _is_foreign(optimizer):
             raise
-        cls = type(optimizer)
-        raise OptimizerError(
-            f"optimizer {optimizer.name!r} ({cls.__module__}.{cls.__qualname__}), frame "
-            f"{frame}: reset() raised {type(exc).__name__}: {exc}"
-        ) from exc
+        raise _foreign_error(optimizer, frame, "reset()", exc) from exc
 
 
 def task_anchor(task: FrameTask, *keys: str) -> FloatArray:

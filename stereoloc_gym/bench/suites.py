@@ -1,5 +1,62 @@
-"""Suite files: the schema of a suite, its groups, and the cells they expand to (ids
-covering group, scenario, overrides and parameters).
+"""Suite files: the schema of a suite, its groups, and the cells they expand to.
+
+Suite schema (unknown keys and wrong types are errors naming the file and key)::
+
+    name = "quick"                       # required, str
+    description = "..."                  # str
+    seeds = [0, 1]                       # list of int: default seeds of every group
+    optimizers = ["pso", "mpml"]         # list of str: default optimizers
+    overrides = { episode_frames = 40 }  # table: scenario overrides of every group
+    optimizer_params = {}                # table: optimizer parameters of every group
+
+    [[groups]]                           # one or more
+    name = "d1s1"                        # str, default: the table tags joined by "+"
+    table = "table3"                     # str or list of str: leaderboard table tags
+    dataset = "D1"                       # str: data set / sequence label
+    scenario = "urban_grid"              # required: shipped name or path (relative
+                                         #   to the suite file)
+    optimizers = ["mpml", "pf"]          # optional, replaces the suite's
+    seeds = [0, 1, 2]                    # optional, replaces the suite's
+    optimizer_params = { }               # optional, merged over the suite's
+    [groups.overrides]                   # optional, deep-merged over the suite's
+    episode_frames = 300
+    stereo.prune = false                 # nested tables or flat "stereo__prune" keys
+
+**Calibration groups** (the off-line phase, :mod:`stereoloc_gym.calibration`): a group
+with ``task = "calibration"`` makes each (optimizer, seed) cell one calibration of
+``vehicle_T_camera`` on a training set drawn from the group's scenario (with its
+overrides; ``stereo.prune`` says whether the training depth is pruned); the seed is
+the optimizer's trial seed, the training set comes from ``calibration.training_seed``,
+so the trials of a group share it::
+
+    [[groups]]
+    name = "t1-calib-pruned"
+    task = "calibration"                 # "tracking" (the default) or "calibration"
+    table = ["table1"]
+    scenario = "urban_grid"
+    optimizers = ["pso", "ga", "sa"]
+    [groups.calibration]                 # every key optional (defaults shown)
+    frames = 15                          # training frames
+    budget = 500                         # evaluations of the summed objective
+    training_seed = 0                    # seed of the training episode and the guess
+    limits = [0.2, 0.2, 0.2, 2.0, 2.0, 2.0]        # search half-widths (m, deg)
+    guess_error = [0.1, 0.1, 0.1, 1.0, 1.0, 1.0]   # error of the drawn guess (m, deg)
+    min_sky_openness = 0.6
+    min_spacing_frames = 5
+    backend = "fast"
+
+Override keys, types and ranges are checked when the suite is loaded
+(:func:`~stereoloc_gym.config.loading.check_overrides`, for the suite's and each
+group's merged overrides), so a suite with a bad value is refused before any cell
+runs. What depends on the scenario is checked when the cell runs (by
+:func:`~stereoloc_gym.config.loading.load_scenario`): such a cell is recorded with
+``status = "failed"`` and the suite goes on; :func:`check_suite` lists these problems
+up front.
+
+**Cell id**: ``<group>.<scenario>.<optimizer>.s<seed>.<hash>``, the hash being the first
+8 hex digits of the SHA-1 of the canonical JSON of the cell's nested overrides and
+optimizer parameters; characters outside ``[A-Za-z0-9_+-]`` become ``-``. It depends
+only on what the cell computes and its group, not on the order of the file.
 """
 
 from __future__ import annotations

@@ -122,6 +122,25 @@ def _check_poses(
     return T
 
 
+def check_backend(name: str, *, noun: str = "cost backend", key: str = "") -> str:
+    """``name`` if it is one of :data:`COST_BACKENDS`.
+
+    Args:
+        name: the backend asked for.
+        noun: what the message calls it.
+        key: the scenario key it came from, put in front of the message.
+
+    Raises:
+        BackendError: naming the backend, where it came from and the known ones.
+    """
+    if name not in COST_BACKENDS:
+        where = f"{key}: " if key else ""
+        raise BackendError(
+            f"{where}unknown {noun} {name!r}; expected one of {', '.join(COST_BACKENDS)}"
+        )
+    return name
+
+
 def resolve_backend(backend: str | None, cost_config: CostConfig) -> str:
     """The cost backend a frame's problem uses: ``backend`` if given, else the
     scenario's ``cost.backend``.
@@ -137,17 +156,8 @@ def resolve_backend(backend: str | None, cost_config: CostConfig) -> str:
         BackendError: an unknown backend (naming where it came from).
     """
     if backend is not None:
-        if backend not in COST_BACKENDS:
-            raise BackendError(
-                f"unknown backend {backend!r}; available: {', '.join(COST_BACKENDS)}"
-            )
-        return backend
-    if cost_config.backend not in COST_BACKENDS:
-        raise BackendError(
-            f"cost.backend: unknown backend {cost_config.backend!r}; available: "
-            f"{', '.join(COST_BACKENDS)}"
-        )
-    return cost_config.backend
+        return check_backend(backend, noun="backend")
+    return check_backend(cost_config.backend, noun="backend", key="cost.backend")
 
 
 def _read_only(a: NDArray[Any]) -> NDArray[Any]:
@@ -226,10 +236,7 @@ class LocalizationProblem:
         backend: str = "pyrender",
         caster_factory: Callable[[], Any] | None = None,
     ) -> None:
-        if backend not in COST_BACKENDS:
-            raise InvalidValueError(
-                f"unknown cost backend {backend!r}; expected one of {', '.join(COST_BACKENDS)}"
-            )
+        check_backend(backend)
         if max_evaluations is not None and max_evaluations < 0:
             raise InvalidValueError(
                 f"max_evaluations must be >= 0 or None, got {max_evaluations!r}"
@@ -348,10 +355,8 @@ class LocalizationProblem:
         Raises:
             ValueError: an unknown backend.
         """
-        if backend is not None and backend not in COST_BACKENDS:
-            raise InvalidValueError(
-                f"unknown cost backend {backend!r}; expected one of {', '.join(COST_BACKENDS)}"
-            )
+        if backend is not None:
+            check_backend(backend)
         new = object.__new__(LocalizationProblem)
         for name in self.__slots__:
             object.__setattr__(new, name, getattr(self, name))
@@ -409,11 +414,7 @@ class LocalizationProblem:
             ValueError: malformed poses or an unknown backend.
             BudgetExceededError: the poses would exceed ``max_evaluations``.
         """
-        which = backend or self._backend
-        if which not in COST_BACKENDS:
-            raise InvalidValueError(
-                f"unknown cost backend {which!r}; expected one of {', '.join(COST_BACKENDS)}"
-            )
+        which = check_backend(backend or self._backend)
         T = _check_poses(world_T_vehicle, "virtual_depth_at_cells()")
         self._spend(len(T))
         return self._virtual_at_cells(T, which)

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereoloc_gym.config.schema import GnssConfig, OdometryConfig, OutageConfig
+from stereoloc_gym.config.validation import check_ranges
 from stereoloc_gym.core.geometry import matrix_to_xyzrpy, wrap_angle, xyzrpy_to_matrix
 from stereoloc_gym.errors import FrameIndexError, InvalidTypeError, InvalidValueError
 from stereoloc_gym.world.types import Trajectory
@@ -67,13 +68,6 @@ def _check_times(t_s: ArrayLike, name: str = "t_s") -> FloatArray:
                 f"{name}[{k - 1}] = {t[k - 1]!r}"
             )
     return t
-
-
-def _check_nonneg(cfg: object, names: tuple[str, ...], section: str) -> None:
-    for n in names:
-        v = getattr(cfg, n)
-        if not np.isfinite(v) or v < 0:
-            raise InvalidValueError(f"{section}.{n} must be finite and >= 0, got {v!r}")
 
 
 def _check_trajectory(traj: Trajectory) -> tuple[FloatArray, FloatArray]:
@@ -368,20 +362,7 @@ def simulate_gnss(
     bad = np.flatnonzero(~(np.isfinite(sky) & (sky >= 0.0) & (sky <= 1.0)))
     if bad.size:
         raise InvalidValueError(f"sky_openness[{bad[0]}] = {sky[bad[0]]!r} is not in [0, 1]")
-    _check_nonneg(
-        cfg,
-        (
-            "sigma_m",
-            "vertical_sigma_m",
-            "bias_sigma_m",
-            "canyon_gain",
-            "attitude_sigma_deg",
-            "heading_sigma_deg",
-        ),
-        "gnss",
-    )
-    if not np.isfinite(cfg.bias_tau_s) or cfg.bias_tau_s <= 0:
-        raise InvalidValueError(f"gnss.bias_tau_s must be finite and > 0, got {cfg.bias_tau_s!r}")
+    check_ranges(cfg, "gnss")  # the schema's ranges, for a config built in code too
     if not isinstance(rng, np.random.Generator):
         raise InvalidTypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     if n > 1:
@@ -483,10 +464,7 @@ def simulate_odometry(traj: Trajectory, cfg: OdometryConfig, rng: np.random.Gene
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise InvalidValueError(f"{name}[{bad[0]}] is not finite")
-    _check_nonneg(cfg, ("speed_sigma_mps", "yaw_rate_sigma_dps"), "odometry")
-    for name in ("speed_scale_bias", "yaw_rate_bias_dps"):
-        if not np.isfinite(getattr(cfg, name)):
-            raise InvalidValueError(f"odometry.{name} must be finite")
+    check_ranges(cfg, "odometry")  # the schema's ranges, for a config built in code too
     if not isinstance(rng, np.random.Generator):
         raise InvalidTypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     dv = rng.standard_normal(n)

@@ -56,10 +56,10 @@ def build_map(
     world = build_world(world_cfg, mesh_path)
     if map_cfg.kind == "mesh":
         return MapModel(kind="mesh", parts=world.parts)
-    from stereoloc_gym.sources.survey import sample_point_map
+    from stereoloc_gym.sources.survey import survey_point_map
 
     rng = np.random.default_rng([world_cfg.seed, 0x6D6170])
-    return MapModel(kind="points", points_m=sample_point_map(world, map_cfg, rng))
+    return MapModel(kind="points", points_m=survey_point_map(world, map_cfg, rng))
 
 
 def scenario_world_and_map(scenario: Scenario) -> tuple[World, MapModel]:

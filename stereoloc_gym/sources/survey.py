@@ -32,6 +32,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import MapConfig
+from stereoloc_gym.config.validation import check_ranges
 from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.maps.model import MapModel
@@ -226,16 +227,15 @@ def survey_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> 
 
     Raises:
         ValueError: the world has no street graph (a mesh-file world: use
-            ``map.kind = "mesh"``), or a non-positive density, range or step.
+            ``map.kind = "mesh"``); a ``ScenarioError`` for a ``cfg`` key outside
+            its schema range (a non-positive density, range or step, ...).
     """
     if world.streets is None:
         raise InvalidValueError(
             'map.kind = "points" needs a world with a street graph to survey (a procedural '
             f'city); {world.name or "this world"} has none: use map.kind = "mesh"'
         )
-    for key in ("points_per_m2", "max_range_m", "survey_step_m"):
-        if not getattr(cfg, key) > 0:
-            raise InvalidValueError(f"map.{key} must be > 0, got {getattr(cfg, key)}")
+    check_ranges(cfg, "map")  # the schema's ranges, for a config built in code too
     voxel = 1.0 / float(np.sqrt(cfg.points_per_m2))
     rig = survey_rig(cfg.max_range_m, cfg.survey_up_deg)
     du, dv = depth_sample_offset_px(rig)
@@ -269,26 +269,3 @@ def survey_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> 
     p = voxel_thin(np.concatenate(per_street), voxel).astype(np.float64)
     p = p + rng.normal(0.0, cfg.noise_m, p.shape)
     return p.astype(np.float32)
-
-
-def sample_point_map(world: World, cfg: MapConfig, rng: np.random.Generator) -> NDArray[np.float32]:
-    """A point-cloud map of the static world from a simulated mobile-mapping survey.
-
-    A survey vehicle scans the static world from every street (360-degree depth
-    renders every ``cfg.survey_step_m`` metres, range ``cfg.max_range_m``); the
-    visible surfaces are thinned to about ``cfg.points_per_m2`` and get isotropic
-    Gaussian noise of ``cfg.noise_m``. See :func:`stereoloc_gym.world.survey.survey_point_map`.
-
-    Args:
-        world: the world to survey; it needs a street graph.
-        cfg: density (points/m^2), noise (m, 1-sigma), range (m), survey stops.
-        rng: source of randomness (the noise).
-
-    Returns:
-        ``(M, 3) float32`` points in the world frame, metres.
-
-    Raises:
-        ValueError: the world has no street graph (use ``map.kind = "mesh"``).
-    """
-    return survey_point_map(world, cfg, rng)
-

@@ -2,15 +2,19 @@
 
 Pieces, each usable alone:
 
-* :class:`PoseKalman`: a constant-velocity Kalman filter (filterpy) over
-  ``[x, y, z, yaw, vx, vy, vz, yaw_rate]`` fed the GNSS-INS readings (and odometry);
-  it stabilises the readings during bootstrap frames.
-* :class:`BootstrapPolicy`: the seed paper's protocol, frame by frame (below).
-* :func:`search_limits` and :func:`make_frame_task`: one frame's
+* :class:`~stereoloc_gym.tracking.kalman.PoseKalman`: a constant-velocity Kalman filter
+  (filterpy) over ``[x, y, z, yaw, vx, vy, vz, yaw_rate]`` fed the GNSS-INS readings
+  (and odometry); it stabilises the readings during bootstrap frames.
+* :class:`~stereoloc_gym.tracking.policy.BootstrapPolicy`: the seed paper's protocol,
+  frame by frame (below).
+* :func:`~stereoloc_gym.tracking.task.search_limits` and
+  :func:`~stereoloc_gym.tracking.task.make_frame_task`: one frame's
   :class:`~stereoloc_gym.optimizers.base.FrameTask` around the previous estimate.
-* :class:`Tracker`: one episode's loop; :meth:`Tracker.step` takes the frame's
-  :class:`~stereoloc_gym.localization.problem.LocalizationProblem` and returns a :class:`TrackStep`.
-* :func:`run_episode`: a whole ``StereoLoc-v0`` episode with the tracker, summarised.
+* :class:`Tracker` (this module): one episode's loop; :meth:`Tracker.step` takes the
+  frame's :class:`~stereoloc_gym.localization.problem.LocalizationProblem` and returns a
+  :class:`TrackStep`.
+* :func:`~stereoloc_gym.envs.episode.run_episode`: a whole ``StereoLoc-v0`` episode with
+  the tracker, summarised.
 
 **Protocol** (:class:`BootstrapPolicy`, ``b = bootstrap_frames``):
 
@@ -62,15 +66,6 @@ from stereoloc_gym.tracking.policy import BootstrapPolicy, Mode
 from stereoloc_gym.tracking.task import make_frame_task
 
 FloatArray = NDArray[np.float64]
-
-
-# --------------------------------------------------------------------------- Kalman
-
-
-# --------------------------------------------------------------------------- policy
-
-
-# --------------------------------------------------------------------------- tasks
 
 
 # --------------------------------------------------------------------------- tracker

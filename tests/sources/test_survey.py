@@ -14,7 +14,7 @@ from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.render.renderer import MapRenderer
 from stereoloc_gym.sources.survey import (
     depth_sample_offset_px,
-    sample_point_map,
+    survey_point_map,
     survey_rig,
     survey_stops,
 )
@@ -31,7 +31,7 @@ def small():
 
 @pytest.fixture(scope="module")
 def points(small):
-    return sample_point_map(small, CFG, np.random.default_rng(0))
+    return survey_point_map(small, CFG, np.random.default_rng(0))
 
 
 def _closest(mesh: trimesh.Trimesh, pts: np.ndarray, pad: float = 0.5):
@@ -120,9 +120,9 @@ def test_facade_density_near_target(small, points, nearest):
 def test_deterministic_noise_from_the_rng():
     tiny = generate_city(CityConfig(blocks_x=1, blocks_y=1, block_size_m=40.0), 0)
     cfg = MapConfig(kind="points", points_per_m2=4.0, survey_step_m=5.0)
-    a = sample_point_map(tiny, cfg, np.random.default_rng(3))
-    b = sample_point_map(tiny, cfg, np.random.default_rng(3))
-    c = sample_point_map(tiny, cfg, np.random.default_rng(4))
+    a = survey_point_map(tiny, cfg, np.random.default_rng(3))
+    b = survey_point_map(tiny, cfg, np.random.default_rng(3))
+    c = survey_point_map(tiny, cfg, np.random.default_rng(4))
     assert len(a) > 1000 and np.array_equal(a, b)
     assert a.shape == c.shape and not np.array_equal(a, c)
     assert np.abs(a - c).max() < 10 * cfg.noise_m  # same surface points, other noise
@@ -151,4 +151,4 @@ def test_point_map_renders_like_the_mesh(small, points):
 def test_needs_a_street_graph():
     w = World(parts=(), streets=None, name="mesh x.obj")
     with pytest.raises(ValueError, match="street graph"):
-        sample_point_map(w, CFG, np.random.default_rng(0))
+        survey_point_map(w, CFG, np.random.default_rng(0))

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from stereoloc_gym.config.schema import CityConfig, MapConfig
-from stereoloc_gym.sources.survey import sample_point_map
+from stereoloc_gym.sources.survey import survey_point_map
 from stereoloc_gym.world import textures as tex
 from stereoloc_gym.world.city import SIDEWALK_HEIGHT_M, generate_city
 from stereoloc_gym.world.mesh_io import load_mesh_world
@@ -167,8 +167,8 @@ def test_mesh_errors_name_the_file(tmp_path: Path):
 
 def test_point_map(small):
     cfg = MapConfig(kind="points", points_per_m2=2.0, noise_m=0.02, max_range_m=20.0)
-    p = sample_point_map(small, cfg, np.random.default_rng(0))
-    q = sample_point_map(small, cfg, np.random.default_rng(0))
+    p = survey_point_map(small, cfg, np.random.default_rng(0))
+    q = survey_point_map(small, cfg, np.random.default_rng(0))
     assert p.dtype == np.float32 and p.shape[1] == 3 and len(p) > 1000
     assert np.array_equal(p, q)
     st = small.streets
