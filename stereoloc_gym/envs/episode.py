@@ -10,8 +10,9 @@ import gymnasium as gym
 import numpy as np
 
 from stereoloc_gym.core.metrics import EpisodeSummary, StepErrorsBatch, summarize
-from stereoloc_gym.errors import InvalidTypeError, InvalidValueError
-from stereoloc_gym.tracking.policy import Mode
+from stereoloc_gym.core.scoring import EpisodeScore, path_length_m, score_episode
+from stereoloc_gym.errors import InvalidTypeError, InvalidValueError, StateError, StereoLocError
+from stereoloc_gym.tracking.policy import BootstrapError, Mode
 from stereoloc_gym.tracking.tracker import FloatArray, Tracker
 
 
@@ -51,7 +52,15 @@ class EpisodeResult:
         init_frames: frames where the tracker was (re)initialised from the Kalman state.
         ms_per_frame: mean search wall time over tracked frames, ms (0 if none).
         evaluations_per_frame: mean evaluations over tracked frames (0 if none).
-        terminated: the env stopped the episode on divergence.
+        terminated: the env signalled divergence (``terminated``) at some frame; the
+            runner scores past it.
+        score: the benchmark score (:mod:`stereoloc_gym.core.scoring`): every scheduled
+            frame, capped errors, recall, divergences.
+        drift: KITTI-style drift of the tracked frames (``drift_translation_pct``,
+            ``drift_rotation_deg_per_100m``, ``drift_segments``).
+        counts_evaluations: the tracker counts cost evaluations (baselines that evaluate
+            no cost report ``evaluations_per_frame = None``).
+        terminated_at: the first frame the env signalled divergence, ``None`` if none.
     """
 
     scenario: str
@@ -65,6 +74,10 @@ class EpisodeResult:
     ms_per_frame: float
     evaluations_per_frame: float
     terminated: bool
+    score: EpisodeScore | None = None
+    drift: dict[str, Any] = field(default_factory=dict)
+    counts_evaluations: bool = True
+    terminated_at: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json_dict(self, records: bool = False) -> dict[str, Any]:
@@ -81,7 +94,17 @@ class EpisodeResult:
             "evaluations_per_frame": float(self.evaluations_per_frame),
             "init_frames": list(self.init_frames),
             "terminated": bool(self.terminated),
+            "terminated_at": self.terminated_at,
+            **(self.score.to_dict() if self.score is not None else {}),
+            **self.drift,
         }
+        if self.score is not None:
+            # `diverged` is judged on tracked frames (the benchmark's rule)
+            out["diverged"] = not self.score.success
+            fd = self.score.first_divergence_frame
+            out["divergence_frame"] = -1 if fd is None else int(fd)
+        if not self.counts_evaluations:
+            out["evaluations_per_frame"] = None
         keys = ("mean_translation_m", "rmse_translation_m", "median_translation_m",
                 "max_translation_m", "mean_rotation_deg", "rmse_rotation_deg")  # fmt: skip
         t = self.summary_tracked.to_dict() if self.summary_tracked is not None else {}
@@ -117,7 +140,11 @@ def run_episode(
         **overrides: scenario overrides (``episode_frames=35``, ``tracker__budget=50``).
 
     Returns:
-        The :class:`EpisodeResult`; the episode ends at the last frame or on divergence.
+        The :class:`EpisodeResult`. Every scheduled frame is played: a divergence (the
+        env's ``terminated``) does not end the episode. If the tracker raises a
+        :class:`~stereoloc_gym.errors.StereoLocError` (other than a bootstrap error) or
+        its estimate leaves the env's pose box, play stops and the remaining frames are
+        scored as misses (:mod:`stereoloc_gym.core.scoring`).
     """
     from stereoloc_gym.envs.stereoloc import StereoLocEnv
 
@@ -134,12 +161,29 @@ def run_episode(
         env.reset(seed=seed)
         cfg = u.scenario.tracker
         tracker = Tracker(optimizer, cfg, u.np_random.spawn(1)[0], **(optimizer_params or {}))
+        scheduled = int(u.source.num_frames)
         records: list[StepRecord] = []
         estimates: list[FloatArray] = []
-        terminated = False
-        while True:
-            ts = tracker.step(u.problem(max_evaluations=cfg.budget))
-            _, _, term, trunc, info = env.step(u.encode_pose(ts.estimate))
+        terminated_at: int | None = None
+        stop_reason: str | None = None
+        for k in range(scheduled):
+            try:
+                ts = tracker.step(u.problem(max_evaluations=cfg.budget))
+            except BootstrapError:
+                raise
+            except StereoLocError as exc:
+                stop_reason = f"frame {k}: the tracker raised {type(exc).__name__}: {exc}"
+                break
+            if not u.pose_in_box(ts.estimate):
+                stop_reason = (
+                    f"frame {k}: the estimate left the map's pose box "
+                    f"(centre {np.round(u.pose_box_centre_m, 1).tolist()} m, half-size "
+                    f"{np.round(u.pose_box_half_m, 1).tolist()} m)"
+                )
+                break
+            _, _, term, _, info = env.step(u.encode_pose(ts.estimate))
+            if term and terminated_at is None:
+                terminated_at = k
             e = info["errors"]
             records.append(
                 StepRecord(
@@ -157,12 +201,14 @@ def run_episode(
                 )  # fmt: skip
             )
             estimates.append(np.asarray(info["estimate"], dtype=np.float64))
-            if term or trunc:
-                terminated = bool(term)
-                break
+        if not records:
+            raise StateError(f"{u.scenario.name} seed {seed}: no frame played ({stop_reason})")
+        truth = u.source.true_trajectory()
         return summarize_records(
             records, np.array(estimates), u.scenario.name, tracker, seed,
-            u.scenario.divergence_m, terminated,
+            u.scenario.divergence_m, terminated_at is not None,
+            frames_scheduled=scheduled, world_T_true=truth, stop_reason=stop_reason,
+            terminated_at=terminated_at,
         )  # fmt: skip
     finally:
         if own:
@@ -177,8 +223,28 @@ def summarize_records(
     seed: int,
     divergence_m: float,
     terminated: bool,
+    *,
+    frames_scheduled: int | None = None,
+    world_T_true: FloatArray | None = None,
+    stop_reason: str | None = None,
+    terminated_at: int | None = None,
 ) -> EpisodeResult:
-    """Build an :class:`EpisodeResult` from per-frame records."""
+    """Build an :class:`EpisodeResult` from per-frame records.
+
+    Args:
+        records: the played frames, in order.
+        estimates: ``(T, 4, 4)`` their estimates.
+        scenario: scenario name.
+        tracker: the episode's tracker.
+        seed: episode seed.
+        divergence_m: the cap and divergence threshold, metres.
+        terminated: the env signalled divergence at some frame.
+        frames_scheduled: frames the episode was scheduled to have (default: played).
+        world_T_true: ``(S, 4, 4)`` true poses of the scheduled frames (path length and
+            drift); default: no distance, no drift.
+        stop_reason: why play stopped before the last scheduled frame.
+        terminated_at: first frame the env signalled divergence.
+    """
 
     def batch(rs: list[StepRecord]) -> StepErrorsBatch:
         return StepErrorsBatch(
@@ -194,6 +260,15 @@ def summarize_records(
     if tracked:
         tv = np.array([r.gnss_valid for r in tracked], dtype=bool)
         summary_tracked = summarize(batch(tracked), tv, divergence_m)
+    sched = len(records) if frames_scheduled is None else int(frames_scheduled)
+    truth = None if world_T_true is None else np.asarray(world_T_true, dtype=np.float64)
+    score = score_episode(
+        [r.translation_m for r in records], [r.rotation_deg for r in records],
+        [r.mode for r in records], sched, divergence_m,
+        path_length_m(truth[:sched]) if truth is not None else 0.0,
+        first_frame=records[0].frame, stop_reason=stop_reason,
+    )  # fmt: skip
+    evals = [r.evaluations for r in tracked]
     return EpisodeResult(
         scenario=scenario,
         optimizer=tracker.optimizer_name,
@@ -204,7 +279,38 @@ def summarize_records(
         summary_tracked=summary_tracked,
         init_frames=list(tracker.init_frames),
         ms_per_frame=float(np.mean([r.search_ms for r in tracked])) if tracked else 0.0,
-        evaluations_per_frame=float(np.mean([r.evaluations for r in tracked])) if tracked else 0.0,
+        evaluations_per_frame=float(np.mean(evals)) if tracked else 0.0,
         terminated=terminated,
+        score=score,
+        drift=_drift(records, estimates, truth),
+        counts_evaluations=bool(getattr(tracker, "counts_evaluations", True)),
+        terminated_at=terminated_at,
     )
 
+
+#: Segment lengths of the episode drift, metres (KITTI's are 100-800 m; the benchmark's
+#: episodes are 50-300 m long, so shorter segments, said in the leaderboard's text).
+DRIFT_LENGTHS_M = (25.0, 50.0, 100.0)
+
+
+def _drift(
+    records: list[StepRecord], estimates: FloatArray, truth: FloatArray | None
+) -> dict[str, float | None]:
+    """KITTI-style drift over the tracked frames' stretch (% and deg / 100 m)."""
+    out: dict[str, float | None] = {
+        "drift_translation_pct": None,
+        "drift_rotation_deg_per_100m": None,
+        "drift_segments": 0,
+    }
+    track = [i for i, r in enumerate(records) if r.mode == "track"]
+    if truth is None or len(track) < 2:
+        return out
+    from stereoloc_gym.evaluation.relative import kitti_drift
+
+    frames = [records[i].frame for i in track]
+    d = kitti_drift(truth[frames], estimates[track], lengths_m=DRIFT_LENGTHS_M, step_frames=1)
+    if d.segments:
+        out = {"drift_translation_pct": float(d.translation_pct),
+               "drift_rotation_deg_per_100m": float(d.rotation_deg_per_100m),
+               "drift_segments": int(d.segments)}  # fmt: skip
+    return out

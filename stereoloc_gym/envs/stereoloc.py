@@ -182,6 +182,23 @@ class StereoLocEnv(gym.Env):
         a = np.concatenate([(v[:3] - self._pose_centre) / self._pose_half, v[3:] / np.pi])
         return np.clip(a, -1.0, 1.0)
 
+    @property
+    def pose_box_centre_m(self) -> NDArray[np.float64]:
+        """``(3,)`` centre of the box the action space spans, world metres."""
+        return self._pose_centre.copy()
+
+    @property
+    def pose_box_half_m(self) -> NDArray[np.float64]:
+        """``(3,)`` half-size of that box, metres."""
+        return self._pose_half.copy()
+
+    def pose_in_box(self, world_T_vehicle: NDArray[np.float64]) -> bool:
+        """Whether a ``(4, 4)`` pose lies in the action space's box (an estimate outside
+        it cannot be expressed as an action: :meth:`encode_pose` clips it)."""
+        p = np.asarray(world_T_vehicle, dtype=np.float64)[:3, 3]
+        inside = np.abs(p - self._pose_centre) <= self._pose_half
+        return bool(np.isfinite(p).all() and inside.all())
+
     def decode_action(self, action: NDArray[np.float64]) -> NDArray[np.float64]:
         """The ``(4, 4)`` pose estimate a normalised action stands for."""
         a = np.asarray(action, dtype=np.float64)

@@ -8,20 +8,21 @@ import html
 import math
 from collections.abc import Sequence
 
+from stereoloc_gym.core.scoring import PRIMARY_METRIC
 from stereoloc_gym.leaderboard.stats import (
     ALPHA,
     Comparison,
     Group,
     OptStats,
+    _num,
     compare_to_best,
     group_cells,
+    has_scores,
+    min_paired_p,
     optimizer_stats,
     table_tags,
 )
 from stereoloc_gym.leaderboard.tables import Table, first_line, fmt
-
-#: Significance level of the comparisons against the best optimizer.
-
 
 #: Marker of a significant difference (Holm-corrected p < ALPHA).
 MARK = "†"
@@ -59,65 +60,167 @@ def fmt_p(p: float) -> str:
 
 
 MAIN_HEADER = [
+    "rank", "tracker", "seeds", "recall 0.5 m / 5° (95 % CI)", "recall 0.25 m / 2°",
+    "recall 2 m / 10°", "capped mean m (95 % CI)", "median m", "RMSE m", "rot. deg",
+    "success", "div. / km", "drift % · °/100 m", "bootstrap m", "ms / frame",
+    "evals / frame", "p vs best (Holm)",
+]  # fmt: skip
+
+#: The header of groups whose rows predate the benchmark score (ranked by mean error).
+LEGACY_HEADER = [
     "rank", "optimizer", "seeds", "mean trans. m", "RMSE m", "rot. deg", "feature-space",
     "outage trans. m", "diverged", "ms / frame", "evals / frame", "p vs best (Holm)",
 ]  # fmt: skip
+
+
+def fmt_ci(o: OptStats, key: str, digits: int = 3, pct: bool = False) -> str:
+    """``mean [low, high]`` (the bootstrap interval over seeds), as % when ``pct``."""
+    m = o.mean(key)
+    if not math.isfinite(m):
+        return "—"
+    k = 100.0 if pct else 1.0
+    d = 1 if pct else digits
+    lo, hi = o.interval(key)
+    text = f"{m * k:.{d}f}"
+    if math.isfinite(lo):
+        text += f" [{lo * k:.{d}f}, {hi * k:.{d}f}]"
+    return text + (" %" if pct else "")
+
+
+def _pct(o: OptStats, key: str) -> str:
+    m = o.mean(key)
+    return "—" if not math.isfinite(m) else f"{100.0 * m:.1f} %"
+
+
+def _evals(o: OptStats) -> str:
+    v = o.values.get("evaluations_per_frame", [])
+    if v and not any(math.isfinite(x) for x in v):
+        return "n/a"  # a tracker that evaluates no cost
+    return fmt_pm(o, "evaluations_per_frame", 0)
+
+
+def _pcol(rank: int, comps: dict[str, Comparison], c: Comparison | None) -> str:
+    if rank == 1:
+        return "best" if comps else "—"
+    if c is None:
+        return "—"
+    return fmt_p(c.p_holm) + (f" {MARK}" if c.significant else "")
 
 
 def group_table(g: Group) -> Table:
     """A group's ranked table with failed rows and the significance column."""
     ranked = optimizer_stats(g.cells)
     comps = compare_to_best(ranked)
+    scored = has_scores(g.cells)
+    header = MAIN_HEADER if scored else LEGACY_HEADER
     rows, classes = [], []
     rank = 0
     for o in ranked:
         if o.n:
             rank += 1
-            c = comps.get(o.optimizer)
-            if rank == 1:
-                pcol = "best" if comps else "—"
-            elif c is None:
-                pcol = "—"
-            elif c.n_too_small:
-                pcol = f"{fmt_p(c.p_holm)} (n too small)"
+            pcol = _pcol(rank, comps, comps.get(o.optimizer))
+            name = o.optimizer + (" (baseline)" if o.baseline else "")
+            if scored:
+                drift_t, drift_r = (
+                    o.mean("drift_translation_pct"),
+                    o.mean("drift_rotation_deg_per_100m"),
+                )
+                drift = "—" if not math.isfinite(drift_t) else f"{drift_t:.1f} · {drift_r:.2f}"
+                succ = o.values["success"]
+                rows.append([
+                    str(rank), name, str(o.n), fmt_ci(o, PRIMARY_METRIC, pct=True),
+                    _pct(o, "recall_0.25m_2deg"), _pct(o, "recall_2m_10deg"),
+                    fmt_ci(o, "capped_mean_translation_m"),
+                    fmt(o.mean("capped_median_translation_m")),
+                    fmt(o.mean("capped_rmse_translation_m")),
+                    fmt(o.mean("mean_rotation_deg_tracked")),
+                    f"{sum(x > 0.5 for x in succ)}/{len(succ)}",
+                    fmt(o.mean("divergences_per_km"), 1), drift,
+                    fmt(o.mean("mean_translation_m_bootstrap")),
+                    fmt_pm(o, "ms_per_frame", 1), _evals(o), pcol,
+                ])  # fmt: skip
             else:
-                pcol = fmt_p(c.p_holm) + (f" {MARK}" if c.significant else "")
-            div = o.values["diverged"]
-            rows.append([
-                str(rank), o.optimizer, str(o.n), fmt_pm(o, "mean_translation_m"),
-                fmt_pm(o, "rmse_translation_m"), fmt_pm(o, "mean_rotation_deg"),
-                fmt_pm(o, "mean_feature_space"), fmt_pm(o, "mean_translation_m_outage"),
-                f"{sum(div):.0f}/{len(div)}", fmt_pm(o, "ms_per_frame", 1),
-                fmt_pm(o, "evaluations_per_frame", 0), pcol,
-            ])  # fmt: skip
-            classes.append("best" if rank == 1 else "")
+                div = o.values["diverged"]
+                rows.append([
+                    str(rank), name, str(o.n), fmt_pm(o, "mean_translation_m"),
+                    fmt_pm(o, "rmse_translation_m"), fmt_pm(o, "mean_rotation_deg"),
+                    fmt_pm(o, "mean_feature_space"), fmt_pm(o, "mean_translation_m_outage"),
+                    f"{sum(div):.0f}/{len(div)}", fmt_pm(o, "ms_per_frame", 1),
+                    _evals(o), pcol,
+                ])  # fmt: skip
+            cls = "best" if rank == 1 else ""
+            classes.append((cls + " baseline").strip() if o.baseline else cls)
         for f in o.failed:
             status = f.get("status", "?")
             what = "failed" if status == "failed" else f"{status}, no summary"
             rows.append(["—", o.optimizer, f"seed {f.get('seed')}",
-                         f"{what}: {first_line(f.get('error'))}"] + [""] * 8)  # fmt: skip
+                         f"{what}: {first_line(f.get('error'))}"]
+                        + [""] * (len(header) - 4))  # fmt: skip
             classes.append("failed")
-    notes = [_significance_note(ranked, comps)]
-    return Table(MAIN_HEADER, rows, classes, [n for n in notes if n])
+    notes = [_scoring_note(g) if scored else _legacy_note(), _significance_note(ranked, comps)]
+    missed = _missed_note(ranked)
+    if missed:
+        notes.insert(1, missed)
+    return Table(header, rows, classes, [n for n in notes if n])
+
+
+def _scoring_note(g: Group) -> str:
+    caps = sorted({_num((c.get("summary") or {}).get("divergence_m")) for c in g.cells
+                   if c.get("status") == "ok"} - {math.nan})  # fmt: skip
+    cap = "/".join(f"{c:g}" for c in caps if math.isfinite(c)) or "divergence_m"
+    return (
+        "Scoring: every scheduled frame is scored; a divergence does not end an episode "
+        "(the tracker is not told and may recover). Headline columns are over tracked "
+        "(depth-only) frames; bootstrap and re-initialisation frames, whose pose comes "
+        'from the GNSS Kalman filter, are in "bootstrap m". Translation errors enter '
+        f"the means, median and RMSE capped at {cap} m; a frame the tracker could not "
+        "play (it raised, or its pose left the map) counts as a miss at the cap. Recall: "
+        "share of tracked frames within both thresholds; ranked by recall at 0.5 m / 5° "
+        "(bounded, and it needs position and heading both), ties by capped mean. success: "
+        "episodes with no tracked frame above the cap; div. / km: onsets of divergence "
+        "per km driven; drift: KITTI-style relative error over 25, 50 and 100 m "
+        "segments of the tracked stretch (translation %, rotation ° per 100 m). "
+        "Intervals: 95 % percentile bootstrap over seeds of the mean."
+    )
+
+
+def _legacy_note() -> str:
+    return (
+        "These rows were written before the benchmark score existed (no recall fields): "
+        "ranked by the mean translation error over the played frames, as then."
+    )
+
+
+def _missed_note(ranked: list[OptStats]) -> str:
+    parts = []
+    for o in ranked:
+        m = [x for x in o.values.get("frames_missed", []) if math.isfinite(x)]
+        if m and sum(m) > 0:
+            parts.append(f"{o.optimizer} {sum(m):.0f} in {sum(x > 0 for x in m)} episodes")
+    if not parts:
+        return ""
+    return "Frames missed (the tracker stopped; counted at the cap): " + "; ".join(parts) + "."
 
 
 def _significance_note(ranked: list[OptStats], comps: dict[str, Comparison]) -> str:
     if not comps:
-        return "Only one optimizer has results here: nothing to compare."
+        return "Only one tracker has results here: nothing to compare."
     best = ranked[0]
     m = len(comps)
+    metric = "recall at 0.5 m / 5°" if best.primary_key == PRIMARY_METRIC else "mean error"
     text = (
-        f"p vs best: two-sided Mann-Whitney U test of {best.optimizer} (best) against each "
-        f"other optimizer on the per-seed mean translation error, Holm-Bonferroni corrected "
-        f"over the {m} comparison{'s' if m > 1 else ''}; {MARK} marks a significant "
-        f"difference at α = {ALPHA}."
+        f"p vs best: two-sided paired sign-flip permutation test of {best.optimizer} "
+        f"(best) against each other tracker on the per-seed {metric}, paired by seed, "
+        f"Holm-Bonferroni corrected over the {m} comparison{'s' if m > 1 else ''}; "
+        f"{MARK} marks a significant difference at α = {ALPHA}."
     )
-    small = sorted(c.optimizer for c in comps.values() if c.n_too_small)
+    small = [c for c in comps.values() if c.n_too_small]
     if small:
+        n = min(c.pairs for c in small)
         text += (
-            f" n too small ({', '.join(small)}): with these seed counts the smallest p the "
-            f"exact test can give, 2 / C(n₁ + n₂, n₁), is above α, so no difference can be "
-            f"shown whatever the errors; run more seeds."
+            f" With {n} paired seeds the smallest p this test can give is 2 / 2^{n} = "
+            f"{min_paired_p(n):.3g}, above α: no difference can be shown here whatever the "
+            "errors; run more seeds (6 or more)."
         )
     return text
 
@@ -162,17 +265,23 @@ def paper_table(tag: str, cells: Sequence[dict]) -> Table:
 
 
 def overview_table(groups: Sequence[Group]) -> Table:
+    """One line per group: its best tracker by the group's ranking metric."""
     rows, classes = [], []
     for g in groups:
         ranked = optimizer_stats(g.cells)
         n_ok = sum(o.n for o in ranked)
         n_failed = sum(len(o.failed) for o in ranked)
         best = ranked[0] if ranked and ranked[0].n else None
+        if best is None:
+            score = "—"
+        elif best.primary_key == PRIMARY_METRIC:
+            score = f"recall {fmt_ci(best, PRIMARY_METRIC, pct=True)}"
+        else:
+            score = f"mean {fmt_pm(best, 'mean_translation_m')} m"
         rows.append([g.title, g.subtitle or "default", best.optimizer if best else "—",
-                     fmt_pm(best, "mean_translation_m") if best else "—",
-                     str(n_ok), str(n_failed)])  # fmt: skip
+                     score, str(n_ok), str(n_failed)])  # fmt: skip
         classes.append("")
-    return Table(["group", "setting", "best", "mean trans. m", "ok cells", "failed cells"],
+    return Table(["group", "setting", "best", "best's score", "ok cells", "failed cells"],
                  rows, classes, [], left=(0, 1, 2))  # fmt: skip
 
 
@@ -210,4 +319,3 @@ def table_html(t: Table) -> str:
     out.append("</tbody></table>")
     out += [f'<p class="note">{e(n)}</p>' for n in t.notes]
     return "\n".join(out) + "\n"
-

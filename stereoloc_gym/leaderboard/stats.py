@@ -13,10 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.stats import mannwhitneyu
 
-#: Significance level of the comparisons against the best optimizer.
-
+from stereoloc_gym.core.scoring import PRIMARY_METRIC, RECALL_THRESHOLDS, recall_key
 
 #: Significance level of the comparisons against the best optimizer.
 ALPHA = 0.05
@@ -111,17 +109,34 @@ def _seed_key(c: dict) -> tuple[int, str]:
 
 @dataclass
 class OptStats:
-    """One optimizer's ok cells in a group, aggregated over seeds."""
+    """One tracker's ok cells in a group, aggregated over seeds.
+
+    Attributes:
+        optimizer: the row's name (an optimizer of the depth tracker, or a baseline).
+        seeds: the seeds of its ok cells, in order.
+        per_seed_primary: the ranking metric of each ok cell (:attr:`primary_key`).
+        values: every :data:`STAT_KEYS` value of each ok cell, by key.
+        failed: its failed cells (rows).
+        baseline: the row is a baseline (``row["baseline"]``).
+        primary_key: the summary key it is ranked by.
+    """
 
     optimizer: str
     seeds: list[Any]
-    per_seed_mean_m: list[float]
+    per_seed_primary: list[float]
     values: dict[str, list[float]]
     failed: list[dict]
+    baseline: bool = False
+    primary_key: str = PRIMARY_METRIC
 
     @property
     def n(self) -> int:
         return len(self.seeds)
+
+    @property
+    def per_seed_mean_m(self) -> list[float]:
+        """Per-seed mean translation error (kept for older callers)."""
+        return self.values.get("mean_translation_m", [])
 
     def mean(self, key: str) -> float:
         v = [x for x in self.values.get(key, []) if math.isfinite(x)]
@@ -135,22 +150,47 @@ class OptStats:
         s = self.std(key)
         return s * s
 
+    def interval(self, key: str) -> tuple[float, float]:
+        """95 % bootstrap interval over seeds of the mean of ``key`` (NaNs if < 2)."""
+        return bootstrap_interval([x for x in self.values.get(key, []) if math.isfinite(x)])
 
+    def by_seed(self, key: str) -> dict[Any, float]:
+        return dict(zip(self.seeds, self.values.get(key, []), strict=True))
+
+
+#: Summary keys aggregated per tracker (absent keys give NaN).
 STAT_KEYS = (
     "mean_translation_m", "rmse_translation_m", "mean_rotation_deg", "mean_feature_space",
     "mean_translation_m_outage", "ms_per_frame", "evaluations_per_frame",
+    *(recall_key(d, a) for d, a in RECALL_THRESHOLDS),
+    "capped_mean_translation_m", "capped_median_translation_m", "capped_rmse_translation_m",
+    "mean_rotation_deg_tracked", "divergences_per_km", "divergences", "frames_missed",
+    "frames_tracked", "frames_scheduled", "drift_translation_pct",
+    "drift_rotation_deg_per_100m", "mean_translation_m_bootstrap", "success",
 )  # fmt: skip
 
 
+def has_scores(cells: Sequence[dict]) -> bool:
+    """Whether every ok cell carries the benchmark score (rows written before it did
+    are ranked by mean translation error instead)."""
+    ok = [c for c in cells if c.get("status") == "ok" and _ok_summary(c)]
+    return bool(ok) and all(PRIMARY_METRIC in (c.get("summary") or {}) for c in ok)
+
+
 def optimizer_stats(cells: Sequence[dict]) -> list[OptStats]:
-    """Per-optimizer aggregates of ``cells``, ranked by mean translation error (optimizers
-    with no ok cell last); ties broken by name."""
+    """Per-tracker aggregates of ``cells``, ranked by the primary metric (recall at
+    0.5 m / 5 deg, higher first; ties by capped mean error, then name), trackers with
+    no ok cell last. Cells written before the score existed rank by mean translation
+    error (lower first)."""
+    scored = has_scores(cells)
+    key = PRIMARY_METRIC if scored else "mean_translation_m"
     by_opt: dict[str, list[dict]] = {}
     for c in cells:
         by_opt.setdefault(str(c["optimizer"]), []).append(c)
     out = []
     for opt in sorted(by_opt):
         ok = [c for c in by_opt[opt] if c.get("status") == "ok" and _ok_summary(c)]
+        ok.sort(key=_seed_key)
         failed = [c for c in by_opt[opt] if c not in ok]
         vals: dict[str, list[float]] = {k: [] for k in (*STAT_KEYS, "diverged")}
         for c in ok:
@@ -158,18 +198,73 @@ def optimizer_stats(cells: Sequence[dict]) -> list[OptStats]:
             for k in STAT_KEYS:
                 vals[k].append(_num(s.get(k)))
             vals["diverged"].append(1.0 if s.get("diverged") else 0.0)
-        out.append(OptStats(opt, [c.get("seed") for c in ok], vals["mean_translation_m"],
-                            vals, failed))  # fmt: skip
+        base = any(bool(c.get("baseline")) for c in by_opt[opt])
+        out.append(OptStats(opt, [c.get("seed") for c in ok], vals[key], vals, failed,
+                            base, key))  # fmt: skip
 
-    def rank_key(o: OptStats) -> tuple[int, float, str]:
-        m = o.mean("mean_translation_m")
-        return (0, m, o.optimizer) if math.isfinite(m) else (1, 0.0, o.optimizer)
+    def rank_key(o: OptStats) -> tuple[int, float, float, str]:
+        m = o.mean(key)
+        tie = o.mean("capped_mean_translation_m") if scored else 0.0
+        if not math.isfinite(m):
+            return (1, 0.0, 0.0, o.optimizer)
+        return (0, -m if scored else m, tie if math.isfinite(tie) else 0.0, o.optimizer)
 
     return sorted(out, key=rank_key)
 
 
 def _ok_summary(c: dict) -> bool:
     return math.isfinite(_num((c.get("summary") or {}).get("mean_translation_m")))
+
+
+#: Resamples of the bootstrap intervals (drawn from a fixed-seed Generator: the same
+#: results file always gives the same page).
+BOOTSTRAP_RESAMPLES = 4000
+
+
+def bootstrap_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values`` (one per seed).
+
+    Returns:
+        ``(low, high)``; NaNs with fewer than 2 values.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if v.size < 2:
+        return (math.nan, math.nan)
+    rng = np.random.default_rng(20240917)
+    means = v[rng.integers(0, v.size, size=(BOOTSTRAP_RESAMPLES, v.size))].mean(axis=1)
+    a = (1.0 - level) / 2.0
+    lo, hi = np.quantile(means, [a, 1.0 - a])
+    return (float(lo), float(hi))
+
+
+#: Largest number of pairs the sign-flip test enumerates exactly (beyond: Monte Carlo).
+EXACT_PAIRS = 16
+
+
+def paired_permutation_p(a: Sequence[float], b: Sequence[float]) -> float:
+    """Two-sided paired sign-flip permutation test of mean(a - b) = 0.
+
+    Exact (all ``2^n`` sign patterns) up to :data:`EXACT_PAIRS` pairs, else 100 000
+    patterns from a fixed-seed Generator; ``p = share of patterns whose |mean| is at
+    least the observed one`` (1 when every difference is 0).
+    """
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    if d.size == 0 or not np.any(d):
+        return 1.0
+    obs = abs(d.mean())
+    if d.size <= EXACT_PAIRS:
+        bits = (np.arange(1 << d.size)[:, None] >> np.arange(d.size)) & 1
+        signs = 1.0 - 2.0 * bits
+    else:
+        rng = np.random.default_rng(20240917)
+        signs = rng.choice([-1.0, 1.0], size=(100_000, d.size))
+    means = np.abs(signs @ d) / d.size
+    return float(np.mean(means >= obs - 1e-12 * max(1.0, obs)))
+
+
+def min_paired_p(n: int) -> float:
+    """Smallest two-sided p the sign-flip test can give with ``n`` pairs: ``2 / 2^n``."""
+    return 1.0 if n == 0 else min(1.0, 2.0 / (1 << n))
 
 
 def min_two_sided_p(n1: int, n2: int) -> float:
@@ -182,12 +277,21 @@ def min_two_sided_p(n1: int, n2: int) -> float:
 
 @dataclass
 class Comparison:
-    """The best optimizer against one other: raw and Holm-adjusted p."""
+    """The best tracker against one other, paired by seed: raw and Holm-adjusted p.
+
+    Attributes:
+        optimizer: the other tracker.
+        p: raw two-sided p of the paired test.
+        p_holm: Holm-adjusted over the group's comparisons.
+        n_too_small: with this many pairs no outcome could reach :data:`ALPHA`.
+        pairs: seeds both have ok cells for.
+    """
 
     optimizer: str
     p: float
     p_holm: float
     n_too_small: bool
+    pairs: int = 0
 
     @property
     def significant(self) -> bool:
@@ -207,24 +311,25 @@ def holm(ps: Sequence[float]) -> list[float]:
 
 
 def compare_to_best(ranked: Sequence[OptStats]) -> dict[str, Comparison]:
-    """Two-sided Mann-Whitney U of the first (best) of ``ranked`` against each other
-    optimizer with ok cells, on per-seed mean translation error; Holm-corrected over
-    those comparisons. ``n_too_small`` where no outcome could reach ``ALPHA``."""
+    """The first (best) of ``ranked`` against each other tracker with ok cells: a paired
+    sign-flip permutation test on the per-seed primary metric over the seeds both ran,
+    Holm-corrected over those comparisons. ``n_too_small`` where no outcome could reach
+    :data:`ALPHA` (fewer than 6 pairs)."""
     ok = [o for o in ranked if o.n > 0]
     if len(ok) < 2:
         return {}
     best, others = ok[0], ok[1:]
-    ps = []
+    bs = dict(zip(best.seeds, best.per_seed_primary, strict=True))
+    ps, ns = [], []
     for o in others:
-        a, b = best.per_seed_mean_m, o.per_seed_mean_m
-        if len(set(a) | set(b)) == 1:
-            ps.append(1.0)
-        else:
-            ps.append(float(mannwhitneyu(a, b, alternative="two-sided").pvalue))
+        pairs = [(bs[s], v) for s, v in zip(o.seeds, o.per_seed_primary, strict=True)
+                 if s in bs and math.isfinite(bs[s]) and math.isfinite(v)]  # fmt: skip
+        ns.append(len(pairs))
+        ps.append(paired_permutation_p([p[0] for p in pairs], [p[1] for p in pairs]))
     adj = holm(ps)
     return {
-        o.optimizer: Comparison(o.optimizer, p, pa, min_two_sided_p(best.n, o.n) > ALPHA)
-        for o, p, pa in zip(others, ps, adj, strict=True)
+        o.optimizer: Comparison(o.optimizer, p, pa, min_paired_p(n) > ALPHA, n)
+        for o, p, pa, n in zip(others, ps, adj, ns, strict=True)
     }
 
 
