@@ -7,7 +7,8 @@ budget of evaluations and return a :class:`FrameResult`. Build one by name::
     opt = make_optimizer("mpml", np.random.default_rng(0))
     result = checked_solve(opt, task)
 
-Built-ins: ``pso``, ``mpml``, ``spsl``, ``pf``, ``apf``, ``ga``, ``sa``, ``cma`` and the
+Built-ins: ``pso``, ``mpml``, ``spsl``, ``pf``, ``apf``, ``ga``, ``sa``, ``random`` (the
+uniform-search baseline), ``cma`` and the
 ``ng:<Name>`` family (the last two need ``pip install 'stereoloc-gym[ng]'``).
 Third-party optimizers register through the entry-point group
 ``stereoloc_gym.optimizers`` (:mod:`stereoloc_gym.optimizers.registry`).
@@ -34,7 +35,7 @@ if __name__ == "optimizers":  # pragma: no cover - a source checkout imported by
     _sys.modules["optimizers"] = _installed
 
 
-from stereoloc_gym.optimizers import external, ga, mpml, particle, pso, sa  # noqa: F401  (registration)
+from stereoloc_gym.optimizers import external, ga, mpml, particle, pso, random_search, sa  # noqa: F401  (registration)
 from stereoloc_gym.optimizers.base import (
     AskTellOptimizer,
     FrameResult,

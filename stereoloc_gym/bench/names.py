@@ -8,7 +8,8 @@ from stereoloc_gym.optimizers.registry import get_factory
 
 
 def check_optimizer_name(name: str) -> None:
-    """Raise the registry's error unless ``name`` can be built.
+    """Raise the registry's error unless ``name`` can be built (an optimizer of the
+    depth tracker, or a baseline tracker of :mod:`stereoloc_gym.tracking.baselines`).
 
     A family name (``"ng:<Name>"``) is checked by building it once, so an unknown
     qualifier (``ng:NoSuchOpt``) or a missing optional dependency is refused here and
@@ -21,7 +22,10 @@ def check_optimizer_name(name: str) -> None:
         OptimizerError: a third-party family factory raised while building it.
     """
     from stereoloc_gym import optimizers
+    from stereoloc_gym.tracking.baselines import BASELINE_TRACKERS
 
+    if name in BASELINE_TRACKERS:
+        return
     prefix, sep, _ = name.partition(":")
     if sep:
         if prefix not in optimizers.prefixes():

@@ -13,6 +13,7 @@ from stereoloc_gym.bench.calibration_cells import (
 )
 from stereoloc_gym.bench.names import check_optimizer_name
 from stereoloc_gym.bench.suites import Cell
+from stereoloc_gym.tracking.baselines import is_baseline
 
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
 
@@ -157,6 +158,7 @@ def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
         "seed": cell.seed,
         "overrides": cell.overrides,
         "optimizer_params": cell.optimizer_params,
+        "baseline": is_baseline(cell.optimizer),
         "status": res["status"],
         "error": res["error"],
         "summary": res["summary"],

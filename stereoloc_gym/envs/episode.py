@@ -12,6 +12,7 @@ import numpy as np
 from stereoloc_gym.core.metrics import EpisodeSummary, StepErrorsBatch, summarize
 from stereoloc_gym.core.scoring import EpisodeScore, path_length_m, score_episode
 from stereoloc_gym.errors import InvalidTypeError, InvalidValueError, StateError, StereoLocError
+from stereoloc_gym.tracking.baselines import make_tracker
 from stereoloc_gym.tracking.policy import BootstrapError, Mode
 from stereoloc_gym.tracking.tracker import FloatArray, Tracker
 
@@ -134,7 +135,9 @@ def run_episode(
             a ``StereoLoc-v0`` env (then ``scenario``/``overrides`` are not used and
             must be left at their defaults).
         scenario: scenario name or path.
-        optimizer: registry name; ``None`` takes the scenario's ``tracker.optimizer``.
+        optimizer: registry name, or a baseline tracker (``"dead_reckoning"``,
+            ``"gnss_kf"``: :mod:`stereoloc_gym.tracking.baselines`); ``None`` takes the
+            scenario's ``tracker.optimizer``.
         seed: episode seed; the optimizer's Generator is spawned from ``env.np_random``.
         optimizer_params: the optimizer's parameters.
         **overrides: scenario overrides (``episode_frames=35``, ``tracker__budget=50``).
@@ -160,7 +163,7 @@ def run_episode(
             raise InvalidTypeError(f"run_episode drives StereoLoc-v0 envs, got {type(u).__name__}")
         env.reset(seed=seed)
         cfg = u.scenario.tracker
-        tracker = Tracker(optimizer, cfg, u.np_random.spawn(1)[0], **(optimizer_params or {}))
+        tracker = make_tracker(optimizer, cfg, u.np_random.spawn(1)[0], **(optimizer_params or {}))
         scheduled = int(u.source.num_frames)
         records: list[StepRecord] = []
         estimates: list[FloatArray] = []

@@ -106,12 +106,16 @@ class Tracker:
         **optimizer_params: the optimizer's parameters.
 
     Attributes:
+        counts_evaluations: the tracker spends cost evaluations (baselines that evaluate
+            none set it False and their rows print "n/a", not 0).
         optimizer: the optimizer instance.
         policy: the :class:`BootstrapPolicy`.
         kalman: the :class:`PoseKalman` (created at the first frame, when ``dt`` is known).
         init_frames: frames at which the tracker was (re)initialised from the Kalman state.
         modes: the mode of every frame stepped so far.
     """
+
+    counts_evaluations: bool = True
 
     def __init__(
         self,
@@ -162,8 +166,22 @@ class Tracker:
             assert self.kalman is not None
             rp = self._last_rp
             self._history = [self.kalman.pose_one_step_back(*rp), self.kalman.pose(*rp)]
-            checked_reset(self.optimizer, prior.frame)
+            self._on_initialize(prior.frame)
             self.init_frames.append(prior.frame)
+        step = self._track(problem, dec.initialize, box_factor, budget)
+        self._push(step.estimate)
+        return step
+
+    def _on_initialize(self, frame: int) -> None:
+        """Hook of the (re)initialisation frames: the optimizer forgets its state."""
+        checked_reset(self.optimizer, frame)
+
+    def _track(
+        self, problem: LocalizationProblem, initialize: bool, box_factor: float, budget: int | None
+    ) -> TrackStep:
+        """One tracked frame: the optimizer searches the depth cost around the previous
+        estimate (the history holds the last two estimates)."""
+        prior = problem.prior
         task = make_frame_task(
             problem,
             self.optimizer,
@@ -171,16 +189,15 @@ class Tracker:
             np.array(self._history[-2:]),
             box_factor=box_factor,
             budget=budget,
-            reinitialized=dec.initialize,
+            reinitialized=initialize,
         )
         t0 = time.perf_counter()
         res = checked_solve(self.optimizer, task)
         ms = (time.perf_counter() - t0) * 1e3
         est = perturb(self._history[-1], res.x)
-        self._push(est)
         return TrackStep(
             prior.frame, "track", est.copy(), int(res.evaluations), ms, float(res.cost),
-            dec.initialize, task.budget,
+            initialize, task.budget,
         )  # fmt: skip
 
     def _bootstrap(self, prior: Prior, new_run: bool) -> FloatArray:

@@ -27,8 +27,16 @@ from scipy.stats import mannwhitneyu
 
 from stereoloc_gym.bench.results import dumps_line
 from stereoloc_gym.leaderboard.build import build_leaderboard
-from stereoloc_gym.leaderboard.group_tables import MARK
-from stereoloc_gym.leaderboard.stats import compare_to_best, holm, min_two_sided_p, optimizer_stats
+from stereoloc_gym.leaderboard.group_tables import MARK, fmt_p
+from stereoloc_gym.leaderboard.stats import (
+    bootstrap_interval,
+    compare_to_best,
+    holm,
+    min_paired_p,
+    min_two_sided_p,
+    optimizer_stats,
+    paired_permutation_p,
+)
 
 DATA = Path(__file__).parents[1] / "data" / "leaderboard"
 RESULTS = DATA / "results.jsonl"
@@ -90,8 +98,9 @@ def test_fixture_tables(built):
         body = readme.split(section, 1)[1].split("\n## ", 1)[0]
         ranked = re.findall(r"^\| (\d) \| (\w+) \|", body, flags=re.M)
         assert ranked == [("1", "mpml"), ("2", "pso"), ("3", "pf")], section
-        # 3 seeds against 3: the exact test cannot reach 0.05, said so, no marker
-        assert "(n too small)" in body and MARK + " |" not in body
+        # 3 paired seeds: the exact test cannot reach 0.05, said once, no marker
+        assert body.count("smallest p this test can give is 2 / 2^3") == 1
+        assert MARK + " |" not in body
     assert "| 1/3 |" in readme  # the diverging pf run on missing_gps
     assert "### Table 3 — MPML vs PF vs APF" in readme
     assert "PSO 0.62 ± 0.08, GA 1.52 ± 0.6 and SA 1.32 ± 0.5" in readme
@@ -171,6 +180,9 @@ def test_holm_and_min_p():
     # the bound is what scipy's exact test gives for fully separated samples
     p = mannwhitneyu([1, 2, 3], [4, 5, 6], alternative="two-sided", method="exact").pvalue
     assert p == pytest.approx(min_two_sided_p(3, 3))
+    # the paired sign-flip test's floor: 2 / 2^n, reached when every pair agrees in sign
+    assert min_paired_p(3) == pytest.approx(0.25) and min_paired_p(10) == pytest.approx(2 / 1024)
+    assert paired_permutation_p([1, 2, 3], [4, 5, 7]) == pytest.approx(min_paired_p(3))
 
 
 @pytest.mark.parametrize("n_seeds", [3, 8])
@@ -187,23 +199,50 @@ def test_significance_marker_needs_enough_seeds(tmp_path, n_seeds):
     assert best in ("good", "same") and set(comps) == {"good", "same", "bad"} - {best}
     bad = comps["bad"]
     other = comps[({"good", "same"} - {best}).pop()]
-    # the raw p of the clear difference is the exact test's floor 2 / C(2n, n)
-    assert bad.p == pytest.approx(min_two_sided_p(n_seeds, n_seeds))
+    # paired by seed: the raw p of the clear difference is the sign-flip test's floor
+    assert bad.pairs == n_seeds and bad.p == pytest.approx(min_paired_p(n_seeds))
     assert bad.p_holm == pytest.approx(min(1.0, 2 * bad.p))  # the smaller of 2 p's
     assert other.p > 0.05 and not other.significant
     readme = build_leaderboard(_write(tmp_path, rows), tmp_path / "out", plots=False)
     readme = (tmp_path / "out" / "README.md").read_text(encoding="utf-8")
     bad_line = next(ln for ln in _body(readme, "s") if " | bad | " in ln)
     if n_seeds == 3:
-        assert bad.p_holm == pytest.approx(0.2) and bad.n_too_small and not bad.significant
-        assert bad_line.endswith("| 0.200 (n too small) |") and MARK not in bad_line
-        assert "n too small (bad, " in readme
+        assert bad.p_holm == pytest.approx(0.5) and bad.n_too_small and not bad.significant
+        assert bad_line.endswith("| 0.500 |") and MARK not in bad_line
+        assert "smallest p this test can give is 2 / 2^3" in readme
+        assert readme.count("smallest p this test can give") == 1  # once per table
     else:
-        assert bad.p_holm < 0.001 and bad.significant and not bad.n_too_small
-        assert bad_line.endswith(f"| {bad.p_holm:.2g} {MARK} |")
+        assert bad.p_holm < 0.05 and bad.significant and not bad.n_too_small
+        assert bad_line.endswith(f"| {fmt_p(bad.p_holm)} {MARK} |")
         assert f"{MARK} marks a significant difference at α = 0.05" in readme
-        assert "n too small" not in readme
+        assert "smallest p this test can give" not in readme
     assert math.isfinite(bad.p)
+
+
+def test_paired_test_matches_a_brute_force_enumeration():
+    rng = np.random.default_rng(3)
+    for n in (1, 4, 7, 11):
+        a, b = rng.normal(size=n), rng.normal(size=n) + 0.3
+        d = a - b
+        flips = [
+            abs(sum(((-1) ** ((m >> i) & 1)) * d[i] for i in range(n))) / n
+            for m in range(1 << n)
+        ]
+        want = np.mean(np.array(flips) >= abs(d.mean()) - 1e-12)
+        assert paired_permutation_p(a, b) == pytest.approx(want, abs=1e-12)
+    assert paired_permutation_p([0.5, 0.5], [0.5, 0.5]) == 1.0
+    # beyond the exact limit: Monte Carlo from a fixed seed, deterministic
+    a, b = rng.normal(size=25), rng.normal(size=25) + 1.0
+    p1, p2 = paired_permutation_p(a, b), paired_permutation_p(a, b)
+    assert p1 == p2 and p1 < 0.01
+
+
+def test_bootstrap_interval_brackets_the_mean_and_is_reproducible():
+    v = [0.2, 0.4, 0.5, 0.9, 0.3, 0.6]
+    lo, hi = bootstrap_interval(v)
+    assert lo < np.mean(v) < hi and (lo, hi) == bootstrap_interval(v)
+    assert min(v) <= lo and hi <= max(v)
+    assert all(math.isnan(x) for x in bootstrap_interval([0.4]))
 
 
 def _shoot(url: str, png: Path) -> np.ndarray:

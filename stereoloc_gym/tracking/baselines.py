@@ -1,0 +1,137 @@
+"""Baseline trackers: what a car has without the map, scored like the depth trackers.
+
+* ``dead_reckoning``: the seed paper's bootstrap from GNSS-INS, then odometry alone from
+  the last known pose (the Kalman pose at the hand-over): every tracked frame moves the
+  previous estimate by the odometry arc of :func:`~stereoloc_gym.tracking.task.odometry_delta`.
+* ``gnss_kf``: the Kalman filter (:class:`~stereoloc_gym.tracking.kalman.PoseKalman`) fed
+  every valid GNSS-INS reading and the odometry, predicting through outages: a car's
+  GNSS-INS navigation without a map.
+* ``random`` (an optimizer, :mod:`stereoloc_gym.optimizers.random_search`): the depth
+  tracker's box searched uniformly at the same budget.
+
+Both trackers here evaluate no cost (``evaluations_per_frame`` is ``None`` in their
+rows). Frame modes (bootstrap, track, reinit) follow the same
+:class:`~stereoloc_gym.tracking.policy.BootstrapPolicy` as the depth trackers, so every
+row is scored on the same frames.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from stereoloc_gym.config.schema import TrackerConfig
+from stereoloc_gym.config.validation import check_tracker_config
+from stereoloc_gym.core.geometry import matrix_to_xyzrpy, perturb
+from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.localization.problem import LocalizationProblem
+from stereoloc_gym.tracking.policy import BootstrapPolicy
+from stereoloc_gym.tracking.task import odometry_delta
+from stereoloc_gym.tracking.tracker import Tracker, TrackStep
+
+#: Tracker names that are not optimizers of the depth tracker.
+BASELINE_TRACKERS = ("dead_reckoning", "gnss_kf")
+
+#: Row names marked as baselines on the leaderboard (trackers and optimizers).
+BASELINE_NAMES = frozenset({*BASELINE_TRACKERS, "random", "cma", "ng:NGOpt"})
+
+
+def is_baseline(name: str) -> bool:
+    """Whether a leaderboard row name is a baseline."""
+    return name in BASELINE_NAMES
+
+
+class _NoOptimizerTracker(Tracker):
+    """A :class:`Tracker` whose tracked frames evaluate no cost."""
+
+    counts_evaluations = False
+    name = ""
+
+    def __init__(self, cfg: TrackerConfig, rng: np.random.Generator, **params: Any) -> None:
+        if params:
+            raise InvalidValueError(
+                f"tracker {self.name!r} takes no parameters, got {sorted(params)}"
+            )
+        check_tracker_config(cfg)
+        self.cfg = cfg
+        self.optimizer_name = self.name
+        self.optimizer = None
+        self.policy = BootstrapPolicy(cfg.bootstrap_frames, cfg.reinit_on_gnss_return)
+        self.kalman = None
+        self.init_frames: list[int] = []
+        self.modes = []
+        self._history = []
+        self._last_rp = (0.0, 0.0)
+
+    def _on_initialize(self, frame: int) -> None:
+        pass
+
+
+class DeadReckoningTracker(_NoOptimizerTracker):
+    """``dead_reckoning``: odometry from the last known pose (module docstring)."""
+
+    name = "dead_reckoning"
+
+    def _track(
+        self, problem: LocalizationProblem, initialize: bool, box_factor: float, budget: int | None
+    ) -> TrackStep:
+        p = problem.prior
+        t0 = time.perf_counter()
+        est = perturb(self._history[-1], odometry_delta(p.speed_mps, p.yaw_rate_rps, p.dt_s))
+        ms = (time.perf_counter() - t0) * 1e3
+        return TrackStep(p.frame, "track", est, 0, ms, None, initialize, 0)
+
+
+class GnssKalmanTracker(_NoOptimizerTracker):
+    """``gnss_kf``: the GNSS-INS Kalman filter on every valid reading, predicting with
+    odometry through outages (module docstring)."""
+
+    name = "gnss_kf"
+
+    def _track(
+        self, problem: LocalizationProblem, initialize: bool, box_factor: float, budget: int | None
+    ) -> TrackStep:
+        p = problem.prior
+        kf = self.kalman
+        assert kf is not None  # the policy bootstraps before the first tracked frame
+        t0 = time.perf_counter()
+        kf.predict()
+        if p.gnss_valid:
+            g = matrix_to_xyzrpy(p.gnss_world_T_vehicle)
+            kf.update_gnss(g[:3], g[5], p.gnss_sigma_m)
+            self._last_rp = (float(g[3]), float(g[4]))
+        kf.update_odometry(p.speed_mps, p.yaw_rate_rps)
+        est = kf.pose(*self._last_rp)
+        ms = (time.perf_counter() - t0) * 1e3
+        return TrackStep(p.frame, "track", est, 0, ms, None, initialize, 0)
+
+
+def make_tracker(
+    name: str | None, cfg: TrackerConfig, rng: np.random.Generator, **params: Any
+) -> Tracker:
+    """A baseline tracker by name, else the depth tracker with optimizer ``name``.
+
+    Args:
+        name: ``"dead_reckoning"``, ``"gnss_kf"``, or an optimizer name (``None``: the
+            scenario's ``tracker.optimizer``).
+        cfg: the scenario's tracker configuration.
+        rng: the tracker's only source of randomness.
+        **params: the optimizer's parameters (baselines take none).
+    """
+    if name == DeadReckoningTracker.name:
+        return DeadReckoningTracker(cfg, rng, **params)
+    if name == GnssKalmanTracker.name:
+        return GnssKalmanTracker(cfg, rng, **params)
+    return Tracker(name, cfg, rng, **params)
+
+
+__all__ = [
+    "BASELINE_NAMES",
+    "BASELINE_TRACKERS",
+    "DeadReckoningTracker",
+    "GnssKalmanTracker",
+    "is_baseline",
+    "make_tracker",
+]
