@@ -12,6 +12,9 @@ Commands (``stereoloc [--debug] COMMAND ...``; ``--debug`` may also follow the c
                         [--training-seed K] [--frames N] [--no-prune]
                         [--set KEY=VALUE ...] [--param KEY=VALUE ...] [--out FILE] [--json]
     stereoloc list [--json]
+    stereoloc eval --gt FILE --est FILE [--format tum|kitti] [--align none|se3|sim3]
+                   [--max-dt S] [--rpe-delta D] [--rpe-unit frames|m]
+                   [--drift-lengths M,M,...] [--json]
     stereoloc export --scenario S --seed N --out DIR [--depth npy|png] [--frames N]
                      [--set KEY=VALUE ...] [--overwrite]
 
@@ -368,6 +371,61 @@ def cmd_export(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _lengths_m(text: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated metres, e.g. 25,50,100, got {text!r}"
+        ) from None
+    if not vals or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected positive lengths in metres, got {text!r}")
+    return vals
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from stereoloc_gym.evaluation.evaluate import evaluate_trajectories
+
+    ev = evaluate_trajectories(
+        args.gt,
+        args.est,
+        fmt=args.format,
+        max_dt_s=args.max_dt,
+        align=args.align,
+        rpe_delta=args.rpe_delta,
+        rpe_unit=args.rpe_unit,
+        drift_lengths_m=args.drift_lengths,
+    )
+    d = ev.to_dict()
+    if args.json:
+        clean = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in d.items()
+        }
+        print(json.dumps(clean, sort_keys=True, allow_nan=False))
+        return EXIT_OK
+    print(f"{d['est']} against {d['gt']} ({d['format']}; {d['frame']}; "
+          f"alignment {d['alignment']}):")  # fmt: skip
+    print(f"  poses: {d['matched_poses']} matched of {d['gt_poses']} true, "
+          f"{d['est_poses']} estimated")  # fmt: skip
+    stats = ("mean", "median", "rmse", "max", "std")
+    w = max(len(s) for s in stats)
+    print(f"  {'':<28}" + "".join(f"{s:>{w + 8}}" for s in stats))
+    for key, label in (("ape_translation", "APE translation (m)"),
+                       ("ape_rotation", "APE rotation (deg)"),
+                       ("rpe_translation", "RPE translation (m)"),
+                       ("rpe_rotation", "RPE rotation (deg)")):  # fmt: skip
+        unit = "m" if key.endswith("translation") else "deg"
+        vals = "".join(f"{_format_value(d[f'{key}_{s}_{unit}']):>{w + 8}}" for s in stats)
+        print(f"  {label:<28}{vals}")
+    print(f"  RPE: {d['rpe_pairs']} pairs, delta {d['rpe_delta']:g} {d['rpe_delta_unit']}")
+    lengths = ", ".join(f"{v:g}" for v in d["drift_lengths_m"])
+    print(f"  KITTI drift over {d['drift_segments']} segments of {lengths} m: "
+          f"translation {_format_value(d['drift_translation_pct'])} %, "
+          f"rotation {_format_value(d['drift_rotation_deg_per_100m'])} deg/100 m")  # fmt: skip
+    return EXIT_OK
+
+
 def cmd_list(args: argparse.Namespace) -> int:
     from stereoloc_gym import optimizers
     from stereoloc_gym.bench.suites import suite_names
@@ -500,6 +558,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenario override, e.g. stereo.mode=noise_model (repeatable)")  # fmt: skip
     x.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
     x.set_defaults(func=cmd_export)
+
+    ev = add_parser("eval", help="score a trajectory file against a ground-truth file")
+    ev.add_argument("--gt", required=True, metavar="FILE", help="ground-truth trajectory")
+    ev.add_argument("--est", required=True, metavar="FILE", help="estimated trajectory")
+    ev.add_argument("--format", choices=("tum", "kitti"), default="tum",
+                    help="tum: matched by time stamp; kitti: poses matched by line")  # fmt: skip
+    ev.add_argument("--align", choices=("none", "se3", "sim3"), default="none",
+                    help="Umeyama alignment of the estimate first (default none: poses "
+                    "scored as given, as the benchmark does)")  # fmt: skip
+    ev.add_argument("--max-dt", type=float, default=0.01, metavar="S",
+                    help="TUM time-stamp association tolerance, s (default 0.01)")  # fmt: skip
+    ev.add_argument("--rpe-delta", type=float, default=1.0,
+                    help="RPE pair spacing (default 1)")  # fmt: skip
+    ev.add_argument("--rpe-unit", choices=("frames", "m"), default="frames",
+                    help="RPE spacing unit: frames or metres of path (default frames)")  # fmt: skip
+    ev.add_argument("--drift-lengths", type=_lengths_m, default=(100.0, 200.0, 300.0, 400.0,
+                    500.0, 600.0, 700.0, 800.0), metavar="M,M,...",
+                    help="KITTI drift segment lengths, m (default 100,...,800, the "
+                    "devkit's; short episodes need shorter, e.g. 25,50,100)")  # fmt: skip
+    ev.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    ev.set_defaults(func=cmd_eval)
 
     ls = add_parser("list", help="list scenarios, suites and optimizers")
     ls.add_argument("--json", action="store_true")

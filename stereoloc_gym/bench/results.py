@@ -1,8 +1,11 @@
-"""The one I/O module for benchmark results: results rows, per-step records, TUM files.
+"""The one I/O module for benchmark results: results rows, per-step records, and where
+a cell's trajectory files go.
 
 Nothing else in the package reads or writes these formats; :mod:`stereoloc_gym.bench`
 writes through :class:`ResultsWriter`, the leaderboard and the tests read through
-:func:`read_results`, :func:`read_steps` and :func:`read_tum`.
+:func:`read_results`, :func:`read_steps` and :func:`read_tum`. The trajectory formats
+(TUM, KITTI poses, KITTI times) live in :mod:`stereoloc_gym.evaluation.trajectory_io`;
+their functions are re-exported here for the callers that always imported them here.
 
 Layout of an output directory (``runs/<suite>`` by default)::
 
@@ -10,6 +13,9 @@ Layout of an output directory (``runs/<suite>`` by default)::
     steps.jsonl                    one JSON object per line: {"cell_id", "records": [...]}
     trajectories/<cell_id>.est.tum the estimated trajectory (TUM format)
     trajectories/<cell_id>.gt.tum  the ground-truth trajectory (TUM format)
+    trajectories/<cell_id>.est.kitti.txt  the same poses, KITTI poses format
+    trajectories/<cell_id>.gt.kitti.txt   (12 numbers a line, no time stamps)
+    trajectories/<cell_id>.times.txt      their time stamps, s (KITTI times.txt)
     .lock                          held (flock) while a bench run writes the directory
 
 **results.jsonl** rows (UTF-8, ``json.dumps(sort_keys=True)``, ``\\n``-terminated):
@@ -44,10 +50,12 @@ per scored frame: ``frame`` (int), ``t_s`` (float, s), ``mode`` (``"bootstrap"``
 **TUM** files: an optional ``#`` comment line, then one line per frame
 ``timestamp tx ty tz qx qy qz qw`` (seconds, metres, unit quaternion with ``qw >= 0``),
 space separated: the format ``evo`` and the TUM RGB-D tools read (8 columns). The pose
-is ``world_T_vehicle`` of :mod:`stereoloc_gym.envs.stereoloc`.
+is ``world_T_vehicle`` of :mod:`stereoloc_gym.envs.stereoloc`. **KITTI** files: the
+top 3x4 of each pose, row-major, one pose a line, and the time stamps in ``times.txt``
+(see :mod:`stereoloc_gym.evaluation.trajectory_io`); ``stereoloc eval`` scores either.
 
-**Commit order.** Per cell: the trajectories (each written to a temporary file and
-renamed), then the steps line, then the results row last; each line is appended in one
+**Commit order.** Per cell: the trajectories (TUM, KITTI, times; each written to a
+temporary file and renamed), then the steps line, then the results row last; each line is appended in one
 ``write`` and followed by ``flush`` + ``os.fsync``. The results row is the commit
 marker: a cell without one is not finished, whatever else is on disk. A run killed
 mid-write leaves at most a partial trailing line: :func:`read_results` tolerates and
@@ -72,12 +80,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.errors import InvalidValueError, MissingFileError, StereoLocError
+from stereoloc_gym.evaluation.trajectory_io import (
+    KITTI_SUFFIX,
+    TUM_HEADER,
+    TrajectoryFileError,
+    TumTrajectory,
+    format_tum,
+    read_kitti,
+    read_times,
+    read_tum,
+    write_kitti,
+    write_times,
+    write_tum,
+)
 
 RESULTS_FILE = "results.jsonl"
 STEPS_FILE = "steps.jsonl"
 TRAJECTORIES_DIR = "trajectories"
 LOCK_FILE = ".lock"
-TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
 
 #: keys every results row has.
 ROW_KEYS = (
@@ -91,7 +111,12 @@ ArrayLike1D = Any  # a 1-D sequence of floats
 
 
 class ResultsFileError(StereoLocError, ValueError):
-    """A results, steps or TUM file is malformed; the message names the file and line."""
+    """A results or steps file is malformed; the message names the file and line.
+
+    A malformed trajectory file raises
+    :class:`~stereoloc_gym.evaluation.trajectory_io.TrajectoryFileError` (also a
+    ``StereoLocError`` and a ``ValueError``).
+    """
 
 
 class PartialLineWarning(UserWarning):
@@ -407,103 +432,46 @@ def prepare_resume(out_dir: str | Path, retry_failed: bool = False) -> ResumeSta
     )
 
 
-# --------------------------------------------------------------------------- TUM
-
-
-def _rot_to_quat_xyzw(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(R).as_quat()  # (N, 4) x y z w
-    q = np.atleast_2d(q)
-    q[q[:, 3] < 0] *= -1.0
-    return q
-
-
-def format_tum(t_s: ArrayLike1D, poses: NDArray[np.float64]) -> str:
-    """TUM text of ``(T,)`` timestamps and ``(T, 4, 4)`` poses, with a ``#`` header."""
-    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
-    P = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-    if len(t) != len(P):
-        raise InvalidValueError(f"{len(t)} timestamps for {len(P)} poses")
-    if not (np.isfinite(t).all() and np.isfinite(P).all()):
-        raise InvalidValueError("TUM trajectories need finite timestamps and poses")
-    lines = [TUM_HEADER]
-    if len(P):
-        q = _rot_to_quat_xyzw(P[:, :3, :3])
-        for k in range(len(P)):
-            x, y, z = P[k, :3, 3]
-            qx, qy, qz, qw = q[k]
-            lines.append(f"{t[k]:.6f} {x:.6f} {y:.6f} {z:.6f} {qx:.9f} {qy:.9f} {qz:.9f} {qw:.9f}")
-    return "\n".join(lines) + "\n"
-
-
-def write_tum(path: str | Path, t_s: ArrayLike1D, poses: NDArray[np.float64]) -> Path:
-    """Write a TUM trajectory atomically (temporary file, fsync, rename)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    with open(tmp, "w", encoding="ascii") as fh:
-        fh.write(format_tum(t_s, poses))
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, p)
-    return p
+# --------------------------------------------------------------------------- trajectories
 
 
 @dataclass(frozen=True)
-class TumTrajectory:
-    """A TUM trajectory: ``t_s`` ``(T,)``, ``xyz`` ``(T, 3)``, ``quat_xyzw`` ``(T, 4)``."""
+class TrajectoryFiles:
+    """The trajectory files of one cell (all in ``out_dir/trajectories``).
 
-    t_s: NDArray[np.float64]
-    xyz: NDArray[np.float64]
-    quat_xyzw: NDArray[np.float64]
-
-    def __len__(self) -> int:
-        return len(self.t_s)
-
-    def poses(self) -> NDArray[np.float64]:
-        """``(T, 4, 4)`` homogeneous poses."""
-        from scipy.spatial.transform import Rotation
-
-        T = np.tile(np.eye(4), (len(self), 1, 1))
-        if len(self):
-            T[:, :3, :3] = Rotation.from_quat(self.quat_xyzw).as_matrix()
-            T[:, :3, 3] = self.xyz
-        return T
-
-
-def read_tum(path: str | Path) -> TumTrajectory:
-    """Read a TUM file (``#`` comments and blank lines skipped, 8 columns a line).
-
-    Raises:
-        ResultsFileError: a line without 8 numbers, naming the file and line.
+    Attributes:
+        est_tum, gt_tum: estimated / true poses, TUM.
+        est_kitti, gt_kitti: the same poses, KITTI poses format.
+        times: the time stamps of the KITTI files' lines (KITTI ``times.txt`` format).
     """
-    p = Path(path)
-    rows: list[list[float]] = []
-    with open(p, encoding="ascii", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
-            s = line.strip()
-            if not s or s.startswith("#"):
-                continue
-            parts = s.replace(",", " ").split()
-            try:
-                vals = [float(v) for v in parts]
-            except ValueError:
-                vals = []
-            if len(vals) != 8:
-                raise ResultsFileError(
-                    f"{p}:{lineno}: expected 8 numbers 'timestamp tx ty tz qx qy qz qw', "
-                    f"got {s[:80]!r}"
-                )
-            rows.append(vals)
-    a = np.array(rows, dtype=np.float64).reshape(-1, 8)
-    return TumTrajectory(t_s=a[:, 0].copy(), xyz=a[:, 1:4].copy(), quat_xyzw=a[:, 4:8].copy())
+
+    est_tum: Path
+    gt_tum: Path
+    est_kitti: Path
+    gt_kitti: Path
+    times: Path
+
+    def all(self) -> tuple[Path, ...]:
+        """Every path, in the order :meth:`ResultsWriter.write_cell` writes them."""
+        return (self.est_tum, self.gt_tum, self.est_kitti, self.gt_kitti, self.times)
+
+
+def trajectory_files(out_dir: str | Path, cell_id: str) -> TrajectoryFiles:
+    """Every trajectory file path of a cell (:class:`TrajectoryFiles`)."""
+    d = Path(out_dir) / TRAJECTORIES_DIR
+    return TrajectoryFiles(
+        est_tum=d / f"{cell_id}.est.tum",
+        gt_tum=d / f"{cell_id}.gt.tum",
+        est_kitti=d / f"{cell_id}.est{KITTI_SUFFIX}",
+        gt_kitti=d / f"{cell_id}.gt{KITTI_SUFFIX}",
+        times=d / f"{cell_id}.times.txt",
+    )
 
 
 def trajectory_paths(out_dir: str | Path, cell_id: str) -> tuple[Path, Path]:
-    """``(est, gt)`` TUM paths of a cell."""
-    d = Path(out_dir) / TRAJECTORIES_DIR
-    return d / f"{cell_id}.est.tum", d / f"{cell_id}.gt.tum"
+    """``(est, gt)`` TUM paths of a cell (:func:`trajectory_files` has them all)."""
+    f = trajectory_files(out_dir, cell_id)
+    return f.est_tum, f.gt_tum
 
 
 # --------------------------------------------------------------------------- writer
@@ -535,7 +503,8 @@ class ResultsWriter:
         Args:
             row: the results row (must have every key of :data:`ROW_KEYS`).
             records: per-step records (ok cells).
-            t_s, est, gt: timestamps and ``(T, 4, 4)`` estimated / true poses.
+            t_s, est, gt: timestamps and ``(T, 4, 4)`` estimated / true poses, written
+                as TUM and KITTI files (:func:`trajectory_files`), each atomically.
         """
         missing = [k for k in ROW_KEYS if k not in row]
         if missing:
@@ -544,10 +513,13 @@ class ResultsWriter:
             raise InvalidValueError(f"status must be one of {STATUSES}, got {row['status']!r}")
         cid = row["cell_id"]
         if est is not None and gt is not None and t_s is not None:
-            pe, pg = trajectory_paths(self.out_dir, cid)
-            write_tum(pe, t_s, est)
-            write_tum(pg, t_s, gt)
-            _fsync_dir(pe.parent)
+            f = trajectory_files(self.out_dir, cid)
+            write_tum(f.est_tum, t_s, est)
+            write_tum(f.gt_tum, t_s, gt)
+            write_kitti(f.est_kitti, est)
+            write_kitti(f.gt_kitti, gt)
+            write_times(f.times, t_s)
+            _fsync_dir(f.est_tum.parent)
         if records is not None:
             _append_durable(self.steps, dumps_line({"cell_id": cid, "records": records}))
         _append_durable(self.results, dumps_line(row))
@@ -594,6 +566,8 @@ __all__ = [
     "STEPS_FILE",
     "TRAJECTORIES_DIR",
     "TUM_HEADER",
+    "TrajectoryFileError",
+    "TrajectoryFiles",
     "JsonlScan",
     "OutputLockedError",
     "PartialLineWarning",
@@ -608,9 +582,14 @@ __all__ = [
     "prepare_resume",
     "read_results",
     "read_steps",
+    "read_kitti",
+    "read_times",
     "read_tum",
     "results_path",
     "scan_jsonl",
+    "trajectory_files",
     "trajectory_paths",
+    "write_kitti",
+    "write_times",
     "write_tum",
 ]

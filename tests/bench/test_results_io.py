@@ -14,6 +14,7 @@ from stereoloc_gym.bench.results import (
     PartialLineWarning,
     ResultsFileError,
     ResultsWriter,
+    TrajectoryFileError,
     format_tum,
     lock_output_dir,
     prepare_resume,
@@ -183,7 +184,7 @@ def test_tum_round_trip_and_evo_conventions(tmp_path):
 def test_tum_bad_line_names_file_and_line(tmp_path):
     p = tmp_path / "bad.tum"
     p.write_text("# header\n0 1 2 3 0 0 0 1\n0 1 2\n")
-    with pytest.raises(ResultsFileError, match=r"bad\.tum:3: expected 8 numbers"):
+    with pytest.raises(TrajectoryFileError, match=r"bad\.tum:3: expected 8 numbers"):
         read_tum(p)
 
 
