@@ -290,11 +290,14 @@ def cmd_episode(args: argparse.Namespace) -> int:
         sys.stdout.write(dumps_line(d))
         return EXIT_OK
     print(f"episode {d['scenario']} / {d['optimizer']} / seed {d['seed']}:")
-    keys = ("frames", "frames_tracked", "mean_translation_m", "rmse_translation_m",
-            "median_translation_m", "max_translation_m", "mean_rotation_deg",
-            "rmse_rotation_deg", "mean_translation_m_outage", "mean_translation_m_tracked",
-            "share_under_0_5m", "diverged", "divergence_frame", "ms_per_frame",
-            "evaluations_per_frame")  # fmt: skip
+    keys = ("frames_scheduled", "frames_tracked", "frames_missed", "recall_0.5m_5deg",
+            "recall_0.25m_2deg", "recall_2m_10deg", "capped_mean_translation_m",
+            "capped_median_translation_m", "capped_rmse_translation_m",
+            "mean_rotation_deg_tracked", "mean_translation_m_bootstrap", "success",
+            "first_divergence_frame", "divergences", "divergences_per_km",
+            "drift_translation_pct", "drift_rotation_deg_per_100m", "mean_translation_m",
+            "rmse_translation_m", "mean_rotation_deg", "ms_per_frame",
+            "evaluations_per_frame", "stop_reason")  # fmt: skip
     _print_table([(k, d.get(k)) for k in keys])
     if args.gif:
         print(f"gif: {d['gif']}")

@@ -6,8 +6,8 @@ renders and matches each (scenario content, seed) once, as a native log
 runs every cell from that log (:class:`~stereoloc_gym.sources.recorded.RecordedSource`).
 The replay reproduces the live observations bit for bit, so the results are those
 of live episodes. The cache key is the SHA-1 of the loaded scenario's content (all
-keys after overrides, not its path), of the files it reads its world and map from,
-and of the package version: an edited scenario, mesh or city model gets a new entry
+keys after overrides but the ``tracker`` section, which shapes no sensor data; not its
+path), of the files it reads its world and map from, and of the package version: an edited scenario, mesh or city model gets a new entry
 and is rendered again. Scenarios that already replay a log (``world.kind = "log"``) run
 directly.
 """
@@ -29,18 +29,23 @@ ENV_ID = "stereoloc_gym:StereoLoc-v0"
 __all__ = ["cached_episode_dir", "replay_env", "scenario_hash"]
 
 
-def scenario_hash(scenario: Any) -> str:
+def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
     """12 hex digits of the SHA-1 of a scenario's content (its path excluded), the
     bytes of its world and map files, and the package version.
 
     Args:
         scenario: a loaded :class:`~stereoloc_gym.config.schema.Scenario`.
+        sensors_only: leave out the ``tracker`` section, which shapes no sensor data:
+            the key of the replay cache, so the cells of a budget sweep share one
+            rendering per seed.
     """
     from stereoloc_gym import __version__
     from stereoloc_gym.config.paths import resolve_relative, resolve_world_path
 
     d = dataclasses.asdict(scenario)
     d.pop("source_file", None)
+    if sensors_only:
+        d.pop("tracker", None)
     files = {}
     world_file = resolve_world_path(scenario)
     map_file = resolve_relative(scenario, scenario.map.file) if scenario.map.file else None
@@ -56,7 +61,8 @@ def scenario_hash(scenario: Any) -> str:
 
 def cached_episode_dir(cache_dir: str | Path, scenario: Any, seed: int) -> Path:
     """Where the episode of ``(scenario, seed)`` is cached: ``<cache>/<name>-<hash>-s<seed>``."""
-    return Path(cache_dir) / f"{scenario.name}-{scenario_hash(scenario)}-s{int(seed)}"
+    key = scenario_hash(scenario, sensors_only=True)
+    return Path(cache_dir) / f"{scenario.name}-{key}-s{int(seed)}"
 
 
 def replay_env(

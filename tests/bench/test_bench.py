@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from stereoloc_gym.bench import runner as bench
@@ -152,17 +153,42 @@ def test_shipped_suites_load_expand_and_check():
 
 
 def test_quick_suite_shape():
+    """The README's main benchmark: >= 10 seeds of >= 100 frames, every built-in and the
+    baselines, with a turn and a GNSS outage that ends inside the episode."""
     from stereoloc_gym import optimizers
+    from stereoloc_gym.tracking.baselines import BASELINE_NAMES
 
     cells = load_suite("quick").cells()
     builtin = {"pso", "mpml", "spsl", "pf", "apf", "ga", "sa"}
     assert builtin <= set(optimizers.available())
-    assert {c.optimizer for c in cells} == builtin
+    assert {c.optimizer for c in cells} == builtin | BASELINE_NAMES
     assert {c.scenario for c in cells} == {"urban_grid"}
-    assert len({c.seed for c in cells}) == 3
+    assert len({c.seed for c in cells}) >= 10
     o = cells[0].overrides
-    assert o["stereo"]["mode"] == "sgbm" and o["episode_frames"] <= 60
+    assert o["episode_frames"] >= 100
     assert o["tracker"]["budget"] == 250  # the seed paper's per-frame budget
+    (start, end), = o["outages"]["intervals_s"]
+    assert start < end < o["episode_frames"] / 10.0  # GNSS comes back before the end
+
+
+def test_quick_suite_seeds_turn():
+    """Every quick seed's route turns by about 90 degrees within the episode."""
+    import gymnasium as gym
+
+    from stereoloc_gym.core.geometry import matrix_to_xyzrpy
+
+    cells = load_suite("quick").cells()
+    o = cells[0].overrides
+    env = gym.make("stereoloc_gym:StereoLoc-v0", scenario="urban_grid",
+                   episode_frames=o["episode_frames"], stereo__mode="noise_model")  # fmt: skip
+    try:
+        for seed in sorted({c.seed for c in cells}):
+            env.reset(seed=seed)
+            T = env.unwrapped.source.true_trajectory()
+            yaw = np.unwrap([matrix_to_xyzrpy(t)[5] for t in T])
+            assert abs(np.degrees(yaw[-1] - yaw[0])) > 80, seed
+    finally:
+        env.close()
 
 
 def test_paper_suite_shape():

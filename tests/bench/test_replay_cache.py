@@ -60,7 +60,8 @@ def test_replayed_suite_equals_live_suite(tmp_path):
         assert (tmp_path / "a" / est).read_text() == (tmp_path / "b" / est).read_text()
     cache = sorted(p.name for p in (tmp_path / "a" / ".replay").iterdir())
     scn = load_scenario("urban_grid", **OVERRIDES)
-    assert cache == [f"urban_grid-{scenario_hash(scn)}-s0"]  # one render for both optimizers
+    key = scenario_hash(scn, sensors_only=True)
+    assert cache == [f"urban_grid-{key}-s0"]  # one render for both optimizers
     assert not (tmp_path / "b" / ".replay").exists()
 
 
@@ -78,6 +79,10 @@ def test_cache_entry_per_scenario_content_and_seed(tmp_path):
     edited = load_scenario("urban_grid", **{**OVERRIDES, "route__seed": 9})
     assert scenario_hash(edited) != scenario_hash(scn)
     assert cached_episode_dir(tmp_path, scn, 4) != path
+    # the tracker section shapes no sensor data: a budget sweep shares the rendering
+    budget = load_scenario("urban_grid", **{**OVERRIDES, "tracker__budget": 77})
+    assert scenario_hash(budget) != scenario_hash(scn)
+    assert cached_episode_dir(tmp_path, budget, 3) == path
     # the file path is not part of the content
     assert scenario_hash(load_scenario(scn.source_file, **OVERRIDES)) == scenario_hash(scn)
 
