@@ -18,9 +18,12 @@ from stereoloc_gym.bench.results import (
     format_tum,
     lock_output_dir,
     prepare_resume,
+    read_kitti,
     read_results,
     read_steps,
+    read_times,
     read_tum,
+    trajectory_files,
     trajectory_paths,
     write_tum,
 )
@@ -84,6 +87,24 @@ def test_round_trip(tmp_path):
     # every line is strict JSON (no NaN tokens)
     for line in (tmp_path / "results.jsonl").read_text().splitlines():
         json.loads(line, parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
+
+
+def test_writer_writes_kitti_files_beside_the_tum_ones(tmp_path):
+    w = ResultsWriter(tmp_path)
+    t = 50.0 + np.arange(6) * 0.1
+    est, gt = _poses(6), _poses(6)
+    est[:, :3, 3] += 0.5
+    w.write_cell(_row("a"), [], t, est, gt)
+    w.write_cell(_row("b", "failed"))
+    f = trajectory_files(tmp_path, "a")
+    assert (f.est_tum, f.gt_tum) == trajectory_paths(tmp_path, "a")
+    names = sorted(p.name for p in (tmp_path / "trajectories").iterdir())
+    assert names == ["a.est.kitti.txt", "a.est.tum", "a.gt.kitti.txt", "a.gt.tum",
+                     "a.times.txt"]  # fmt: skip
+    for kitti, tum in ((f.est_kitti, f.est_tum), (f.gt_kitti, f.gt_tum)):
+        np.testing.assert_allclose(read_kitti(kitti), read_tum(tum).poses(), atol=1e-6)
+    np.testing.assert_allclose(read_times(f.times), read_tum(f.est_tum).t_s, atol=1e-9)
+    assert not any(p.exists() for p in trajectory_files(tmp_path, "b").all())
 
 
 def test_writer_rejects_incomplete_rows(tmp_path):
