@@ -398,10 +398,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     )
     d = ev.to_dict()
     if args.json:
-        clean = {
-            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in d.items()
-        }
+        finite = {k: v for k, v in d.items() if not isinstance(v, float) or math.isfinite(v)}
+        clean = {k: finite.get(k) for k in d}  # NaN (no value) as null
         print(json.dumps(clean, sort_keys=True, allow_nan=False))
         return EXIT_OK
     print(f"{d['est']} against {d['gt']} ({d['format']}; {d['frame']}; "

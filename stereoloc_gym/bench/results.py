@@ -55,13 +55,14 @@ top 3x4 of each pose, row-major, one pose a line, and the time stamps in ``times
 (see :mod:`stereoloc_gym.evaluation.trajectory_io`); ``stereoloc eval`` scores either.
 
 **Commit order.** Per cell: the trajectories (TUM, KITTI, times; each written to a
-temporary file and renamed), then the steps line, then the results row last; each line is appended in one
-``write`` and followed by ``flush`` + ``os.fsync``. The results row is the commit
-marker: a cell without one is not finished, whatever else is on disk. A run killed
-mid-write leaves at most a partial trailing line: :func:`read_results` tolerates and
-reports it (:class:`PartialLineWarning`), :func:`prepare_resume` truncates it (and
-drops steps lines of uncommitted cells). A complete row is never dropped; a corrupt
-line anywhere but at the end is a :class:`ResultsFileError` naming the file and line.
+temporary file and renamed), then the steps line, then the results row last; each line
+is appended in one ``write`` and followed by ``flush`` + ``os.fsync``. The results row
+is the commit marker: a cell without one is not finished, whatever else is on disk. A
+run killed mid-write leaves at most a partial trailing line: :func:`read_results`
+tolerates and reports it (:class:`PartialLineWarning`), :func:`prepare_resume` truncates
+it (and drops steps lines of uncommitted cells). A complete row is never dropped; a
+corrupt line anywhere but at the end is a :class:`ResultsFileError` naming the file and
+line.
 """
 
 from __future__ import annotations

@@ -88,8 +88,9 @@ def test_human_output_is_a_table(files, capsys):
     rc, out, _ = _run(["eval", "--gt", str(gt), "--est", str(est), "--drift-lengths",
                        "5,10"], capsys)  # fmt: skip
     assert rc == 0
-    for label in ("APE translation (m)", "APE rotation (deg)", "RPE translation (m)",
-                  "RPE rotation (deg)", "KITTI drift", "alignment none", "120 matched"):  # fmt: skip
+    labels = ("APE translation (m)", "APE rotation (deg)", "RPE translation (m)",
+              "RPE rotation (deg)", "KITTI drift", "alignment none", "120 matched")  # fmt: skip
+    for label in labels:
         assert label in out
     assert "segments of 5, 10 m" in out
 
