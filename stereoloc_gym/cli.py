@@ -157,7 +157,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     failed_total = sum(r["status"] == "failed" for r in rows)
     print(
         f"bench {suite.name}: {st.computed} cells computed ({st.failed} failed), "
-        f"{st.skipped} already done, {st.total} in the suite; "
+        f"{st.skipped} already done, {st.total} in the suite{_stale_text(st.stale)}; "
         f"{st.wall_time_s:.1f} s; results: {path}"
     )
     if args.leaderboard:
@@ -172,22 +172,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _dry_run(suite: Any, out: Path) -> int:
-    import warnings
+    from stereoloc_gym.bench.runner import suite_state
 
-    from stereoloc_gym.bench.results import read_results, results_path
-
-    rp = results_path(out)
-    done: dict[str, str] = {}
-    if rp.exists():
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            done = {r["cell_id"]: r["status"] for r in read_results(rp)}
-    cells = suite.cells()
-    for c in cells:
-        print(f"{done.get(c.cell_id, 'todo'):<6}  {c.cell_id}")
-    todo = sum(c.cell_id not in done for c in cells)
-    print(f"{len(cells)} cells in suite {suite.name}: {todo} to run, {len(cells) - todo} done")
+    state = suite_state(suite, out)
+    for c in state.cells:
+        print(f"{state.status[c.cell_id]:<6}  {c.cell_id}")
+    n = len(state.cells)
+    print(f"{n} cells in suite {suite.name}: {state.todo} to run, {n - state.todo} done"
+          f"{_stale_text(len(state.stale))}")  # fmt: skip
     return EXIT_OK
+
+
+def _stale_text(n: int) -> str:
+    """``"; N rows of other content kept, not used"`` (empty for 0)."""
+    if not n:
+        return ""
+    return f"; {n} row{'s' if n != 1 else ''} of other content kept, not used"
 
 
 def _leaderboard(results: Path, out_dir: Path) -> int:

@@ -6,7 +6,7 @@ renders and matches each (scenario content, seed) once, as a native log
 runs every cell from that log (:class:`~stereoloc_gym.sources.recorded.RecordedSource`).
 The replay reproduces the live observations bit for bit, so the results are those
 of live episodes. The cache key is the SHA-1 of the loaded scenario's content (all
-keys after overrides, not its path), of the files it reads its world and map from,
+keys after overrides, not its path), of every file it names (world, map, calibration, log),
 and of the package version: an edited scenario, mesh or city model gets a new entry
 and is rendered again. Scenarios that already replay a log (``world.kind = "log"``) run
 directly.
@@ -14,15 +14,12 @@ directly.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 
-from stereoloc_gym.recordings.native import FORMAT_VERSION
+from stereoloc_gym.bench.content import scenario_hash as _content_hash
 
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
 
@@ -30,28 +27,14 @@ __all__ = ["cached_episode_dir", "replay_env", "scenario_hash"]
 
 
 def scenario_hash(scenario: Any) -> str:
-    """12 hex digits of the SHA-1 of a scenario's content (its path excluded), the
-    bytes of its world and map files, and the package version.
+    """12 hex digits identifying a scenario's content: its keys after overrides, the
+    bytes of every file it names, the log format and package versions (see
+    :func:`stereoloc_gym.bench.content.scenario_hash`).
 
     Args:
         scenario: a loaded :class:`~stereoloc_gym.config.schema.Scenario`.
     """
-    from stereoloc_gym import __version__
-    from stereoloc_gym.config.paths import resolve_relative, resolve_world_path
-
-    d = dataclasses.asdict(scenario)
-    d.pop("source_file", None)
-    files = {}
-    world_file = resolve_world_path(scenario)
-    map_file = resolve_relative(scenario, scenario.map.file) if scenario.map.file else None
-    for key, path in (("world", world_file), ("map", map_file)):
-        if path is not None and path.is_file():
-            files[key] = hashlib.sha1(path.read_bytes()).hexdigest()
-    blob = json.dumps(
-        {"log_format": FORMAT_VERSION, "package": __version__, "scenario": d, "files": files},
-        sort_keys=True,
-    )
-    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+    return _content_hash(scenario)
 
 
 def cached_episode_dir(cache_dir: str | Path, scenario: Any, seed: int) -> Path:

@@ -4,7 +4,9 @@ A *suite* (``scenarios/suites/NAME.toml``, shipped in ``stereoloc_gym.scenarios`
 path) lists *groups*; each group crosses one scenario (with overrides) with optimizers
 and seeds, and every (group, optimizer, seed) is a *cell*: one
 :func:`~stereoloc_gym.envs.episode.run_episode`. :func:`run_suite` runs the cells that have
-no results row yet (a finished cell is never recomputed), in a ``spawn`` process pool
+no results row of their content yet (a finished cell is never recomputed; one whose
+scenario, a file it names or the package version changed is computed again, the rows
+of the old content kept, not used: :mod:`stereoloc_gym.bench.content`), in a ``spawn`` process pool
 or as Ray tasks, and only the parent process writes the output (through
 :mod:`stereoloc_gym.bench.results`). Local runs render each (scenario content, seed) once
 and replay it for every optimizer (:mod:`stereoloc_gym.bench.replay_cache`).
@@ -24,6 +26,7 @@ from typing import Any
 from stereoloc_gym.bench.calibration_cells import (
     CALIBRATION_DEFAULTS,
 )
+from stereoloc_gym.bench.content import base_cell_id, keyed_cells
 from stereoloc_gym.bench.executors import EXECUTORS, BenchError, _run_inline, _run_pool, _run_ray
 from stereoloc_gym.bench.names import check_optimizer_name
 from stereoloc_gym.bench.results import ResultsWriter, lock_output_dir, prepare_resume, results_path
@@ -35,12 +38,17 @@ from stereoloc_gym.bench.worker import _error_text, _failed, make_row
 
 @dataclass
 class RunStats:
-    """What one :func:`run_suite` call did."""
+    """What one :func:`run_suite` call did.
+
+    ``stale``: rows of the results file for cells of this run whose content differs
+    from the cells' (an edited scenario, file or package version): kept, not used.
+    """
 
     total: int = 0
     skipped: int = 0
     computed: int = 0
     failed: int = 0
+    stale: int = 0
     frames: int = 0
     wall_time_s: float = 0.0
     failed_ids: list[str] = field(default_factory=list)
@@ -82,7 +90,7 @@ def run_suite(
         executor: ``"local"`` or ``"ray"`` (``address`` of a cluster, else local).
         progress: draw a progress bar (tqdm, on stderr).
         retry_failed: remove failed rows first and run those cells again.
-        cells: only these cell ids (default all).
+        cells: only these cells, by readable or keyed id (default all).
         replay: render each (scenario, seed) once and replay it for every optimizer;
             ``False`` renders every cell live. Ray runs always render live (its
             workers need not share a disk).
@@ -103,13 +111,7 @@ def run_suite(
         raise BenchError(f"workers must be >= 1, got {workers!r}")
     workers = int(workers)
     out = Path(out_dir) if out_dir is not None else default_out_dir(suite)
-    all_cells = expand_cells(suite)
-    if cells is not None:
-        wanted = set(cells)
-        unknown = wanted - {c.cell_id for c in all_cells}
-        if unknown:
-            raise BenchError(f"unknown cell ids: {', '.join(sorted(unknown))}")
-        all_cells = [c for c in all_cells if c.cell_id in wanted]
+    all_cells = _selected(keyed_cells(expand_cells(suite)), cells)
     stats = RunStats(total=len(all_cells))
     last_run = stats
     t_start = time.perf_counter()
@@ -118,6 +120,7 @@ def run_suite(
         state = prepare_resume(out, retry_failed=retry_failed)
         todo = [c for c in all_cells if c.cell_id not in state.done]
         stats.skipped = len(all_cells) - len(todo)
+        stats.stale = len(stale_rows(all_cells, state.rows))
         writer = ResultsWriter(out)
         bar = _progress_bar(suite.name, len(all_cells), stats.skipped, progress)
         computed_frames = 0
@@ -164,6 +167,70 @@ def run_suite(
     return results_path(out)
 
 
+def _selected(keyed: list[Cell], cells: Iterable[str] | None) -> list[Cell]:
+    """The keyed cells named in ``cells`` (readable or keyed ids; ``None``: all)."""
+    if cells is None:
+        return keyed
+    wanted = set(cells)
+    unknown = wanted - {c.cell_id for c in keyed} - {c.base_id for c in keyed}
+    if unknown:
+        raise BenchError(f"unknown cell ids: {', '.join(sorted(unknown))}")
+    return [c for c in keyed if c.cell_id in wanted or c.base_id in wanted]
+
+
+def stale_rows(cells: Iterable[Cell], rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of ``cells`` (by readable id) whose content is not the cells' own.
+
+    Args:
+        cells: keyed cells (:func:`~stereoloc_gym.bench.content.keyed_cells`).
+        rows: results rows.
+    """
+    keys = {c.base_id: c.cell_id for c in cells}
+    return [r for r in rows if base_cell_id(r) in keys and r["cell_id"] != keys[base_cell_id(r)]]
+
+
+@dataclass(frozen=True)
+class SuiteState:
+    """The state of a suite's cells in an output directory (:func:`suite_state`).
+
+    Attributes:
+        cells: the keyed cells, in suite order.
+        status: per keyed cell id, ``"ok"``, ``"failed"`` or ``"todo"``.
+        stale: rows of these cells with other content (kept, not used).
+    """
+
+    cells: list[Cell]
+    status: dict[str, str]
+    stale: list[dict[str, Any]]
+
+    @property
+    def todo(self) -> int:
+        """Cells without a row of their content."""
+        return sum(s == "todo" for s in self.status.values())
+
+
+def suite_state(suite: Suite, out_dir: str | Path) -> SuiteState:
+    """What :func:`run_suite` would find in ``out_dir`` (read only; nothing is written).
+
+    Raises:
+        ResultsFileError: the results file is corrupt.
+    """
+    import warnings
+
+    from stereoloc_gym.bench.results import read_results
+
+    keyed = keyed_cells(expand_cells(suite))
+    rp = results_path(Path(out_dir))
+    rows: list[dict[str, Any]] = []
+    if rp.exists():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rows = read_results(rp)
+    done = {r["cell_id"]: str(r["status"]) for r in rows}
+    status = {c.cell_id: done.get(c.cell_id, "todo") for c in keyed}
+    return SuiteState(keyed, status, stale_rows(keyed, rows))
+
+
 def _progress_bar(name: str, total: int, initial: int, enabled: bool) -> Any:
     if not enabled:
         return None
@@ -194,6 +261,7 @@ __all__ = [
     "Cell",
     "RunStats",
     "Suite",
+    "SuiteState",
     "check_optimizer_name",
     "default_out_dir",
     "expand_cells",
@@ -201,4 +269,6 @@ __all__ = [
     "load_suite",
     "make_row",
     "run_suite",
+    "stale_rows",
+    "suite_state",
 ]

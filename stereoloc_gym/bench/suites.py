@@ -56,7 +56,12 @@ up front.
 **Cell id**: ``<group>.<scenario>.<optimizer>.s<seed>.<hash>``, the hash being the first
 8 hex digits of the SHA-1 of the canonical JSON of the cell's nested overrides and
 optimizer parameters; characters outside ``[A-Za-z0-9_+-]`` become ``-``. It depends
-only on what the cell computes and its group, not on the order of the file.
+only on what the suite file says of the cell and its group, not on the order of the
+file. A results row is keyed by the cell's *content* as well (the scenario file after
+overrides and every file it names, the package version):
+``<cell id>.<content hash>``, see :mod:`stereoloc_gym.bench.content`. Cells from
+:func:`expand_cells` carry the readable id only (``base_id``, ``scenario_hash`` and
+``content_hash`` empty); :func:`~stereoloc_gym.bench.content.keyed_cells` fills them.
 """
 
 from __future__ import annotations
@@ -123,7 +128,13 @@ class Suite:
 
 @dataclass(frozen=True)
 class Cell:
-    """One episode of a suite: a (group, scenario, optimizer, seed, overrides)."""
+    """One episode of a suite: a (group, scenario, optimizer, seed, overrides).
+
+    ``cell_id`` is the readable id; once keyed by content
+    (:func:`~stereoloc_gym.bench.content.keyed_cell`) it is the results key
+    ``<readable id>.<content hash[:8]>``, ``base_id`` the readable id and
+    ``scenario_hash`` / ``content_hash`` the hashes (12 hex digits each).
+    """
 
     cell_id: str
     suite: str
@@ -138,6 +149,9 @@ class Cell:
     optimizer_params: dict[str, Any] = field(default_factory=dict)
     task: str = "tracking"
     calibration: dict[str, Any] = field(default_factory=dict)
+    base_id: str = ""
+    scenario_hash: str = ""
+    content_hash: str = ""
 
     @property
     def table(self) -> str:
@@ -469,4 +483,3 @@ def check_suite(suite: Suite) -> list[str]:
             except Exception as exc:  # noqa: BLE001
                 problems.append(f"group {g.name!r}: optimizer {opt!r}: {exc}")
     return problems
-

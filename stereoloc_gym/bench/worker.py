@@ -1,4 +1,5 @@
-"""One cell run in a worker: the episode or calibration, its row, and the versions it ran with."""
+"""One cell run in a worker: the episode or calibration, its row, the versions and the
+provenance (:mod:`stereoloc_gym.bench.provenance`) it ran with."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from stereoloc_gym.bench.calibration_cells import (
     run_calibration_cell,
 )
 from stereoloc_gym.bench.names import check_optimizer_name
+from stereoloc_gym.bench.provenance import cell_provenance, gl_contexts_created, gl_renderer_since
 from stereoloc_gym.bench.suites import Cell
 
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
@@ -64,9 +66,13 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
 
     Returns:
         ``{"cell_id", "status", "error", "summary", "records", "t_s", "est", "gt",
-        "wall_time_s", "versions"}``; failed cells have ``None`` for the data.
+        "wall_time_s", "versions", "provenance"}``; failed cells have ``None`` for the
+        data.
     """
     t0 = time.perf_counter()
+    contexts_before = gl_contexts_created()
+    replayed = False
+    backend: str | None = None
     out: dict[str, Any] = {
         "cell_id": spec["cell_id"],
         "status": "failed",
@@ -79,9 +85,14 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
     }
     try:
         if spec.get("task", "tracking") == "calibration":
+            from stereoloc_gym.bench.calibration_cells import CALIBRATION_DEFAULTS
+
+            calib = {**CALIBRATION_DEFAULTS, **(spec.get("calibration") or {})}
+            backend = str(calib["backend"])
             out.update(status="ok", summary=run_calibration_cell(spec))
             out["wall_time_s"] = time.perf_counter() - t0
             out["versions"] = versions()
+            out["provenance"] = cell_provenance(gl_renderer_since(contexts_before, False), backend)
             return out
         import gymnasium as gym
 
@@ -97,6 +108,10 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         else:
             env = gym.make(ENV_ID, scenario=spec["scenario_ref"], **spec["overrides"])
         try:
+            from stereoloc_gym.sources.recorded import RecordedSource
+
+            replayed = isinstance(env.unwrapped.source, RecordedSource)
+            backend = str(env.unwrapped.cost_backend)
             result = run_episode(
                 env,
                 optimizer=spec["optimizer"],
@@ -125,6 +140,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         out["versions"] = versions()
     except Exception:  # noqa: BLE001  # pragma: no cover
         out["versions"] = {}
+    out["provenance"] = cell_provenance(gl_renderer_since(contexts_before, replayed), backend)
     return out
 
 
@@ -144,7 +160,13 @@ def _worker_init(threads: int) -> None:
 
 def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
     """The results row of a finished cell (calibration cells also carry ``task`` and
-    ``calibration``; rows without ``task`` are tracking cells)."""
+    ``calibration``; rows without ``task`` are tracking cells).
+
+    Every row has ``provenance`` (:func:`~stereoloc_gym.bench.provenance.cell_provenance`,
+    from the worker; taken here, with ``gl_renderer`` ``"unknown"``, for a cell whose
+    worker gave none); a cell keyed by content
+    (:func:`~stereoloc_gym.bench.content.keyed_cell`) also ``base_id``,
+    ``scenario_hash`` and ``content_hash``."""
     row = {
         "cell_id": cell.cell_id,
         "suite": cell.suite,
@@ -164,7 +186,12 @@ def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
         "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "executor": executor,
         "versions": res.get("versions") or versions(),
+        "provenance": res.get("provenance") or cell_provenance("unknown", None),
     }
+    if cell.content_hash:
+        row["base_id"] = cell.base_id
+        row["scenario_hash"] = cell.scenario_hash
+        row["content_hash"] = cell.content_hash
     if cell.task != "tracking":
         row["task"] = cell.task
         row["calibration"] = dict(cell.calibration)
@@ -181,4 +208,3 @@ def _failed(cell: Cell, message: str) -> dict[str, Any]:
         "wall_time_s": 0.0,
         "versions": {},
     }
-

@@ -22,6 +22,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pyrender
@@ -46,6 +47,15 @@ BACKENDS = ("pyrender",)
 # is inert unless such a renderer is configuring its framebuffer.
 _SINGLE_SAMPLE = [False]
 _pyrender_storage_ms = _pyrender_renderer.glRenderbufferStorageMultisample
+
+#: this process's GL contexts: how many were created and the first one's GL_RENDERER.
+_GL_CONTEXTS: dict[str, Any] = {"created": 0, "renderer": None}
+
+
+def gl_contexts() -> tuple[int, str | None]:
+    """``(contexts created in this process, their GL_RENDERER string or None)``; the
+    string is read once per process, from the first context."""
+    return int(_GL_CONTEXTS["created"]), _GL_CONTEXTS["renderer"]
 
 
 def _storage_multisample(target, samples, internalformat, width, height):  # noqa: ANN001
@@ -83,6 +93,9 @@ class _OffscreenRenderer(pyrender.OffscreenRenderer):
         super().__init__(width, height, point_size=point_size)
         self._renderer._sorted_mesh_nodes = self._sorted_mesh_nodes
         self.multisample = multisample
+        if _GL_CONTEXTS["renderer"] is None:
+            _GL_CONTEXTS["renderer"] = self.gl_renderer()
+        _GL_CONTEXTS["created"] += 1
 
     def render(self, scene, flags=0, seg_node_map=None):  # noqa: ANN001, ANN201
         """pyrender's render; single-sample buffers when ``multisample`` is False."""
