@@ -8,9 +8,10 @@
 - ``date``: when the provenance was taken (ISO-8601 UTC);
 - ``cpu_model`` (``/proc/cpuinfo`` "model name", else :func:`platform.processor`) and
   ``cpu_count``; ``platform`` (:func:`platform.platform`);
-- ``gl_renderer``: the ``GL_RENDERER`` string of the contexts the cell created (read
-  once per process), ``"none (replayed)"`` for a cell that replayed a recorded episode
-  without rendering, ``"none"`` for one that rendered nothing;
+- ``gl_renderer``: the ``GL_RENDERER`` string (read once per process) if the cell
+  rendered (its episode, a replay export, the map's virtual depth),
+  ``"none (replayed)"`` for a cell that replayed a recorded episode without rendering,
+  ``"none"`` for one that rendered nothing;
 - ``cost_backend``: the cost backend the cell's problems used (the resolved one);
 - ``numba_threading_layer`` and ``numba_threading_layer_source``: the layer numba's
   parallel functions ran on (``"ran"``), or the configured one if none ran
@@ -47,7 +48,7 @@ __all__ = [
     "dependency_versions",
     "git_state",
     "gl_renderer_since",
-    "gl_contexts_created",
+    "gl_renders",
     "numba_threading",
 ]
 
@@ -143,33 +144,32 @@ def numba_threading() -> tuple[str, str]:
         return str(numba.config.THREADING_LAYER), "configured"
 
 
-def gl_contexts_created() -> int:
-    """How many GL contexts this process created (0 when nothing rendered)."""
+def gl_renders() -> int:
+    """How many renders this process did (0 when it never imported the renderer)."""
     import sys
 
     if "stereoloc_gym.render.renderer" not in sys.modules:
         return 0
-    from stereoloc_gym.render.renderer import gl_contexts
+    from stereoloc_gym.render.renderer import gl_usage
 
-    return gl_contexts()[0]
+    return gl_usage()[0]
 
 
-def gl_renderer_since(created_before: int, replayed: bool) -> str:
-    """The ``gl_renderer`` of a cell that started when :func:`gl_contexts_created`
-    was ``created_before``.
+def gl_renderer_since(renders_before: int, replayed: bool) -> str:
+    """The ``gl_renderer`` of a cell that started when :func:`gl_renders` was
+    ``renders_before``.
 
     Args:
-        created_before: the context count at the start of the cell.
+        renders_before: the render count at the start of the cell.
         replayed: whether the cell replayed a recorded episode.
 
     Returns:
-        The GL_RENDERER string if the cell created a context, else :data:`REPLAYED` or
-        ``"none"``.
+        The GL_RENDERER string if the cell rendered, else :data:`REPLAYED` or ``"none"``.
     """
-    if gl_contexts_created() > created_before:
-        from stereoloc_gym.render.renderer import gl_contexts
+    if gl_renders() > renders_before:
+        from stereoloc_gym.render.renderer import gl_usage
 
-        return gl_contexts()[1] or "unknown"
+        return gl_usage()[1] or "unknown"
     return REPLAYED if replayed else "none"
 
 

@@ -13,7 +13,7 @@ from stereoloc_gym.bench.calibration_cells import (
     run_calibration_cell,
 )
 from stereoloc_gym.bench.names import check_optimizer_name
-from stereoloc_gym.bench.provenance import cell_provenance, gl_contexts_created, gl_renderer_since
+from stereoloc_gym.bench.provenance import cell_provenance, gl_renderer_since, gl_renders
 from stereoloc_gym.bench.suites import Cell
 
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
@@ -70,7 +70,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         data.
     """
     t0 = time.perf_counter()
-    contexts_before = gl_contexts_created()
+    renders_before = gl_renders()
     replayed = False
     backend: str | None = None
     out: dict[str, Any] = {
@@ -92,7 +92,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
             out.update(status="ok", summary=run_calibration_cell(spec))
             out["wall_time_s"] = time.perf_counter() - t0
             out["versions"] = versions()
-            out["provenance"] = cell_provenance(gl_renderer_since(contexts_before, False), backend)
+            out["provenance"] = cell_provenance(gl_renderer_since(renders_before, False), backend)
             return out
         import gymnasium as gym
 
@@ -140,7 +140,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         out["versions"] = versions()
     except Exception:  # noqa: BLE001  # pragma: no cover
         out["versions"] = {}
-    out["provenance"] = cell_provenance(gl_renderer_since(contexts_before, replayed), backend)
+    out["provenance"] = cell_provenance(gl_renderer_since(renders_before, replayed), backend)
     return out
 
 

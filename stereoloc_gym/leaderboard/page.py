@@ -15,6 +15,7 @@ from stereoloc_gym.leaderboard.group_tables import (
     table_html,
     table_md,
 )
+from stereoloc_gym.leaderboard.provenance import provenance_section
 from stereoloc_gym.leaderboard.stats import Group, _num, _seed_key
 from stereoloc_gym.leaderboard.tables import Table, first_line
 
@@ -133,6 +134,7 @@ def render_readme(p: _Page) -> str:
     out.append(f"- seeds: {', '.join(prov['seeds']) or '—'}")
     out.append(f"- versions: {'; '.join(prov['versions']) or '—'}")
     out.append(f"- total cell wall time: {prov['wall'][0]} s\n")
+    out.append(provenance_section(p.rows)[0])
     return "\n".join(out)
 
 
@@ -240,6 +242,7 @@ def render_html(p: _Page) -> str:
     out.append(f"<li>seeds: {e(', '.join(prov['seeds']) or '—')}</li>")
     out.append(f"<li>versions: {e('; '.join(prov['versions']) or '—')}</li>")
     out.append(f"<li>total cell wall time: {e(prov['wall'][0])} s</li>")
-    out.append("</ul></body></html>")
+    out.append("</ul>")
+    out.append(provenance_section(p.rows)[1])
+    out.append("</body></html>")
     return "\n".join(out) + "\n"
-

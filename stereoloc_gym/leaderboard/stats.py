@@ -57,6 +57,10 @@ class Group:
     name: str  # the bench's group name, else the table tag, else ""
     overrides: str
     cells: list[dict] = field(default_factory=list)
+    #: the scenario hash of the ranked cells (``""``: rows without one, content unknown).
+    content: str = ""
+    #: rows of the group's key with other (older) scenario content: not ranked.
+    left_out: list[dict] = field(default_factory=list)
 
     @property
     def gid(self) -> str:
@@ -83,6 +87,10 @@ class Group:
             parts.append(f"dataset {self.dataset}")
         if self.overrides != "{}":
             parts.append(f"overrides {_variant(self.overrides)}")
+        if self.left_out:
+            n = len(self.left_out)
+            parts.append(f"{n} row{'s' if n != 1 else ''} of older scenario content left out "
+                         f"(ranked: content {self.content or 'unknown'})")  # fmt: skip
         return "; ".join(parts)
 
     def optimizers(self) -> list[str]:
@@ -90,7 +98,14 @@ class Group:
 
 
 def group_cells(rows: Sequence[dict]) -> list[Group]:
-    """Rows grouped by (scenario, dataset, bench group or table tag, overrides), sorted."""
+    """Rows grouped by (scenario, dataset, bench group or table tag, overrides), sorted.
+
+    Rows of one group with different scenario content (``scenario_hash``: an edited
+    scenario or file, another package version) are never ranked together: the group
+    ranks the rows of its newest content (the latest ``finished_at``) and keeps the
+    others in ``left_out``. Rows without a scenario hash (results written before content
+    keys) count as one content, ``""`` (unknown).
+    """
     groups: dict[tuple[str, str, str, str], Group] = {}
     for r in rows:
         name = r.get("group") or r.get("table") or ""
@@ -100,8 +115,20 @@ def group_cells(rows: Sequence[dict]) -> list[Group]:
         g.cells.append(r)
     out = [groups[k] for k in sorted(groups)]
     for g in out:
+        _keep_newest_content(g)
         g.cells.sort(key=lambda c: (str(c["optimizer"]), _seed_key(c), str(c["cell_id"])))
     return out
+
+
+def _keep_newest_content(g: Group) -> None:
+    """Split ``g.cells`` by scenario hash: the newest content stays, the rest is left out."""
+    by: dict[str, list[dict]] = {}
+    for c in g.cells:
+        by.setdefault(str(c.get("scenario_hash") or ""), []).append(c)
+    newest = max(by, key=lambda h: (max(str(c.get("finished_at") or "") for c in by[h]), h))
+    g.content = newest
+    g.cells = by[newest]
+    g.left_out = [c for h in sorted(by) if h != newest for c in by[h]]
 
 
 def _seed_key(c: dict) -> tuple[int, str]:

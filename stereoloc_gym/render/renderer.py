@@ -48,14 +48,14 @@ BACKENDS = ("pyrender",)
 _SINGLE_SAMPLE = [False]
 _pyrender_storage_ms = _pyrender_renderer.glRenderbufferStorageMultisample
 
-#: this process's GL contexts: how many were created and the first one's GL_RENDERER.
-_GL_CONTEXTS: dict[str, Any] = {"created": 0, "renderer": None}
+#: this process's GL use: renders done and the first context's GL_RENDERER string.
+_GL_CONTEXTS: dict[str, Any] = {"renders": 0, "renderer": None}
 
 
-def gl_contexts() -> tuple[int, str | None]:
-    """``(contexts created in this process, their GL_RENDERER string or None)``; the
-    string is read once per process, from the first context."""
-    return int(_GL_CONTEXTS["created"]), _GL_CONTEXTS["renderer"]
+def gl_usage() -> tuple[int, str | None]:
+    """``(renders done in this process, the GL_RENDERER string or None)``; the string
+    is read once per process, from the first context created."""
+    return int(_GL_CONTEXTS["renders"]), _GL_CONTEXTS["renderer"]
 
 
 def _storage_multisample(target, samples, internalformat, width, height):  # noqa: ANN001
@@ -95,11 +95,11 @@ class _OffscreenRenderer(pyrender.OffscreenRenderer):
         self.multisample = multisample
         if _GL_CONTEXTS["renderer"] is None:
             _GL_CONTEXTS["renderer"] = self.gl_renderer()
-        _GL_CONTEXTS["created"] += 1
 
     def render(self, scene, flags=0, seg_node_map=None):  # noqa: ANN001, ANN201
         """pyrender's render; single-sample buffers when ``multisample`` is False."""
         _SINGLE_SAMPLE[0] = not self.multisample
+        _GL_CONTEXTS["renders"] += 1
         try:
             return super().render(scene, flags=flags, seg_node_map=seg_node_map)
         finally:

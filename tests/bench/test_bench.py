@@ -14,6 +14,7 @@ import pytest
 
 from stereoloc_gym.bench import runner as bench
 from stereoloc_gym.bench import suites
+from stereoloc_gym.bench.content import keyed_cells
 from stereoloc_gym.bench.results import read_results, read_steps, read_tum, trajectory_paths
 from stereoloc_gym.bench.runner import run_suite
 from stereoloc_gym.bench.suites import SuiteError, check_suite, load_suite, make_cell_id
@@ -246,7 +247,7 @@ def test_pool_run_writes_every_cell_once(pool_run):
     suite, out, path, stats = pool_run
     assert path == out / "results.jsonl"
     rows = _results(out)
-    ids = [c.cell_id for c in load_suite(suite).cells()]
+    ids = [c.cell_id for c in keyed_cells(load_suite(suite).cells())]  # the rows' keys
     assert sorted(r["cell_id"] for r in rows) == sorted(ids)
     assert stats.computed == 4 and stats.failed == 0 and stats.skipped == 0
     steps = read_steps(out)
@@ -373,12 +374,12 @@ def test_resume_after_sigkill(tmp_path, pool_run):
     after = (out / "results.jsonl").read_bytes()
     assert after.startswith(complete)  # finished rows byte-identical, not recomputed
     rows = _results(out)
-    ids = [c.cell_id for c in load_suite(suite).cells()]
+    ids = [c.cell_id for c in keyed_cells(load_suite(suite).cells())]  # the rows' keys
     assert sorted(r["cell_id"] for r in rows) == sorted(ids)
     assert all(r["status"] == "ok" for r in rows)
     assert set(read_steps(out)) == set(ids)
     # determinism across processes and executors: the cells shared with the pool run
-    # (same ids: same group, overrides, optimizer, seed) have identical metrics.
+    # (same keys: same group, overrides, optimizer, seed, content) have identical metrics.
     pool = {r["cell_id"]: r for r in _results(pool_run[1])}
     shared = [r for r in rows if r["cell_id"] in pool]
     assert len(shared) == 4
