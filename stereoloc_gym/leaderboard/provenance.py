@@ -71,21 +71,21 @@ def group_provenance(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
     Returns:
         ``{"rows", "without", "commit", "cpu", "gl", "backend", "threading",
-        "differs"}``: counts, distinct-value texts (see the module docstring) and the
-        sorted names of the number-shaping versions (and ``"GL renderer"``) in which
-        the rows differ.
+        "differs", "differs_text"}``: counts, distinct-value texts (see the module
+        docstring), the names of the number-shaping versions (and ``"GL renderer"``) in
+        which the rows differ, and the same with their values.
     """
     provs = [r.get("provenance") for r in rows]
     have = [p for p in provs if isinstance(p, dict)]
     gls = [str(p.get("gl_renderer") or "unknown") for p in have]
-    differs = []
+    differs: dict[str, list[str]] = {}
     for name in NUMBER_SHAPING:
         seen = {_versions(r).get(name) for r in rows} - {None}
         if len(seen) > 1:
-            differs.append(name)
+            differs[name] = sorted(seen)
     rendered = {g for g in gls if g not in (REPLAYED, "none", "unknown")}
     if len(rendered) > 1:
-        differs.append("GL renderer")
+        differs["GL renderer"] = sorted(rendered)
     return {
         "rows": len(rows),
         "without": len(rows) - len(have),
@@ -94,7 +94,8 @@ def group_provenance(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "gl": _distinct(gls),
         "backend": _distinct([str(p.get("cost_backend")) for p in have]),
         "threading": _distinct([str(p.get("numba_threading_layer")) for p in have]),
-        "differs": differs,
+        "differs": list(differs),
+        "differs_text": "; ".join(f"{k} {' / '.join(v)}" for k, v in differs.items()),
     }
 
 
@@ -117,7 +118,7 @@ def provenance_table(rows: Sequence[dict[str, Any]]) -> Table:
     body, classes = [], []
     for title, cells in _groups(rows):
         p = group_provenance(cells)
-        flag = f"{FLAG} {', '.join(p['differs'])}" if p["differs"] else "—"
+        flag = f"{FLAG} {p['differs_text']}" if p["differs"] else "—"
         n = str(p["rows"]) + (f" ({p['without']} without)" if p["without"] else "")
         body.append([title, n, p["commit"], p["cpu"], p["gl"], p["backend"], p["threading"], flag])
         classes.append("")

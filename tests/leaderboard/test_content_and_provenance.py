@@ -123,15 +123,15 @@ def test_provenance_section_per_group_and_flags(tmp_path):
     )
     assert group_provenance(rows)["differs"] == ["scipy", "GL renderer"]
     md, html = provenance_section(rows)
+    flagged = f"{FLAG} scipy 1.14.1 / 1.15.0; GL renderer NVIDIA H100/PCIe/SSE2 / llvmpipe"
     line = next(ln for ln in md.splitlines() if ln.startswith("| urban_grid · core"))
-    assert f"{FLAG} scipy, GL renderer" in line
-    assert "scipy 1.14.1 / 1.15.0" in md
-    assert f"{FLAG} scipy, GL renderer" in html and "<table>" in html
+    assert flagged in line
+    assert flagged in html and "<table>" in html
     results = tmp_path / "results.jsonl"
     results.write_text("".join(dumps_line(r) for r in rows))
     build_leaderboard(results, tmp_path / "lb", plots=False)
     readme = (tmp_path / "lb" / "README.md").read_text(encoding="utf-8")
-    assert "## Provenance" in readme and f"{FLAG} scipy, GL renderer" in readme
+    assert "## Provenance" in readme and flagged in readme
     assert (
         json.loads(results.read_text().splitlines()[3])["provenance"]["dependencies"]["scipy"]
         == "1.15.0"
