@@ -24,6 +24,11 @@ metric (NaN written as ``null``) plus ``ms_per_frame``, ``evaluations_per_frame`
 statistics of :meth:`~stereoloc_gym.envs.episode.EpisodeResult.to_json_dict`),
 ``wall_time_s`` (float), ``finished_at`` (ISO-8601 UTC), ``executor`` (str) and
 ``versions`` (``stereoloc_gym``, ``numpy``, ``opencv``, ``pyrender``, ``python``).
+Rows written since cells are keyed by content also have ``provenance`` (a dict, see
+:mod:`stereoloc_gym.bench.provenance`), ``base_id`` (the readable cell id; ``cell_id``
+is ``<base_id>.<content hash[:8]>``), ``scenario_hash`` and ``content_hash`` (12 hex
+digits each, :mod:`stereoloc_gym.bench.content`); readers treat rows without them as
+of unknown content.
 Calibration cells (:mod:`stereoloc_gym.bench.calibration_cells`) add ``task`` (``"calibration"``)
 and ``calibration`` (the group's calibration parameters); their ``summary`` holds the
 :class:`~stereoloc_gym.calibration.offline.CalibrationResult` (``feature_space``,
