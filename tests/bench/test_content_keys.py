@@ -167,3 +167,20 @@ def test_unloadable_scenario_gets_a_key_that_follows_its_file(tmp_path):
     (tmp_path / "bad.toml").write_text('name = "bad"\nno_such_key = 2\n')
     (two,) = keyed_cells(expand_cells(load_suite(suite)))
     assert one.base_id == two.base_id and one.cell_id != two.cell_id
+
+
+def test_rows_of_old_results_files_are_stale_not_done(tmp_path):
+    """Rows keyed by the readable id alone (written before content keys) are counted as
+    of other content: the cells run again and the old rows stay."""
+    suite = _setup(tmp_path)
+    keyed = keyed_cells(expand_cells(load_suite(suite)))
+    old = [{"cell_id": c.base_id, "status": "ok"} for c in keyed]
+    current = [{"cell_id": keyed[0].cell_id, "base_id": keyed[0].base_id, "status": "ok"}]
+    other_suite = [{"cell_id": "elsewhere.x.pso.s0.12345678", "status": "ok"}]
+    assert bench.stale_rows(keyed, old + current + other_suite) == old
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in old + current))
+    state = suite_state(load_suite(suite), out)
+    assert state.todo == 1 and state.stale == old
+    assert state.status == {keyed[0].cell_id: "ok", keyed[1].cell_id: "todo"}
