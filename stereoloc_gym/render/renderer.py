@@ -22,6 +22,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pyrender
@@ -46,6 +47,15 @@ BACKENDS = ("pyrender",)
 # is inert unless such a renderer is configuring its framebuffer.
 _SINGLE_SAMPLE = [False]
 _pyrender_storage_ms = _pyrender_renderer.glRenderbufferStorageMultisample
+
+#: this process's GL use: renders done and the first context's GL_RENDERER string.
+_GL_CONTEXTS: dict[str, Any] = {"renders": 0, "renderer": None}
+
+
+def gl_usage() -> tuple[int, str | None]:
+    """``(renders done in this process, the GL_RENDERER string or None)``; the string
+    is read once per process, from the first context created."""
+    return int(_GL_CONTEXTS["renders"]), _GL_CONTEXTS["renderer"]
 
 
 def _storage_multisample(target, samples, internalformat, width, height):  # noqa: ANN001
@@ -83,10 +93,13 @@ class _OffscreenRenderer(pyrender.OffscreenRenderer):
         super().__init__(width, height, point_size=point_size)
         self._renderer._sorted_mesh_nodes = self._sorted_mesh_nodes
         self.multisample = multisample
+        if _GL_CONTEXTS["renderer"] is None:
+            _GL_CONTEXTS["renderer"] = self.gl_renderer()
 
     def render(self, scene, flags=0, seg_node_map=None):  # noqa: ANN001, ANN201
         """pyrender's render; single-sample buffers when ``multisample`` is False."""
         _SINGLE_SAMPLE[0] = not self.multisample
+        _GL_CONTEXTS["renders"] += 1
         try:
             return super().render(scene, flags=flags, seg_node_map=seg_node_map)
         finally:
