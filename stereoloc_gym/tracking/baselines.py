@@ -4,8 +4,10 @@
   the last known pose (the Kalman pose at the hand-over): every tracked frame moves the
   previous estimate by the odometry arc of :func:`~stereoloc_gym.tracking.task.odometry_delta`.
 * ``gnss_kf``: the Kalman filter (:class:`~stereoloc_gym.tracking.kalman.PoseKalman`) fed
-  every valid GNSS-INS reading and the odometry, predicting through outages: a car's
-  GNSS-INS navigation without a map.
+  every valid GNSS-INS reading and the odometry, dead reckoning (as ``dead_reckoning``)
+  through outages: a car's GNSS-INS navigation without a map. (Predicting with the
+  filter's own state instead drifted 5.6 m over the quick suite's 8.5 s outage on
+  seed 0, against under 1 m for the odometry arc.)
 * ``random`` (an optimizer, :mod:`stereoloc_gym.optimizers.random_search`): the depth
   tracker's box searched uniformly at the same budget.
 
@@ -85,8 +87,8 @@ class DeadReckoningTracker(_NoOptimizerTracker):
 
 
 class GnssKalmanTracker(_NoOptimizerTracker):
-    """``gnss_kf``: the GNSS-INS Kalman filter on every valid reading, predicting with
-    odometry through outages (module docstring)."""
+    """``gnss_kf``: the GNSS-INS Kalman filter on every valid reading, dead reckoning
+    through outages (module docstring)."""
 
     name = "gnss_kf"
 
@@ -98,12 +100,14 @@ class GnssKalmanTracker(_NoOptimizerTracker):
         assert kf is not None  # the policy bootstraps before the first tracked frame
         t0 = time.perf_counter()
         kf.predict()
+        kf.update_odometry(p.speed_mps, p.yaw_rate_rps)
         if p.gnss_valid:
             g = matrix_to_xyzrpy(p.gnss_world_T_vehicle)
             kf.update_gnss(g[:3], g[5], p.gnss_sigma_m)
             self._last_rp = (float(g[3]), float(g[4]))
-        kf.update_odometry(p.speed_mps, p.yaw_rate_rps)
-        est = kf.pose(*self._last_rp)
+            est = kf.pose(*self._last_rp)
+        else:  # an outage: odometry from the last estimate, as dead_reckoning
+            est = perturb(self._history[-1], odometry_delta(p.speed_mps, p.yaw_rate_rps, p.dt_s))
         ms = (time.perf_counter() - t0) * 1e3
         return TrackStep(p.frame, "track", est, 0, ms, None, initialize, 0)
 

@@ -107,7 +107,7 @@ def test_gnss_kf_uses_gnss_on_tracked_frames_and_dead_reckoning_does_not():
     dr = run_episode(optimizer="dead_reckoning", seed=2, **kw)
     assert [r.mode for r in gk.records] == [r.mode for r in dr.records]  # same frames
     # before GNSS returns both dead-reckon from the same hand-over
-    assert np.allclose(gk.estimates[3, :3, 3], dr.estimates[3, :3, 3], atol=0.5)
+    assert np.array_equal(gk.estimates[:12], dr.estimates[:12])
     last_g = np.array([r.translation_m for r in gk.records[-4:]])
     last_d = np.array([r.translation_m for r in dr.records[-4:]])
     assert last_g.mean() < 1.5 and last_g.mean() <= last_d.mean() + 1e-9
