@@ -11,8 +11,16 @@ by :mod:`stereoloc_gym.bench`), the ``steps.jsonl`` beside it and the TUM files 
   corrected; a calibration table for calibration cells (``"task": "calibration"``, see
   :mod:`stereoloc_gym.leaderboard.calibration`); paper-style tables for the cells tagged
   ``table1`` .. ``table6``; and how the run was made.
-* ``index.html``: the same tables on a self-contained page (inline CSS, no scripts, no
-  external resources) with the plots of :mod:`stereoloc_gym.leaderboard.plots` as PNGs beside it.
+* ``index.html``: the same tables on a self-contained page (inline CSS and one inline
+  script that sorts the tables; no external resources) with the plots of
+  :mod:`stereoloc_gym.leaderboard.plots` as PNGs beside it; a cross-scenario summary
+  (:mod:`stereoloc_gym.leaderboard.summary`) and, for budget sweeps, the anytime plot
+  (:mod:`stereoloc_gym.leaderboard.anytime`);
+* ``cells/<group id>/``: per tracker a drill-down page with its per-seed curves, its
+  cells' trajectory files and results rows (:mod:`stereoloc_gym.leaderboard.cells`);
+* ``tables/<key>.csv`` and ``.tex``: every table as CSV and LaTeX (key: the group id,
+  ``overview``, ``summary-rank``, ``summary-wins``, ``calibration``, the paper table tag,
+  the sweep id).
 
 The output is a pure function of the input files: the same inputs give byte-identical
 ``README.md`` and ``index.html`` (PNG bytes may differ between matplotlib versions).
@@ -35,11 +43,30 @@ from stereoloc_gym.leaderboard.group_tables import (
     PAPER_NUMBERS,
     PAPER_TABLES,
     group_table,
+    overview_table,
     paper_table,
 )
-from stereoloc_gym.leaderboard.page import _Page, _partial_groups, render_html, render_readme
+from stereoloc_gym.leaderboard.anytime import budget_sweeps, sweep_table
+from stereoloc_gym.leaderboard.cells import prepare_dir, write_cells
+from stereoloc_gym.leaderboard.page import (
+    _Page,
+    _partial_groups,
+    _Sweep,
+    paper_key,
+    render_html,
+    render_readme,
+)
 from stereoloc_gym.leaderboard.stats import group_cells, table_tags
-from stereoloc_gym.leaderboard.tables import Table
+from stereoloc_gym.leaderboard.summary import (
+    PRIMARY,
+    cross_summary,
+    group_scores,
+    rank_table,
+    win_table,
+)
+from stereoloc_gym.leaderboard.tables import Table, table_csv, table_latex
+
+TABLES_DIR = "tables"
 
 # --------------------------------------------------------------------------- reading
 
@@ -95,8 +122,13 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
             parts.append(("Tracking:" if tagged_calib else "", paper_table(t, track_rows)))
         paper[t] = parts
     calib = calibration_table(calib_rows) if calib_rows else None
+    scores = group_scores(groups)
+    cs = cross_summary(scores)
+    summary = (rank_table(cs), win_table(cs)) if cs.ranked else None
+    sweeps = budget_sweeps(track_rows)
     out_dir.mkdir(parents=True, exist_ok=True)
     figs: dict[str, dict[str, str]] = {}
+    sweep_pngs: dict[str, str] = {}
     if plots:
         from stereoloc_gym.leaderboard import plots as plotmod
 
@@ -105,19 +137,56 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
                 g.gid, g.title, g.cells, steps,
                 lambda cid, which: read_track(results_path, cid, which), out_dir,
             )  # fmt: skip
-        _remove_stale_plots(out_dir, {n for f in figs.values() for n in f.values()})
-    page = _Page(rows, groups, tables, paper, figs, calib, _partial_groups(rows))
+        for s in sweeps:
+            sweep_pngs[s.sid] = f"{s.sid}_anytime.png"
+            plotmod.anytime_plot(f"{s.title}: {PRIMARY} against budget", s.points, PRIMARY,
+                                 out_dir / sweep_pngs[s.sid])  # fmt: skip
+        keep = {n for f in figs.values() for n in f.values()} | set(sweep_pngs.values())
+        _remove_stale_plots(out_dir, keep)
+    cells = write_cells(out_dir, results_path.parent, groups, steps, plots=plots)
+    named: dict[str, Table] = {"overview": overview_table(groups)} if groups else {}
+    if summary is not None:
+        named["summary-rank"], named["summary-wins"] = summary
+    named.update(tables)
+    page_sweeps = []
+    for s in sweeps:
+        named[s.sid] = sweep_table(s)
+        page_sweeps.append(_Sweep(s.title, s.sid, named[s.sid], sweep_pngs.get(s.sid)))
+    if calib is not None:
+        named["calibration"] = calib
+    for tag, parts in paper.items():
+        for i, (_sub, t) in enumerate(parts):
+            named[paper_key(tag, i, len(parts))] = t
+    files = write_tables(out_dir / TABLES_DIR, named)
+    page = _Page(rows, groups, tables, paper, figs, calib, _partial_groups(rows), cells,
+                 files, summary, page_sweeps)  # fmt: skip
     (out_dir / "README.md").write_bytes(render_readme(page).encode("utf-8"))
     index = out_dir / "index.html"
     index.write_bytes(render_html(page).encode("utf-8"))
     return index
 
 
+def write_tables(dest: Path, tables: dict[str, Table]) -> dict[str, list[tuple[str, str]]]:
+    """Write ``<key>.csv`` and ``<key>.tex`` per table into ``dest`` (emptied first, see
+    :func:`~stereoloc_gym.leaderboard.cells.prepare_dir`).
+
+    Returns:
+        Per key, ``[("CSV", href), ("LaTeX", href)]`` relative to ``dest``'s parent.
+    """
+    prepare_dir(dest)
+    out: dict[str, list[tuple[str, str]]] = {}
+    for key, t in tables.items():
+        (dest / f"{key}.csv").write_bytes(table_csv(t).encode("utf-8"))
+        (dest / f"{key}.tex").write_bytes(table_latex(t).encode("utf-8"))
+        out[key] = [("CSV", f"{dest.name}/{key}.csv"), ("LaTeX", f"{dest.name}/{key}.tex")]
+    return out
+
+
 def _remove_stale_plots(out_dir: Path, keep: set[str]) -> None:
     """Delete plot PNGs of an earlier build (this module's names only) not in ``keep``."""
     from stereoloc_gym.leaderboard.plots import KINDS
 
-    pattern = re.compile(r"[A-Za-z0-9._-]+_(" + "|".join(KINDS) + r")\.png")
+    pattern = re.compile(r"[A-Za-z0-9._-]+_(" + "|".join((*KINDS, "anytime")) + r")\.png")
     for p in sorted(out_dir.glob("*.png")):
         if pattern.fullmatch(p.name) and p.name not in keep:
             p.unlink()

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import html
 import math
+import re
 from collections.abc import Sequence
 
 from stereoloc_gym.leaderboard.stats import (
@@ -176,8 +177,20 @@ def overview_table(groups: Sequence[Group]) -> Table:
                  rows, classes, [], left=(0, 1, 2))  # fmt: skip
 
 
+_MD_ENTITIES = {"&": "&amp;", "<": "&lt;", ">": "&gt;"}
+#: A ``_`` between two letters or digits can neither open nor close emphasis.
+_MD_LONE_UNDERSCORE = re.compile(r"(?<![A-Za-z0-9])_|_(?![A-Za-z0-9])")
+
+
 def _md_cell(s: str) -> str:
-    return s.replace("|", "\\|").replace("\n", " ")
+    """``s`` as literal Markdown text in one table cell or line: ``&``, ``<`` and ``>`` as
+    entities (no raw HTML), ``\\``, ``|``, backticks, ``*``, ``~``, ``[``, ``]`` and every
+    ``_`` that could delimit emphasis backslash-escaped, line breaks as spaces."""
+    s = str(s).replace("\\", "\\\\")
+    s = "".join(_MD_ENTITIES.get(ch, ch) for ch in s)
+    s = re.sub(r"([|`*~\[\]])", r"\\\1", s)
+    s = _MD_LONE_UNDERSCORE.sub(r"\\_", s)
+    return s.replace("\r", " ").replace("\n", " ")
 
 
 def table_md(t: Table) -> str:

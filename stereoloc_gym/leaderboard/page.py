@@ -1,4 +1,10 @@
-"""The leaderboard page: README.md and index.html, with provenance and failed cells."""
+"""The leaderboard page: README.md and index.html, with provenance and failed cells.
+
+The HTML tables scroll inside their own containers and sort by a click on a header
+(:mod:`stereoloc_gym.leaderboard.html_tables`); each tracker's name links to its
+drill-down page (:mod:`stereoloc_gym.leaderboard.cells`); every table has its CSV and
+LaTeX under ``tables/``.
+"""
 
 from __future__ import annotations
 
@@ -7,18 +13,18 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from urllib.parse import quote
 
 from stereoloc_gym.leaderboard.group_tables import (
     PAPER_TABLES,
     _md_cell,
     overview_table,
-    table_html,
     table_md,
 )
+from stereoloc_gym.leaderboard.html_tables import CSS, SORT_SCRIPT, table_html
 from stereoloc_gym.leaderboard.stats import Group, _num, _seed_key
+from stereoloc_gym.leaderboard.summary import PRIMARY
 from stereoloc_gym.leaderboard.tables import Table, first_line
-
-#: Significance level of the comparisons against the best optimizer.
 
 
 def commands(suites: Sequence[str], groups: dict[str, list[str]] | None = None) -> list[str]:
@@ -75,6 +81,16 @@ def _failed_cells(rows: Sequence[dict]) -> list[dict]:
 
 
 @dataclass
+class _Sweep:
+    """A budget sweep as the page shows it: its title, table and plot file."""
+
+    title: str
+    key: str
+    table: Table
+    plot: str | None
+
+
+@dataclass
 class _Page:
     rows: list[dict]
     groups: list[Group]
@@ -83,12 +99,55 @@ class _Page:
     plots: dict[str, dict[str, str]]
     calibration: Table | None = None
     partial: dict[str, list[str]] = field(default_factory=dict)
+    #: per group id, per tracker: its drill-down page (relative href)
+    cells: dict[str, dict[str, str]] = field(default_factory=dict)
+    #: per table key (group id, ``overview``, ...): its ``(format, href)`` files
+    files: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
+    #: the cross-scenario summary: mean-rank table, win matrix (absent: no scores)
+    summary: tuple[Table, Table] | None = None
+    sweeps: list[_Sweep] = field(default_factory=list)
+
+
+def paper_key(tag: str, i: int, n: int) -> str:
+    """The file key of part ``i`` of ``n`` of a paper-style table."""
+    return tag if n == 1 else f"{tag}-{i + 1}"
+
+
+def _md_link(text: str, href: str) -> str:
+    return f"[{_md_cell(text)}]({quote(href)})"
+
+
+def _md_files(p: _Page, key: str) -> str | None:
+    files = p.files.get(key)
+    if not files:
+        return None
+    return "This table as " + ", ".join(_md_link(x, h) for x, h in files) + ".\n"
+
+
+def _baselines(g: Group) -> set[str]:
+    return {str(c.get("optimizer")) for c in g.cells if c.get("baseline")}
+
+
+def _md_group_links(p: _Page, g: Group) -> str | None:
+    links = p.cells.get(g.gid) or {}
+    if not links:
+        return None
+    base = _baselines(g)
+    items = [_md_link(t, h) + (" (baseline)" if t in base else "") for t, h in links.items()]
+    return "Per-seed curves, trajectory files and results rows: " + ", ".join(items) + ".\n"
+
+
+def _summary_intro() -> str:
+    return (
+        f"Over the groups by {PRIMARY} (the share of tracked frames within 0.5 m and 5 deg, "
+        "higher is better), each tracker's mean over seeds."
+    )
 
 
 def render_readme(p: _Page) -> str:
     prov = _provenance(p.rows)
     n_failed = len(_failed_cells(p.rows))
-    out = [
+    out: list[str | None] = [
         "# StereoLoc leaderboard\n",
         f"{len(p.rows)} benchmark cells ({len(p.rows) - n_failed} ok, {n_failed} failed) in "
         f"{len(p.groups)} groups (scenario × table tag × overrides). Within each group "
@@ -97,29 +156,43 @@ def render_readme(p: _Page) -> str:
     ]
     if p.groups:  # a page of calibration cells alone has no tracking groups
         out += ["## Overview\n", table_md(overview_table(p.groups))]
+        out.append(_md_files(p, "overview"))
+    if p.summary is not None:
+        out += ["## Across scenarios\n", _summary_intro() + "\n", "Mean rank:\n"]
+        out += [table_md(p.summary[0]), _md_files(p, "summary-rank"), "Wins:\n"]
+        out += [table_md(p.summary[1]), _md_files(p, "summary-wins")]
     for g in p.groups:
-        out.append(f"## {g.title}\n")
+        out.append(f"## {_md_cell(g.title)}\n")
         if g.subtitle:
-            out.append(f"{g.subtitle[0].upper()}{g.subtitle[1:]}.\n")
+            out.append(f"{_md_cell(g.subtitle[0].upper() + g.subtitle[1:])}.\n")
         out.append(table_md(p.tables[g.gid]))
+        out.append(_md_files(p, g.gid))
+        out.append(_md_group_links(p, g))
+    if p.sweeps:
+        out.append("## Anytime: the primary metric against the budget\n")
+        for s in p.sweeps:
+            out += [f"### {_md_cell(s.title)}\n", table_md(s.table), _md_files(p, s.key)]
     if p.calibration is not None:
         out.append("## Calibration of vehicle_T_camera\n")
         out.append(table_md(p.calibration))
+        out.append(_md_files(p, "calibration"))
     if p.paper:
         out.append("## Paper-style tables\n")
         out.append(_paper_reference() + "\n")
         for tag, parts in p.paper.items():
             out.append(f"### {PAPER_TABLES.get(tag, tag)}\n")
-            for sub, t in parts:
+            for i, (sub, t) in enumerate(parts):
                 if sub:
                     out.append(f"{sub}\n")
                 out.append(table_md(t))
+                out.append(_md_files(p, paper_key(tag, i, len(parts))))
     failed = _failed_cells(p.rows)
     out.append("## Failed cells\n")
     if failed:
         out += [
-            f"- `{r['cell_id']}` ({r.get('scenario')}, {r.get('optimizer')}, seed "
-            f"{r.get('seed')}): {_md_cell(first_line(r.get('error')))}"
+            f"- {_md_code(str(r['cell_id']))} ({_md_cell(str(r.get('scenario')))}, "
+            f"{_md_cell(str(r.get('optimizer')))}, seed {_md_cell(str(r.get('seed')))}): "
+            f"{_md_cell(first_line(r.get('error')))}"
             for r in failed
         ]
         out.append("")
@@ -129,11 +202,19 @@ def render_readme(p: _Page) -> str:
     cmds = commands(prov["suites"], p.partial)
     out.append("```sh\n" + "\n".join(cmds) + "\n```\n")
     out.append(_WORKERS_NOTE + "\n")
-    out.append(f"- suites: {', '.join(prov['suites']) or '—'}")
-    out.append(f"- seeds: {', '.join(prov['seeds']) or '—'}")
-    out.append(f"- versions: {'; '.join(prov['versions']) or '—'}")
+    out.append(f"- suites: {_md_cell(', '.join(prov['suites']) or '—')}")
+    out.append(f"- seeds: {_md_cell(', '.join(prov['seeds']) or '—')}")
+    out.append(f"- versions: {_md_cell('; '.join(prov['versions']) or '—')}")
     out.append(f"- total cell wall time: {prov['wall'][0]} s\n")
-    return "\n".join(out)
+    return "\n".join(x for x in out if x is not None)
+
+
+def _md_code(s: str) -> str:
+    """``s`` as a Markdown code span; angle brackets and ampersands escaped as entities
+    would show literally inside one, so a name holding them is escaped text instead."""
+    if any(ch in s for ch in "<>&`"):
+        return _md_cell(s)
+    return f"`{s}`"
 
 
 _WORKERS_NOTE = (
@@ -150,22 +231,29 @@ def _paper_reference() -> str:
     )
 
 
-CSS = """
-body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;
-margin:0 auto;max-width:1240px;padding:16px 24px;color:#1d2330;background:#fff;line-height:1.4}
-h1{font-size:1.7em;margin:.3em 0}h2{margin-top:1.6em;border-bottom:2px solid #d8dde6;
-padding-bottom:.2em}h3{margin-top:1.2em}
-table{border-collapse:collapse;margin:.6em 0;font-size:13px;font-variant-numeric:tabular-nums}
-th,td{border:1px solid #d0d5de;padding:3px 7px;text-align:right;white-space:nowrap}
-th{background:#eef1f6;text-align:center}td.l{text-align:left;white-space:normal;max-width:460px}td.b{font-weight:600}
-tr.best td{background:#e6f4ea}tr.failed td{background:#fdecea;color:#8a1c12;text-align:left}
-.note{font-size:12.5px;color:#4a5262;max-width:1100px}
-.plots{display:grid;grid-template-columns:1fr 1fr;gap:10px;margin:.6em 0}
-figure{margin:0;border:1px solid #e1e5ec;padding:4px;background:#fafbfc}
-figure img{width:100%;height:auto;display:block}figcaption{font-size:12px;color:#4a5262}
-code,pre{background:#f3f5f8;border-radius:3px}pre{padding:8px 10px;overflow-x:auto}
-ul.failed li{color:#8a1c12}
-"""
+_CAPTIONS = {
+    "error_time": "Translation error over time (median over seeds, band: min–max); "
+    "shaded: GNSS outage.",
+    "tracks": "Estimated vs true track, top-down (one seed per optimizer).",
+    "ecdf": "ECDF of per-frame translation errors (all seeds pooled).",
+    "accuracy_speed": "Mean translation error against ms per frame "
+    "(large: mean, small: seeds, bars: std).",
+}
+
+
+def _group_table_html(p: _Page, g: Group) -> str:
+    t = p.tables[g.gid]
+    col = t.left[0] if t.left else 0
+    links = p.cells.get(g.gid) or {}
+    base = _baselines(g)
+    names = [r[col] if col < len(r) else "" for r in t.rows]
+    return table_html(
+        t,
+        label=f"{g.title}: ranked trackers",
+        links=[links.get(n) for n in names],
+        baseline=[n in base for n in names],
+        files=p.files.get(g.gid, ()),
+    )
 
 
 def render_html(p: _Page) -> str:
@@ -182,23 +270,24 @@ def render_html(p: _Page) -> str:
         f"<p>{len(p.rows)} benchmark cells ({len(p.rows) - len(failed)} ok, {len(failed)} "
         f"failed) in {len(p.groups)} groups (scenario × table tag × overrides). Within each "
         "group optimizers are ranked by their mean translation error (metres), mean ± std "
-        "over seeds.</p>",
+        "over seeds. Click a column header to sort by it, a tracker's name for its seeds, "
+        "curves and files.</p>",
     ]
     if p.groups:
-        out += ["<h2>Overview</h2>", table_html(overview_table(p.groups))]
-    captions = {
-        "error_time": "Translation error over time (median over seeds, band: min–max); "
-        "shaded: GNSS outage.",
-        "tracks": "Estimated vs true track, top-down (one seed per optimizer).",
-        "ecdf": "ECDF of per-frame translation errors (all seeds pooled).",
-        "accuracy_speed": "Mean translation error against ms per frame "
-        "(large: mean, small: seeds, bars: std).",
-    }
+        out.append("<h2>Overview</h2>")
+        out.append(table_html(overview_table(p.groups), label="overview",
+                              files=p.files.get("overview", ())))  # fmt: skip
+    if p.summary is not None:
+        out += ['<h2 id="across-scenarios">Across scenarios</h2>', f"<p>{e(_summary_intro())}</p>"]
+        out.append(table_html(p.summary[0], label="mean rank",
+                              files=p.files.get("summary-rank", ())))  # fmt: skip
+        out.append(table_html(p.summary[1], label="win matrix",
+                              files=p.files.get("summary-wins", ())))  # fmt: skip
     for g in p.groups:
         out.append(f'<h2 id="{e(g.gid)}">{e(g.title)}</h2>')
         if g.subtitle:
             out.append(f"<p>{e(g.subtitle[0].upper() + g.subtitle[1:])}.</p>")
-        out.append(table_html(p.tables[g.gid]))
+        out.append(_group_table_html(p, g))
         figs = p.plots.get(g.gid, {})
         if figs:
             out.append('<div class="plots">')
@@ -206,21 +295,35 @@ def render_html(p: _Page) -> str:
                 if kind in figs:
                     src = e(figs[kind])
                     out.append(f'<figure><img src="{src}" alt="{e(g.title)}: {kind}" '
-                               f'width="640" height="400"><figcaption>{e(captions[kind])}'
+                               f'width="640" height="400"><figcaption>{e(_CAPTIONS[kind])}'
                                "</figcaption></figure>")  # fmt: skip
             out.append("</div>")
+    if p.sweeps:
+        out.append('<h2 id="anytime">Anytime: the primary metric against the budget</h2>')
+        for s in p.sweeps:
+            out.append(f"<h3>{e(s.title)}</h3>")
+            out.append(table_html(s.table, label=f"{s.title}: budget sweep",
+                                  files=p.files.get(s.key, ())))  # fmt: skip
+            if s.plot:
+                out.append(f'<div class="plots"><figure><img src="{e(s.plot)}" alt="{e(s.title)}'
+                           f': {PRIMARY} against budget" width="640" height="400"><figcaption>'
+                           f"{e(PRIMARY)} (mean over seeds) against the evaluation budget, one "
+                           "line per tracker.</figcaption></figure></div>")  # fmt: skip
     if p.calibration is not None:
         out.append('<h2 id="calibration">Calibration of vehicle_T_camera</h2>')
-        out.append(table_html(p.calibration))
+        out.append(table_html(p.calibration, label="calibration",
+                              files=p.files.get("calibration", ())))  # fmt: skip
     if p.paper:
         out.append("<h2>Paper-style tables</h2>")
         out.append(f'<p class="note">{e(_paper_reference())}</p>')
         for tag, parts in p.paper.items():
             out.append(f"<h3>{e(PAPER_TABLES.get(tag, tag))}</h3>")
-            for sub, t in parts:
+            for i, (sub, t) in enumerate(parts):
                 if sub:
                     out.append(f"<p>{e(sub)}</p>")
-                out.append(table_html(t))
+                key = paper_key(tag, i, len(parts))
+                out.append(table_html(t, label=PAPER_TABLES.get(tag, tag),
+                                      files=p.files.get(key, ())))  # fmt: skip
     out.append("<h2>Failed cells</h2>")
     if failed:
         out.append('<ul class="failed">')
@@ -240,6 +343,7 @@ def render_html(p: _Page) -> str:
     out.append(f"<li>seeds: {e(', '.join(prov['seeds']) or '—')}</li>")
     out.append(f"<li>versions: {e('; '.join(prov['versions']) or '—')}</li>")
     out.append(f"<li>total cell wall time: {e(prov['wall'][0])} s</li>")
-    out.append("</ul></body></html>")
+    out.append("</ul>")
+    out.append(SORT_SCRIPT)
+    out.append("</body></html>")
     return "\n".join(out) + "\n"
-

@@ -255,3 +255,105 @@ def group_plots(
             _save(fig, Path(out_dir) / name)
             out[kind] = name
     return out
+
+
+#: Colours of the tracker modes in the per-seed plot's mode strip.
+MODE_COLORS = {"bootstrap": "#4e79a7", "track": "#c7e9c0", "reinit": "#e15759"}
+_SEED_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+                "#7f7f7f", "#bcbd22", "#17becf")  # fmt: skip
+
+
+def _runs(frames: np.ndarray, flags: Sequence[object]) -> list[tuple[object, float, float]]:
+    """Consecutive runs of equal ``flags``: ``(flag, first frame - 0.5, length)``."""
+    out: list[tuple[object, float, float]] = []
+    for f, v in zip(frames, flags, strict=True):
+        if out and out[-1][0] == v and out[-1][1] + out[-1][2] == f - 0.5:
+            out[-1] = (v, out[-1][1], out[-1][2] + 1.0)
+        else:
+            out.append((v, float(f) - 0.5, 1.0))
+    return out
+
+
+def seed_plot(
+    title: str, seeds: Sequence[tuple[str, Sequence[Mapping]]], path: Path
+) -> None:
+    """Write one tracker's per-seed translation error against frame to ``path`` (PNG).
+
+    Args:
+        title: the figure title.
+        seeds: ``(seed label, per-frame records)`` per seed; records carry ``frame``,
+            ``translation_m``, ``gnss_valid`` and ``mode``.
+        path: the PNG to write.
+
+    Top: one line per seed (log y), frames without valid GNSS in any seed shaded. Bottom:
+    one strip per seed coloured by mode (bootstrap / track / reinit).
+    """
+    with matplotlib.rc_context(RC):
+        fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+        ax, strip = fig.subplots(2, 1, sharex=True, height_ratios=(4, max(1, len(seeds)) * 0.35 + 0.4))
+        ax.set_title(title, fontsize=10)
+        outage: dict[float, bool] = {}
+        drawn = False
+        for i, (label, recs) in enumerate(seeds):
+            fr = np.array([_f(r.get("frame", k)) for k, r in enumerate(recs)])
+            err = np.array([_f(r.get("translation_m")) for r in recs])
+            if fr.size == 0:
+                continue
+            ax.plot(fr, np.maximum(err, 1e-3), color=_SEED_COLORS[i % len(_SEED_COLORS)],
+                    lw=1.2, label=f"seed {label}")  # fmt: skip
+            drawn = True
+            for f, r in zip(fr, recs, strict=True):
+                outage[f] = outage.get(f, False) or not r.get("gnss_valid", True)
+            for mode, x0, w in _runs(fr, [str(r.get("mode", "?")) for r in recs]):
+                strip.broken_barh([(x0, w)], (i - 0.4, 0.8), color=MODE_COLORS.get(str(mode), "#bbb"), lw=0)
+        if not drawn:
+            _no_data(ax, "no per-frame records (steps.jsonl)")
+            _no_data(strip, "")
+        else:
+            first = True
+            frames = np.array(sorted(outage))
+            for flag, x0, w in _runs(frames, [outage[f] for f in frames]):
+                if flag:
+                    ax.axvspan(x0, x0 + w, color="#f5b041", alpha=0.25, lw=0,
+                               label="no valid GNSS" if first else None)  # fmt: skip
+                    first = False
+            ax.set_yscale("log")
+            _plain_log(ax.yaxis)
+            ax.set_ylabel("translation error [m]")
+            ax.legend(fontsize=7.5, loc="upper left", ncols=2)
+            strip.set_yticks(range(len(seeds)), [f"seed {s}" for s, _ in seeds], fontsize=7)
+            strip.set_ylim(len(seeds) - 0.5, -0.5)
+            strip.grid(False)
+            strip.set_xlabel("frame")
+            from matplotlib.patches import Patch
+
+            strip.legend(handles=[Patch(color=c, label=m) for m, c in MODE_COLORS.items()],
+                         fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # fmt: skip
+        _save(fig, Path(path))
+
+
+def anytime_plot(
+    title: str, points: Mapping[str, Sequence[tuple[float, float, int]]], metric: str, path: Path
+) -> None:
+    """Write the metric against the evaluation budget, one line per tracker (log x).
+
+    Args:
+        title: the figure title.
+        points: per tracker, ``(budget, mean metric over seeds, seeds)`` ascending.
+        metric: the y label (the metric's name).
+        path: the PNG to write.
+    """
+    opts = sorted(points)
+    with matplotlib.rc_context(RC):
+        fig, ax = _new(title)
+        for t in opts:
+            pts = np.array([(b, m) for b, m, _ in points[t]], dtype=float).reshape(-1, 2)
+            ax.plot(pts[:, 0], pts[:, 1], marker="o", ms=4, lw=1.4, color=color_of(t, opts),
+                    label=t)  # fmt: skip
+        ax.set_xscale("log")
+        _plain_log(ax.xaxis)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("evaluation budget per frame (tracker.budget, log)")
+        ax.set_ylabel(f"{metric} (mean over seeds)")
+        ax.legend(fontsize=7.5, loc="lower right")
+        _save(fig, Path(path))

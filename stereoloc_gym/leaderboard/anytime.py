@@ -1,0 +1,108 @@
+"""Budget sweeps: the primary metric against the evaluation budget, per tracker.
+
+A sweep is a set of result rows of one suite, scenario, dataset and bench group (or
+table tag) whose overrides differ only in ``tracker.budget`` (``row["overrides"]`` is
+nested: ``{"tracker": {"budget": 50}, ...}``), with two budgets at least. Pure functions.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from stereoloc_gym.leaderboard.stats import slug
+from stereoloc_gym.leaderboard.summary import PRIMARY, seed_mean
+from stereoloc_gym.leaderboard.tables import Table, fmt
+
+
+def budget_of(row: Mapping) -> float | None:
+    """``overrides.tracker.budget`` of a row as a number, ``None`` when it has none."""
+    tracker = (row.get("overrides") or {}).get("tracker")
+    b = tracker.get("budget") if isinstance(tracker, Mapping) else None
+    if isinstance(b, bool) or not isinstance(b, int | float) or not math.isfinite(b):
+        return None
+    return float(b)
+
+
+def _rest_of_overrides(overrides: Mapping | None) -> str:
+    """Canonical JSON of the overrides without ``tracker.budget``."""
+    rest = copy.deepcopy(dict(overrides or {}))
+    tracker = rest.get("tracker")
+    if isinstance(tracker, dict):
+        tracker.pop("budget", None)
+        if not tracker:
+            rest.pop("tracker")
+    return json.dumps(rest, sort_keys=True, separators=(",", ":"))
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One budget sweep.
+
+    Attributes:
+        sid: a file-name-safe id.
+        title: ``scenario · group`` and, if any, the other overrides.
+        budgets: the budgets swept, ascending (evaluations per frame).
+        points: per tracker, ``(budget, mean over seeds of the metric, seeds)`` for each
+            budget it has a score at, ascending budget.
+    """
+
+    sid: str
+    title: str
+    budgets: list[float]
+    points: dict[str, list[tuple[float, float, int]]] = field(default_factory=dict)
+
+
+def budget_sweeps(rows: Sequence[Mapping], key: str = PRIMARY) -> list[Sweep]:
+    """The budget sweeps in ``rows`` (see the module doc), sorted by id.
+
+    Sweeps where no cell reports ``key`` are left out.
+    """
+    found: dict[tuple[str, ...], dict[float, list[Mapping]]] = {}
+    for r in rows:
+        b = budget_of(r)
+        if b is None:
+            continue
+        k = (str(r.get("suite") or ""), str(r.get("scenario")), str(r.get("dataset") or ""),
+             str(r.get("group") or r.get("table") or ""), _rest_of_overrides(r.get("overrides")))  # fmt: skip
+        found.setdefault(k, {}).setdefault(b, []).append(r)
+    out = []
+    for k, by_budget in found.items():
+        if len(by_budget) < 2:
+            continue
+        points: dict[str, list[tuple[float, float, int]]] = {}
+        for b in sorted(by_budget):
+            means = seed_mean(by_budget[b], key)
+            for t, m in means.items():
+                n = sum(1 for c in by_budget[b] if str(c.get("optimizer")) == t
+                        and c.get("status") == "ok" and (c.get("summary") or {}).get(key) is not None)  # fmt: skip
+                points.setdefault(t, []).append((b, m, n))
+        if not points:
+            continue
+        suite, scenario, _dataset, name, rest = k
+        title = scenario + (f" · {name}" if name and name != scenario else "")
+        if rest != "{}":
+            title += f" ({rest})"
+        sid = slug("-".join(p for p in (suite, scenario, name) if p) + "-budget")
+        if rest != "{}":
+            sid += "-" + slug(rest)[:40]
+        out.append(Sweep(sid, title, sorted(by_budget), dict(sorted(points.items()))))
+    return sorted(out, key=lambda s: s.sid)
+
+
+def _budget_label(b: float) -> str:
+    return f"{b:g}"
+
+
+def sweep_table(s: Sweep) -> Table:
+    """Tracker by budget: the metric's mean over seeds (``—`` where not run)."""
+    rows = []
+    for t, pts in s.points.items():
+        at = {b: m for b, m, _ in pts}
+        rows.append([t] + [fmt(at.get(b, math.nan)) for b in s.budgets])
+    note = f"{PRIMARY} (mean over seeds) at each evaluation budget (tracker.budget)."
+    header = ["tracker"] + [f"budget {_budget_label(b)}" for b in s.budgets]
+    return Table(header, rows, [""] * len(rows), [note], left=(0,))
