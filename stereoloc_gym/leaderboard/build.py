@@ -124,7 +124,7 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
     calib = calibration_table(calib_rows) if calib_rows else None
     scores = group_scores(groups)
     cs = cross_summary(scores)
-    summary = (rank_table(cs), win_table(cs)) if cs.ranked else None
+    summary = (rank_table(cs), win_table(cs)) if len(cs.groups) >= 2 else None
     sweeps = budget_sweeps(track_rows)
     out_dir.mkdir(parents=True, exist_ok=True)
     figs: dict[str, dict[str, str]] = {}

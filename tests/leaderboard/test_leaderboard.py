@@ -103,7 +103,9 @@ def test_fixture_tables(built):
 
 def test_page_images_exist_and_are_pngs(built):
     page = (built / "index.html").read_text(encoding="utf-8")
-    assert "<script" not in page and "http://" not in page and "https://" not in page
+    # one inline script (the table sorting), nothing loaded from elsewhere
+    assert page.count("<script") == 1 and "<script>" in page and "<script src" not in page
+    assert "http://" not in page and "https://" not in page
     srcs = re.findall(r'<img src="([^"]+)"', page)
     assert len(srcs) == 3 * 4 and len(set(srcs)) == len(srcs)
     for src in srcs:
@@ -206,13 +208,13 @@ def test_significance_marker_needs_enough_seeds(tmp_path, n_seeds):
     assert math.isfinite(bad.p)
 
 
-def _shoot(url: str, png: Path) -> np.ndarray:
+def _shoot(url: str, png: Path, width: int = 1280, height: int = 2000) -> np.ndarray:
     with tempfile.TemporaryDirectory() as profile:
         cmd = [
             CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
             "--no-first-run", "--disable-background-networking", "--disable-component-update",
             "--disable-sync", f"--user-data-dir={profile}", f"--screenshot={png}",
-            "--window-size=1280,2000", "--hide-scrollbars", url,
+            f"--window-size={width},{height}", "--hide-scrollbars", url,
         ]  # fmt: skip
         subprocess.run(cmd, check=True, capture_output=True, timeout=120)
     with Image.open(png) as im:
@@ -220,19 +222,25 @@ def _shoot(url: str, png: Path) -> np.ndarray:
 
 
 @pytest.mark.slow
-def test_page_renders_in_headless_chromium(built, tmp_path):
+@pytest.mark.parametrize("width", [800, 1600])
+def test_page_renders_in_headless_chromium(built, tmp_path, width):
+    """The page at a narrow and a wide window; its layout facts are checked in
+    tests/leaderboard/test_page.py (test_layout_at_800_and_1600_px)."""
     if not Path(CHROMIUM).exists():
         pytest.skip(f"{CHROMIUM} not installed (apt-get install -y chromium)")
-    shot = _shoot((built / "index.html").as_uri(), tmp_path / "page.png")
-    assert shot.shape[:2] == (2000, 1280)
+    shot = _shoot((built / "index.html").as_uri(), tmp_path / "page.png", width)
+    assert shot.shape[:2] == (2000, width)
     assert shot.std() > 20, "the screenshot is blank"
     # the same page with its PNGs missing: the figures must be what differs
     bare = tmp_path / "bare"
     shutil.copytree(built, bare, ignore=shutil.ignore_patterns("*.png"))
-    noimg = _shoot((bare / "index.html").as_uri(), tmp_path / "noimg.png")
+    noimg = _shoot((bare / "index.html").as_uri(), tmp_path / "noimg.png", width)
     diff = np.abs(shot - noimg).max(axis=2) > 30
     assert diff[:400].mean() < 0.01, "the header part should not change"
     assert diff.mean() > 0.05, "the plots did not load (page looks the same without them)"
+    # nothing is drawn beyond the right edge of the content: the right margin is blank
+    margin = shot[:, -8:]
+    assert (margin > 250).all(), "something runs past the window's right edge"
 
 
 def test_paper_tables_quote_known_numbers_only(tmp_path):
