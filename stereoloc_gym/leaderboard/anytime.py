@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from stereoloc_gym.leaderboard.stats import slug
-from stereoloc_gym.leaderboard.summary import PRIMARY, seed_mean
+from stereoloc_gym.leaderboard.summary import PRIMARY, seed_mean, seed_values
 from stereoloc_gym.leaderboard.tables import Table, fmt
 
 
@@ -66,8 +66,9 @@ def budget_sweeps(rows: Sequence[Mapping], key: str = PRIMARY) -> list[Sweep]:
         b = budget_of(r)
         if b is None:
             continue
+        name = str(r.get("group") or r.get("table") or "")
         k = (str(r.get("suite") or ""), str(r.get("scenario")), str(r.get("dataset") or ""),
-             str(r.get("group") or r.get("table") or ""), _rest_of_overrides(r.get("overrides")))  # fmt: skip
+             name, _rest_of_overrides(r.get("overrides")))  # fmt: skip
         found.setdefault(k, {}).setdefault(b, []).append(r)
     out = []
     for k, by_budget in found.items():
@@ -75,10 +76,8 @@ def budget_sweeps(rows: Sequence[Mapping], key: str = PRIMARY) -> list[Sweep]:
             continue
         points: dict[str, list[tuple[float, float, int]]] = {}
         for b in sorted(by_budget):
-            means = seed_mean(by_budget[b], key)
-            for t, m in means.items():
-                n = sum(1 for c in by_budget[b] if str(c.get("optimizer")) == t
-                        and c.get("status") == "ok" and (c.get("summary") or {}).get(key) is not None)  # fmt: skip
+            for t, m in seed_mean(by_budget[b], key).items():
+                n = len(seed_values(by_budget[b], key).get(t, []))
                 points.setdefault(t, []).append((b, m, n))
         if not points:
             continue

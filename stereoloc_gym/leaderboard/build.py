@@ -39,6 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from stereoloc_gym.bench import results as results_io
+from stereoloc_gym.leaderboard.anytime import budget_sweeps, sweep_table
+from stereoloc_gym.leaderboard.cells import prepare_dir, write_cells
 from stereoloc_gym.leaderboard.group_tables import (
     PAPER_NUMBERS,
     PAPER_TABLES,
@@ -46,8 +48,6 @@ from stereoloc_gym.leaderboard.group_tables import (
     overview_table,
     paper_table,
 )
-from stereoloc_gym.leaderboard.anytime import budget_sweeps, sweep_table
-from stereoloc_gym.leaderboard.cells import prepare_dir, write_cells
 from stereoloc_gym.leaderboard.page import (
     _Page,
     _partial_groups,

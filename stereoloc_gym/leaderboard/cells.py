@@ -23,10 +23,10 @@ import html
 import json
 import math
 import shutil
-from urllib.parse import quote
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import quote
 
 from stereoloc_gym.errors import ExistingOutputError
 from stereoloc_gym.leaderboard.html_tables import CSS, SORT_SCRIPT, table_html
@@ -166,7 +166,9 @@ def _seed_table(cells: Sequence[Mapping]) -> Table:
     for c in cells:
         if c.get("status") == "ok":
             s = c.get("summary") or {}
-            rows.append([str(c.get("seed")), "ok"] + [summary_value(s, k, d) for k, _, d in SUMMARY_KEYS])
+            rows.append(
+                [str(c.get("seed")), "ok"] + [summary_value(s, k, d) for k, _, d in SUMMARY_KEYS]
+            )
             classes.append("")
         else:
             msg = f"{c.get('status')}: {first_line(c.get('error'))}"
@@ -212,8 +214,9 @@ def _tracker_page(
     out.append("</ul>")
     out.append("<h2>Results rows</h2>")
     for c in cells:
+        text = json.dumps(c, sort_keys=True, indent=1, allow_nan=False)
         out.append(f"<details><summary><code>{e(str(c['cell_id']))}</code></summary><pre>"
-                   f"{e(json.dumps(c, sort_keys=True, indent=1, allow_nan=False))}</pre></details>")  # fmt: skip
+                   f"{e(text)}</pre></details>")  # fmt: skip
     out.append(SORT_SCRIPT)
     out.append("</body></html>")
     return "\n".join(out) + "\n"

@@ -131,7 +131,7 @@ def table_html(
         link = links[n] if links is not None else None
         base = bool(baseline[n]) if baseline is not None else False
 
-        def td(i: int, c: str, span: int = 1) -> str:
+        def td(i: int, c: str, span: int = 1, link: str | None = link, base: bool = base) -> str:
             cls = cls_of(i)
             attrs = (f' class="{cls}"' if cls else "") + (f' colspan="{span}"' if span > 1 else "")
             body = e(c)

@@ -274,9 +274,7 @@ def _runs(frames: np.ndarray, flags: Sequence[object]) -> list[tuple[object, flo
     return out
 
 
-def seed_plot(
-    title: str, seeds: Sequence[tuple[str, Sequence[Mapping]]], path: Path
-) -> None:
+def seed_plot(title: str, seeds: Sequence[tuple[str, Sequence[Mapping]]], path: Path) -> None:
     """Write one tracker's per-seed translation error against frame to ``path`` (PNG).
 
     Args:
@@ -290,7 +288,9 @@ def seed_plot(
     """
     with matplotlib.rc_context(RC):
         fig = Figure(figsize=(6.4, 4.4), layout="constrained")
-        ax, strip = fig.subplots(2, 1, sharex=True, height_ratios=(4, max(1, len(seeds)) * 0.35 + 0.4))
+        ax, strip = fig.subplots(
+            2, 1, sharex=True, height_ratios=(4, max(1, len(seeds)) * 0.35 + 0.4)
+        )
         ax.set_title(title, fontsize=10)
         outage: dict[float, bool] = {}
         drawn = False
@@ -305,7 +305,9 @@ def seed_plot(
             for f, r in zip(fr, recs, strict=True):
                 outage[f] = outage.get(f, False) or not r.get("gnss_valid", True)
             for mode, x0, w in _runs(fr, [str(r.get("mode", "?")) for r in recs]):
-                strip.broken_barh([(x0, w)], (i - 0.4, 0.8), color=MODE_COLORS.get(str(mode), "#bbb"), lw=0)
+                strip.broken_barh(
+                    [(x0, w)], (i - 0.4, 0.8), color=MODE_COLORS.get(str(mode), "#bbb"), lw=0
+                )
         if not drawn:
             _no_data(ax, "no per-frame records (steps.jsonl)")
             _no_data(strip, "")

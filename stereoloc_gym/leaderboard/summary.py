@@ -34,18 +34,21 @@ def tracker_of(row: Mapping) -> str:
     return str(row.get("optimizer"))
 
 
-def seed_mean(cells: Sequence[Mapping], key: str = PRIMARY) -> dict[str, float]:
-    """Per tracker, the mean of ``summary[key]`` over its ok cells that have a finite one.
-
-    Trackers without any such cell are left out.
-    """
+def seed_values(cells: Sequence[Mapping], key: str = PRIMARY) -> dict[str, list[float]]:
+    """Per tracker, ``summary[key]`` of each of its ok cells that has a finite number
+    there (booleans are not numbers here); trackers without any left out."""
     values: dict[str, list[float]] = {}
     for c in cells:
         v = (c.get("summary") or {}).get(key) if c.get("status") == "ok" else None
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             continue
         values.setdefault(tracker_of(c), []).append(float(v))
-    return {t: float(np.mean(v)) for t, v in sorted(values.items())}
+    return dict(sorted(values.items()))
+
+
+def seed_mean(cells: Sequence[Mapping], key: str = PRIMARY) -> dict[str, float]:
+    """Per tracker, the mean of :func:`seed_values` (trackers without any left out)."""
+    return {t: float(np.mean(v)) for t, v in seed_values(cells, key).items()}
 
 
 def group_scores(groups: Sequence[Group], key: str = PRIMARY) -> dict[str, dict[str, float]]:

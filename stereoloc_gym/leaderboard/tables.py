@@ -29,7 +29,6 @@ class Table:
     left: tuple[int, ...] = (1,)  # text (left-aligned) columns; the first of them bold
 
 
-
 def table_csv(t: Table) -> str:
     """The table as CSV (RFC 4180: comma-separated, ``\\r\\n`` line ends, fields with a
     comma, quote or line break quoted); the notes are not part of it."""

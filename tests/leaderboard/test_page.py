@@ -57,8 +57,9 @@ def _records(seed: int, level: float) -> list[dict]:
     recs = []
     for k in range(FRAMES):
         mode = "bootstrap" if k < 2 else ("reinit" if k in (7, 8) else "track")
+        err = level * (1 + 0.1 * k) + 0.01 * seed
         recs.append({"frame": k, "t_s": 0.1 * k, "mode": mode, "gnss_valid": not 4 <= k < 8,
-                     "translation_m": level * (1 + 0.1 * k) + 0.01 * seed, "rotation_deg": 0.1})  # fmt: skip
+                     "translation_m": err, "rotation_deg": 0.1})  # fmt: skip
     return recs
 
 
@@ -68,8 +69,13 @@ def _write_run(d: Path, rows: list[dict], *, trajectories: bool = True) -> Path:
     d.mkdir(parents=True, exist_ok=True)
     (d / "results.jsonl").write_text("".join(dumps_line(r) for r in rows), encoding="utf-8")
     ok = [r for r in rows if r["status"] == "ok"]
-    steps = [{"cell_id": r["cell_id"], "records": _records(r["seed"], r["summary"]["mean_translation_m"])}
-             for r in ok]  # fmt: skip
+    steps = [
+        {
+            "cell_id": r["cell_id"],
+            "records": _records(r["seed"], r["summary"]["mean_translation_m"]),
+        }
+        for r in ok
+    ]
     (d / "steps.jsonl").write_text("".join(dumps_line(s) for s in steps), encoding="utf-8")
     if trajectories:
         traj = d / "trajectories"
@@ -122,7 +128,9 @@ def test_build_writes_csv_and_latex_of_every_table_linked_from_both_pages(tmp_pa
     out = tmp_path / "lb"
     build_leaderboard(_write_run(tmp_path / "run", _levels_rows()), out, plots=False)
     names = sorted(p.name for p in (out / "tables").iterdir())
-    assert names == sorted([MARKER] + [f"{k}.{x}" for k in ("overview", "s-g") for x in ("csv", "tex")])
+    assert names == sorted(
+        [MARKER] + [f"{k}.{x}" for k in ("overview", "s-g") for x in ("csv", "tex")]
+    )
     rows = list(csv.reader(io.StringIO((out / "tables" / "s-g.csv").read_text(), newline="")))
     assert rows[0][:2] == ["rank", "optimizer"]
     assert [r[1] for r in rows[1:]] == ["good", "mid", "base", "broken"]
@@ -187,8 +195,14 @@ def test_drill_down_pages_link_existing_copies_of_the_cell_files(tmp_path):
     assert f"{rows[1]['cell_id']}.est.kitti.txt" not in page  # only what exists
     # per-seed values: n/a for a None evaluation count, — for an absent key
     seed_rows = re.findall(r"<tr[^>]*>(.*?)</tr>", page.split("<tbody>", 1)[1])
-    cells0 = [html.unescape(re.sub(r"<[^>]+>", "", c)) for c in re.findall(r"<td[^>]*>(.*?)</td>", seed_rows[0])]
-    cells1 = [html.unescape(re.sub(r"<[^>]+>", "", c)) for c in re.findall(r"<td[^>]*>(.*?)</td>", seed_rows[1])]
+    cells0 = [
+        html.unescape(re.sub(r"<[^>]+>", "", c))
+        for c in re.findall(r"<td[^>]*>(.*?)</td>", seed_rows[0])
+    ]
+    cells1 = [
+        html.unescape(re.sub(r"<[^>]+>", "", c))
+        for c in re.findall(r"<td[^>]*>(.*?)</td>", seed_rows[1])
+    ]
     assert cells0[:3] == ["0", "ok", "0.900"] and cells0[-1] == "n/a"
     assert cells1[:3] == ["1", "ok", "—"] and cells1[-1] == "100"
     assert cells0[3:6] == ["—", "—", "yes"]  # the other recalls: not in these rows
@@ -300,7 +314,8 @@ window.addEventListener("load", function () {
   });
   document.querySelectorAll("figure img").forEach(function (i) {
     var r = i.getBoundingClientRect();
-    facts.figs.push({left: Math.round(r.left), w: r.width, loaded: i.complete && i.naturalWidth > 0});
+    facts.figs.push({left: Math.round(r.left), w: r.width,
+                     loaded: i.complete && i.naturalWidth > 0});
   });
   document.title = "PROBE " + JSON.stringify(facts);
 });
@@ -325,7 +340,9 @@ window.addEventListener("load", function () {
 
 def _dom_probe(page: Path, probe: str, width: int) -> object:
     copy = page.with_name("probe_" + page.name)
-    copy.write_text(page.read_text(encoding="utf-8").replace("</body>", probe + "</body>"), encoding="utf-8")
+    copy.write_text(
+        page.read_text(encoding="utf-8").replace("</body>", probe + "</body>"), encoding="utf-8"
+    )
     with tempfile.TemporaryDirectory() as profile:
         cmd = [
             CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
@@ -357,7 +374,9 @@ def layout_problems(facts: dict) -> list[str]:
     want = 1 if vw < 1000 else 2
     if facts["figs"] and columns != min(want, len(facts["figs"])):
         bad.append(f"plots in {columns} columns at {vw} px, not {want}")
-    bad += [f"plot {i} is {f['w']:.0f} px wide" for i, f in enumerate(facts["figs"]) if f["w"] < 480]
+    bad += [
+        f"plot {i} is {f['w']:.0f} px wide" for i, f in enumerate(facts["figs"]) if f["w"] < 480
+    ]
     bad += [f"plot {i} did not load" for i, f in enumerate(facts["figs"]) if not f["loaded"]]
     return bad
 
