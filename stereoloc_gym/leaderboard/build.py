@@ -40,7 +40,7 @@ import numpy as np
 
 from stereoloc_gym.bench import results as results_io
 from stereoloc_gym.leaderboard.anytime import budget_sweeps, sweep_table
-from stereoloc_gym.leaderboard.cells import prepare_dir, write_cells
+from stereoloc_gym.leaderboard.cells import CELLS_DIR, check_dir, prepare_dir, write_cells
 from stereoloc_gym.leaderboard.group_tables import (
     PAPER_NUMBERS,
     PAPER_TABLES,
@@ -126,6 +126,8 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
     cs = cross_summary(scores)
     summary = (rank_table(cs), win_table(cs)) if len(cs.groups) >= 2 else None
     sweeps = budget_sweeps(track_rows)
+    for folder in (CELLS_DIR, TABLES_DIR):  # before anything is written
+        check_dir(out_dir / folder)
     out_dir.mkdir(parents=True, exist_ok=True)
     figs: dict[str, dict[str, str]] = {}
     sweep_pngs: dict[str, str] = {}

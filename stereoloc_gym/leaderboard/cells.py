@@ -54,18 +54,27 @@ SUMMARY_KEYS: tuple[tuple[str, str, int], ...] = (
 )
 
 
+def check_dir(path: Path) -> None:
+    """Check that :func:`prepare_dir` may replace ``path``: absent, or an earlier build's.
+
+    Raises:
+        ExistingOutputError: ``path`` exists but an earlier build did not write it.
+    """
+    if path.exists() and not (path / MARKER).is_file():
+        raise ExistingOutputError(
+            f"{path} exists and is not a leaderboard build's (no {MARKER} in it): "
+            "move it away or choose another --out"
+        )
+
+
 def prepare_dir(path: Path) -> None:
     """Empty ``path`` for a fresh build (created with :data:`MARKER` in it).
 
     Raises:
         ExistingOutputError: ``path`` exists but an earlier build did not write it.
     """
+    check_dir(path)
     if path.exists():
-        if not (path / MARKER).is_file():
-            raise ExistingOutputError(
-                f"{path} exists and is not a leaderboard build's (no {MARKER} in it): "
-                "move it away or choose another --out"
-            )
         shutil.rmtree(path)
     path.mkdir(parents=True)
     (path / MARKER).write_text("written by stereoloc leaderboard; replaced on rebuild\n")

@@ -229,6 +229,23 @@ def test_rebuild_replaces_cells_but_refuses_a_foreign_folder(tmp_path):
     with pytest.raises(ExistingOutputError, match="cells exists and is not a leaderboard"):
         build_leaderboard(results, other, plots=False)
     assert (other / "cells" / "mine.txt").read_text() == "keep"
+    (other / "cells" / MARKER).write_text("")
+    (other / "tables").mkdir()
+    with pytest.raises(ExistingOutputError, match="tables exists and is not a leaderboard"):
+        build_leaderboard(results, other, plots=False)
+    assert (other / "cells" / "mine.txt").read_text() == "keep"
+
+
+def test_cli_reports_a_foreign_cells_folder_in_one_line(tmp_path, capsys):
+    from stereoloc_gym.cli import main
+
+    results = _write_run(tmp_path / "run", _levels_rows())
+    (tmp_path / "lb" / "cells").mkdir(parents=True)
+    assert main(["leaderboard", str(results), "--out", str(tmp_path / "lb")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("stereoloc: error: ")
+    assert "cells exists and is not a leaderboard build's" in err[0]
+    assert sorted(p.name for p in (tmp_path / "lb").iterdir()) == ["cells"]  # nothing written
 
 
 def test_baseline_is_marked(tmp_path):
