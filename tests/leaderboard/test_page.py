@@ -215,6 +215,18 @@ def test_drill_down_pages_link_existing_copies_of_the_cell_files(tmp_path):
     assert "(cells/s-g/good.html)" in (out / "README.md").read_text(encoding="utf-8")
 
 
+def test_cells_and_tables_are_the_same_for_the_same_inputs(tmp_path):
+    results = _write_run(tmp_path / "run", _levels_rows())
+    a, b = tmp_path / "a", tmp_path / "nested" / "b"
+    build_leaderboard(results, a, plots=False)
+    build_leaderboard(results, b, plots=False)
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert any(f.parts[0] == "cells" for f in files) and any(f.parts[0] == "tables" for f in files)
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+
+
 def test_rebuild_replaces_cells_but_refuses_a_foreign_folder(tmp_path):
     results = _write_run(tmp_path / "run", _levels_rows())
     out = tmp_path / "lb"
