@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import html
 import math
+import re
 from collections.abc import Sequence
 
 from stereoloc_gym.core.scoring import PRIMARY_METRIC
@@ -119,7 +120,7 @@ def group_table(g: Group) -> Table:
         if o.n:
             rank += 1
             pcol = _pcol(rank, comps, comps.get(o.optimizer))
-            name = o.optimizer + (" (baseline)" if o.baseline else "")
+            name = o.optimizer  # the page marks baselines (row["baseline"])
             if scored:
                 drift_t, drift_r = (
                     o.mean("drift_translation_pct"),
@@ -148,8 +149,7 @@ def group_table(g: Group) -> Table:
                     f"{sum(div):.0f}/{len(div)}", fmt_pm(o, "ms_per_frame", 1),
                     _evals(o), pcol,
                 ])  # fmt: skip
-            cls = "best" if rank == 1 else ""
-            classes.append((cls + " baseline").strip() if o.baseline else cls)
+            classes.append("best" if rank == 1 else "")
         for f in o.failed:
             status = f.get("status", "?")
             what = "failed" if status == "failed" else f"{status}, no summary"
@@ -285,8 +285,20 @@ def overview_table(groups: Sequence[Group]) -> Table:
                  rows, classes, [], left=(0, 1, 2))  # fmt: skip
 
 
+_MD_ENTITIES = {"&": "&amp;", "<": "&lt;", ">": "&gt;"}
+#: A ``_`` between two letters or digits can neither open nor close emphasis.
+_MD_LONE_UNDERSCORE = re.compile(r"(?<![A-Za-z0-9])_|_(?![A-Za-z0-9])")
+
+
 def _md_cell(s: str) -> str:
-    return s.replace("|", "\\|").replace("\n", " ")
+    """``s`` as literal Markdown text in one table cell or line: ``&``, ``<`` and ``>`` as
+    entities (no raw HTML), ``\\``, ``|``, backticks, ``*``, ``~``, ``[``, ``]`` and every
+    ``_`` that could delimit emphasis backslash-escaped, line breaks as spaces."""
+    s = str(s).replace("\\", "\\\\")
+    s = "".join(_MD_ENTITIES.get(ch, ch) for ch in s)
+    s = re.sub(r"([|`*~\[\]])", r"\\\1", s)
+    s = _MD_LONE_UNDERSCORE.sub(r"\\_", s)
+    return s.replace("\r", " ").replace("\n", " ")
 
 
 def table_md(t: Table) -> str:
