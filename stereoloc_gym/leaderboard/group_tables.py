@@ -75,7 +75,7 @@ LEGACY_HEADER = [
 
 
 def fmt_ci(o: OptStats, key: str, digits: int = 3, pct: bool = False) -> str:
-    """``mean [low, high]`` (the bootstrap interval over seeds), as % when ``pct``."""
+    """``mean (low–high)`` (the bootstrap interval over seeds), as % when ``pct``."""
     m = o.mean(key)
     if not math.isfinite(m):
         return "—"
@@ -84,7 +84,7 @@ def fmt_ci(o: OptStats, key: str, digits: int = 3, pct: bool = False) -> str:
     lo, hi = o.interval(key)
     text = f"{m * k:.{d}f}"
     if math.isfinite(lo):
-        text += f" [{lo * k:.{d}f}, {hi * k:.{d}f}]"
+        text += f" ({lo * k:.{d}f}–{hi * k:.{d}f})"
     return text + (" %" if pct else "")
 
 

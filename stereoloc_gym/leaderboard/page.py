@@ -28,6 +28,17 @@ from stereoloc_gym.leaderboard.summary import PRIMARY
 from stereoloc_gym.leaderboard.tables import Table, first_line
 
 
+#: How the groups are ranked, said at the top of both pages.
+RANKING_TEXT = (
+    "Every scheduled frame of an episode is scored: a divergence does not end it, and "
+    "frames a tracker could not play count as misses at the cap. Within each group the "
+    "trackers are ranked by recall at 0.5 m / 5° (the share of tracked, depth-only frames "
+    "within both), the mean over seeds with its 95 % bootstrap interval, and compared "
+    "with the best by a paired test over seeds; each table's notes give the rules in full "
+    "(groups of rows written before these scores rank by mean translation error)."
+)
+
+
 def commands(suites: Sequence[str], groups: dict[str, list[str]] | None = None) -> list[str]:
     """The commands that make this page from scratch, per suite (``quick`` if unknown).
 
@@ -151,9 +162,8 @@ def render_readme(p: _Page) -> str:
     out: list[str | None] = [
         "# StereoLoc leaderboard\n",
         f"{len(p.rows)} benchmark cells ({len(p.rows) - n_failed} ok, {n_failed} failed) in "
-        f"{len(p.groups)} groups (scenario × table tag × overrides). Within each group "
-        "optimizers are ranked by their mean translation error (metres), mean ± std over "
-        "seeds. The plots are in [index.html](index.html).\n",
+        f"{len(p.groups)} groups (scenario × table tag × overrides). {RANKING_TEXT} The "
+        "plots are in [index.html](index.html).\n",
     ]
     if p.groups:  # a page of calibration cells alone has no tracking groups
         out += ["## Overview\n", table_md(overview_table(p.groups))]
@@ -270,10 +280,9 @@ def render_html(p: _Page) -> str:
         f"<style>{CSS}</style></head><body>",
         "<h1>StereoLoc leaderboard</h1>",
         f"<p>{len(p.rows)} benchmark cells ({len(p.rows) - len(failed)} ok, {len(failed)} "
-        f"failed) in {len(p.groups)} groups (scenario × table tag × overrides). Within each "
-        "group optimizers are ranked by their mean translation error (metres), mean ± std "
-        "over seeds. Click a column header to sort by it, a tracker's name for its seeds, "
-        "curves and files.</p>",
+        f"failed) in {len(p.groups)} groups (scenario × table tag × overrides). "
+        f"{html.escape(RANKING_TEXT)} Click a column header to sort by it, a tracker's name "
+        "for its seeds, curves and files.</p>",
     ]
     if p.groups:
         out.append("<h2>Overview</h2>")

@@ -56,6 +56,7 @@ def _mixed(rows: list[dict]) -> list[dict]:
             r.update(scenario_hash="bbbb", finished_at="2026-02-01T00:00:00+00:00",
                      cell_id=r["cell_id"] + ".bbbb")  # fmt: skip
             r["summary"]["mean_translation_m"] = 99.0
+            r["summary"]["capped_median_translation_m"] = 99.0
             new.append(r)
     return old + new
 

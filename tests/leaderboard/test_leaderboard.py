@@ -101,7 +101,7 @@ def test_fixture_tables(built):
         # 3 paired seeds: the exact test cannot reach 0.05, said once, no marker
         assert body.count("smallest p this test can give is 2 / 2^3") == 1
         assert MARK + " |" not in body
-    assert "| 1/3 |" in readme  # the diverging pf run on missing_gps
+    assert "| 2/3 |" in readme  # success: the diverging pf run on missing_gps
     assert "### Table 3 — MPML vs PF vs APF" in readme
     assert "PSO 0.62 ± 0.08, GA 1.52 ± 0.6 and SA 1.32 ± 0.5" in readme
     assert "stereoloc bench --suite quick --workers 2" in readme

@@ -23,6 +23,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[2]))
 from stereoloc_gym.bench.results import dumps_line, format_tum  # noqa: E402
+from stereoloc_gym.core.scoring import score_episode  # noqa: E402
 
 FRAMES = 20
 DT = 0.1
@@ -126,6 +127,9 @@ def cell(scenario, opt, seed, table=None, overrides=None):
     summary.update({f"{k}_outage": v for k, v in stats(err[~valid], rot[~valid]).items()})
     summary["ms_per_frame"] = float(np.mean(ms))
     summary["evaluations_per_frame"] = float(np.mean(ev))
+    pos_true, _ = truth(seed)
+    dist = float(np.linalg.norm(np.diff(pos_true, axis=0), axis=1).sum())
+    summary.update(score_episode(err, rot, md, FRAMES, DIVERGENCE_M, dist).to_dict())
     row = {
         **base_row(cid, scenario, opt, seed, table, overrides),
         "status": "ok",
