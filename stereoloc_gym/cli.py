@@ -5,6 +5,7 @@ Commands (``stereoloc [--debug] COMMAND ...``; ``--debug`` may also follow the c
     stereoloc bench --suite NAME [--group PATTERN ...] [--out DIR] [--workers N]
                     [--executor local|ray] [--address A] [--retry-failed]
                     [--no-progress] [--dry-run] [--leaderboard DIR] [--no-replay]
+                    [--cell-timeout SECONDS|none]
     stereoloc leaderboard RESULTS [--out DIR]
     stereoloc episode --scenario S --optimizer O --seed K [--frames N] [--budget B]
                       [--set KEY=VALUE ...] [--json] [--gif PATH]
@@ -151,6 +152,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         retry_failed=args.retry_failed,
         replay=not args.no_replay,
+        cell_timeout_s=args.cell_timeout,
     )
     st = bench.last_run
     rows = read_results(path)
@@ -402,6 +404,24 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _cell_timeout(text: str) -> float | None:
+    if text.strip().lower() == "none":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0 or 'none', got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0 or 'none', got {text!r}")
+    return v or None
+
+
+def _bench_timeout_default() -> float:
+    from stereoloc_gym.bench.executors import DEFAULT_CELL_TIMEOUT_S
+
+    return DEFAULT_CELL_TIMEOUT_S
+
+
 _DEBUG_HELP = "on an error, print its traceback too (not only the one-line message)"
 
 
@@ -433,6 +453,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-replay", action="store_true",
                    help="render every cell live (default: render each scenario and seed once "
                    "into OUT/.replay and replay it for every optimizer)")  # fmt: skip
+    b.add_argument("--cell-timeout", type=_cell_timeout, metavar="SECONDS",
+                   default=_bench_timeout_default(),
+                   help="kill a cell running longer and record it failed ('timed out after "
+                   "S s'), then go on; 0 or 'none': no limit (default %(default)g s; the "
+                   "slowest shipped cells take ~15 min on an idle core; with --executor "
+                   "ray counted from the task's submission)")  # fmt: skip
     b.set_defaults(func=cmd_bench)
 
     lb = add_parser("leaderboard", help="build the leaderboard page from results")

@@ -1,9 +1,33 @@
-"""Executors that run cells: inline, a local process pool, or a Ray cluster."""
+"""Executors that run cells: isolated local worker processes, or a Ray cluster.
+
+Local runs (:func:`_run_pool`, any ``workers`` >= 1) keep ``workers`` long-lived ``spawn``
+processes, each fed one cell at a time over its own pipe, so the parent always knows
+which cell each process holds:
+
+- a cell whose process dies (a signal, ``os._exit``, a segfault in native code) is run
+  once more in a fresh process; if that one dies too, the cell is recorded failed with
+  ``"worker process died (signal 9 SIGKILL) twice running it"``. No other cell is blamed
+  or rerun: every other process goes on with its own cell.
+- a cell running longer than ``cell_timeout_s`` (counted from when its process picks it
+  up, replay rendering included) has its process killed and is recorded failed with
+  ``"timed out after S s"``; it is not retried (``--retry-failed`` reruns it).
+
+The parent alone writes results (through the ``on_result`` callback), so a killed bench
+loses no finished row. Ray runs (:func:`_run_ray`) give each task its own worker
+process, retry a task whose worker died once (``max_retries=1``) and apply the same
+timeout with ``ray.cancel(force=True)``, counted from submission (no more tasks are in
+flight than the cluster has CPUs).
+"""
 
 from __future__ import annotations
 
+import math
 import os
+import signal
+import time
+from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from stereoloc_gym.bench.suites import Cell
@@ -11,6 +35,14 @@ from stereoloc_gym.bench.worker import _error_text, _failed, _worker_init, run_c
 from stereoloc_gym.errors import StereoLocError
 
 EXECUTORS = ("local", "ray")
+
+#: default per-cell time limit (s): the slowest shipped cells (the paper suite's
+#: 1200-frame SGBM episodes, rendered into the replay cache by their first cell) take
+#: about 15 min on an idle core; this leaves room for a loaded machine.
+DEFAULT_CELL_TIMEOUT_S = 7200.0
+
+#: how long a worker may take to exit after it is told to stop (s).
+_EXIT_WAIT_S = 10.0
 
 
 class BenchError(StereoLocError, RuntimeError):
@@ -20,57 +52,228 @@ class BenchError(StereoLocError, RuntimeError):
 OnResult = Callable[[Cell, dict[str, Any]], None]
 
 
+def check_cell_timeout(value: float | None) -> float | None:
+    """The per-cell time limit in seconds, ``None`` for none (``None`` or ``0``).
+
+    Raises:
+        BenchError: a negative, non-finite or non-numeric value.
+    """
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise BenchError(f"cell_timeout_s must be seconds >= 0 or None, got {value!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise BenchError(f"cell_timeout_s must be seconds >= 0 or None, got {value!r}")
+    return v or None
+
+
 def _spec(cell: Cell, replay_dir: str | None) -> dict[str, Any]:
     return {**cell.spec(), "replay_dir": replay_dir}
 
 
-def _run_inline(cells: list[Cell], on_result: OnResult, replay_dir: str | None = None) -> None:
-    for c in cells:
-        on_result(c, run_cell(_spec(c, replay_dir)))
+def _timed_out(cell: Cell, limit_s: float, elapsed_s: float) -> dict[str, Any]:
+    res = _failed(cell, f"timed out after {limit_s:g} s")
+    res["wall_time_s"] = elapsed_s
+    return res
+
+
+def _death_text(exitcode: int | None) -> str:
+    """``"signal 9 SIGKILL"``, ``"exit code 3"``: how a worker process ended."""
+    if exitcode is None:
+        return "exit status unknown"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = "unknown signal"
+        return f"signal {-exitcode} {name}"
+    return f"exit code {exitcode}"
+
+
+# --------------------------------------------------------------------------- local
+
+
+def _worker_main(conn: Any, threads: int) -> None:
+    """A worker process: run the cells sent over ``conn`` until ``None`` comes.
+
+    Messages to the parent: ``("start", cell_id)`` when a cell is picked up, then
+    ``("done", result)`` (:func:`~stereoloc_gym.bench.worker.run_cell`'s dict).
+    Ctrl-C is left to the parent, which stops its workers.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _worker_init(threads)
+    while True:
+        try:
+            spec = conn.recv()
+        except EOFError:  # the parent is gone
+            return
+        if spec is None:
+            return
+        conn.send(("start", spec["cell_id"]))
+        res = run_cell(spec)
+        try:
+            conn.send(("done", res))
+        except Exception as exc:  # noqa: BLE001  (an unpicklable result: nothing was sent)
+            err = f"the cell's result could not be sent to the bench: {_error_text(exc)}"
+            keep = ("cell_id", "wall_time_s", "versions")
+            conn.send(("done", {**{k: res.get(k) for k in keep}, "status": "failed",
+                                "error": err, "summary": None, "records": None}))  # fmt: skip
+
+
+@dataclass
+class _Worker:
+    """One worker process, the parent's end of its pipe and the cell it holds."""
+
+    process: Any
+    conn: Any
+    cell: Cell | None = None
+    started: float | None = None  # time.monotonic() when the worker picked the cell up
+
+    def stop(self, kill: bool) -> None:
+        if kill:
+            self.process.kill()
+        else:
+            try:
+                self.conn.send(None)
+            except OSError:
+                pass
+        self.process.join(_EXIT_WAIT_S)
+        if self.process.is_alive():  # pragma: no cover  (a worker stuck on exit)
+            self.process.kill()
+            self.process.join()
+        self.conn.close()
 
 
 def _run_pool(
-    cells: list[Cell], workers: int, on_result: OnResult, replay_dir: str | None = None
+    cells: list[Cell],
+    workers: int,
+    on_result: OnResult,
+    replay_dir: str | None = None,
+    cell_timeout_s: float | None = None,
 ) -> None:
-    """A ``spawn`` process pool; a dead worker process restarts the pool once per cell."""
+    """Run ``cells`` in ``workers`` isolated ``spawn`` processes (see the module doc).
+
+    Args:
+        cells: the cells, started in this order.
+        workers: processes at once (>= 1).
+        on_result: called in this process with each cell and its result dict, once
+            per cell.
+        replay_dir: the replay cache directory, or ``None`` for live episodes.
+        cell_timeout_s: per-cell limit in seconds (``None``: none).
+    """
     import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
+    from multiprocessing.connection import wait
 
     ctx = mp.get_context("spawn")
     threads = max(1, (os.cpu_count() or 1) // workers)
-    todo = list(cells)
-    crashes: dict[str, int] = {}
-    while todo:
-        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
-                                   initargs=(threads,))  # fmt: skip
-        broken = False
+    todo = deque(cells)
+    deaths: dict[str, int] = {}
+    pool: list[_Worker] = []
+
+    def start(cell: Cell) -> None:
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_worker_main, args=(child, threads), daemon=True,
+                           name=f"stereoloc-bench-{cell.cell_id}")  # fmt: skip
+        proc.start()
+        child.close()
+        w = _Worker(proc, parent)
+        pool.append(w)
+        give(w, cell)
+
+    def give(w: _Worker, cell: Cell) -> None:
+        w.cell, w.started = cell, None
         try:
-            futs = {pool.submit(run_cell, _spec(c, replay_dir)): c for c in todo}
-            todo = []
-            pending = set(futs)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    c = futs[f]
+            w.conn.send(_spec(cell, replay_dir))
+        except OSError:  # died between cells: the next wait() sees its sentinel
+            pass
+
+    def finish(w: _Worker, res: dict[str, Any]) -> None:
+        cell = w.cell
+        assert cell is not None
+        w.cell, w.started = None, None
+        on_result(cell, res)
+
+    def died(w: _Worker) -> None:
+        cell = w.cell
+        w.process.join(_EXIT_WAIT_S)
+        how = _death_text(w.process.exitcode)
+        w.stop(kill=True)
+        pool.remove(w)
+        if cell is None:
+            return
+        deaths[cell.cell_id] = deaths.get(cell.cell_id, 0) + 1
+        if deaths[cell.cell_id] >= 2:
+            w.cell = cell
+            finish(w, _failed(cell, f"worker process died ({how}) twice running it"))
+        else:
+            start(cell)  # once more, in a fresh process
+
+    try:
+        while todo or pool:
+            for w in [w for w in pool if w.cell is None]:
+                if todo and w.process.is_alive():
+                    give(w, todo.popleft())
+                else:
+                    w.stop(kill=False)
+                    pool.remove(w)
+            while todo and len(pool) < workers:
+                start(todo.popleft())
+            if not pool:
+                break
+            now = time.monotonic()
+            timeout = None
+            if cell_timeout_s is not None:
+                left = [w.started + cell_timeout_s - now for w in pool if w.started is not None]
+                timeout = max(0.0, min(left)) if left else None
+            ready = set(wait([w.conn for w in pool] + [w.process.sentinel for w in pool],
+                             timeout))  # fmt: skip
+            for w in list(pool):
+                if w.conn in ready or (w.process.sentinel in ready and w.conn.poll()):
                     try:
-                        res = f.result()
-                    except BrokenProcessPool:
-                        broken = True
-                        crashes[c.cell_id] = crashes.get(c.cell_id, 0) + 1
-                        if crashes[c.cell_id] >= 2:
-                            on_result(c, _failed(c, "worker process died twice running it"))
-                        else:
-                            todo.append(c)
+                        kind, payload = w.conn.recv()
+                    except (EOFError, OSError):
+                        died(w)
                         continue
-                    except Exception as exc:  # noqa: BLE001  (e.g. unpicklable result)
-                        res = _failed(c, _error_text(exc))
-                    on_result(c, res)
-        finally:
-            pool.shutdown(wait=not broken, cancel_futures=True)
+                    except Exception as exc:  # noqa: BLE001  (the result does not unpickle)
+                        assert w.cell is not None
+                        finish(w, _failed(w.cell, f"the cell's result could not be read: "
+                                                  f"{_error_text(exc)}"))  # fmt: skip
+                        continue
+                    if kind == "start":
+                        w.started = time.monotonic()
+                    else:
+                        finish(w, payload)
+                elif w.process.sentinel in ready:
+                    died(w)
+            if cell_timeout_s is not None:
+                now = time.monotonic()
+                for w in list(pool):
+                    if w.started is not None and now - w.started >= cell_timeout_s:
+                        elapsed = now - w.started
+                        cell = w.cell
+                        assert cell is not None
+                        w.stop(kill=True)
+                        pool.remove(w)
+                        w.cell = cell
+                        finish(w, _timed_out(cell, cell_timeout_s, elapsed))
+    finally:
+        for w in pool:
+            w.stop(kill=True)
 
 
-def _run_ray(cells: list[Cell], workers: int, address: str | None, on_result: OnResult) -> None:
+# --------------------------------------------------------------------------- ray
+
+
+def _run_ray(
+    cells: list[Cell],
+    workers: int,
+    address: str | None,
+    on_result: OnResult,
+    cell_timeout_s: float | None = None,
+) -> None:
+    """Run ``cells`` as Ray tasks (live episodes); see the module doc for failures."""
     try:
         import ray
     except ImportError:
@@ -85,18 +288,33 @@ def _run_ray(cells: list[Cell], workers: int, address: str | None, on_result: On
             ray.init(num_cpus=workers, include_dashboard=False)
         started = True
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
-        pending = {task.remote(c.spec()): c for c in cells}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
+        capacity = max(1, int(ray.cluster_resources().get("CPU", workers)))
+        task = ray.remote(num_cpus=1, max_retries=1)(run_cell)
+        todo = deque(cells)
+        pending: dict[Any, tuple[Cell, float]] = {}
+        while todo or pending:
+            while todo and len(pending) < capacity:
+                c = todo.popleft()
+                pending[task.remote(c.spec())] = (c, time.monotonic())
+            timeout = None
+            if cell_timeout_s is not None:
+                first = min(t for _, t in pending.values())
+                timeout = max(0.0, first + cell_timeout_s - time.monotonic())
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=timeout)
             for ref in ready:
-                c = pending.pop(ref)
+                c, _ = pending.pop(ref)
                 try:
                     res = ray.get(ref)
-                except Exception as exc:  # noqa: BLE001 (worker died, ...)
+                except Exception as exc:  # noqa: BLE001 (worker died twice, ...)
                     res = _failed(c, _error_text(exc))
                 on_result(c, res)
+            if cell_timeout_s is not None:
+                now = time.monotonic()
+                for ref, (c, t0) in list(pending.items()):
+                    if now - t0 >= cell_timeout_s:
+                        ray.cancel(ref, force=True)
+                        del pending[ref]
+                        on_result(c, _timed_out(c, cell_timeout_s, now - t0))
     finally:
         if started:
             ray.shutdown()
-

@@ -4,9 +4,11 @@ A *suite* (``scenarios/suites/NAME.toml``, shipped in ``stereoloc_gym.scenarios`
 path) lists *groups*; each group crosses one scenario (with overrides) with optimizers
 and seeds, and every (group, optimizer, seed) is a *cell*: one
 :func:`~stereoloc_gym.envs.episode.run_episode`. :func:`run_suite` runs the cells that have
-no results row yet (a finished cell is never recomputed), in a ``spawn`` process pool
-or as Ray tasks, and only the parent process writes the output (through
-:mod:`stereoloc_gym.bench.results`). Local runs render each (scenario content, seed) once
+no results row yet (a finished cell is never recomputed), in isolated ``spawn`` worker
+processes or as Ray tasks, and only the parent process writes the output (through
+:mod:`stereoloc_gym.bench.results`). A cell that kills its process or runs past the
+per-cell time limit is recorded failed and the suite goes on
+(:mod:`stereoloc_gym.bench.executors`). Local runs render each (scenario content, seed) once
 and replay it for every optimizer (:mod:`stereoloc_gym.bench.replay_cache`).
 
 The suite file's schema and the cell ids are in :mod:`stereoloc_gym.bench.suites`.
@@ -24,7 +26,14 @@ from typing import Any
 from stereoloc_gym.bench.calibration_cells import (
     CALIBRATION_DEFAULTS,
 )
-from stereoloc_gym.bench.executors import EXECUTORS, BenchError, _run_inline, _run_pool, _run_ray
+from stereoloc_gym.bench.executors import (
+    DEFAULT_CELL_TIMEOUT_S,
+    EXECUTORS,
+    BenchError,
+    _run_pool,
+    _run_ray,
+    check_cell_timeout,
+)
 from stereoloc_gym.bench.names import check_optimizer_name
 from stereoloc_gym.bench.results import ResultsWriter, lock_output_dir, prepare_resume, results_path
 from stereoloc_gym.bench.suites import Cell, Suite, expand_cells, load_suite
@@ -65,6 +74,7 @@ def run_suite(
     retry_failed: bool = False,
     cells: Iterable[str] | None = None,
     replay: bool = True,
+    cell_timeout_s: float | None = DEFAULT_CELL_TIMEOUT_S,
 ) -> Path:
     """Run a suite's unfinished cells and append them to ``out_dir/results.jsonl``.
 
@@ -76,9 +86,13 @@ def run_suite(
     Args:
         suite: a :class:`Suite`, a shipped suite name or a path.
         out_dir: output directory (default ``runs/<suite name>``).
-        workers: parallel cells. ``local``: 1 runs in this process, more in a
-            ``spawn`` process pool (each worker with its own EGL contexts); ``ray``:
-            the local cluster's CPUs when ray is started here.
+        workers: parallel cells. ``local``: that many long-lived ``spawn`` worker
+            processes (also for 1: a cell that kills its process does not kill the
+            bench), each with its own EGL contexts, one cell at a time; a cell whose
+            process dies is run once more in a fresh process, then recorded failed
+            (``"worker process died (signal 9 SIGKILL) twice running it"``), and no
+            other cell is affected. ``ray``: the local cluster's CPUs when ray is
+            started here.
         executor: ``"local"`` or ``"ray"`` (``address`` of a cluster, else local).
         progress: draw a progress bar (tqdm, on stderr).
         retry_failed: remove failed rows first and run those cells again.
@@ -86,6 +100,11 @@ def run_suite(
         replay: render each (scenario, seed) once and replay it for every optimizer;
             ``False`` renders every cell live. Ray runs always render live (its
             workers need not share a disk).
+        cell_timeout_s: a cell running longer (seconds, from when its worker picks
+            it up; replay rendering included) is killed and recorded failed with
+            ``"timed out after S s"``; ``None`` or ``0``: no limit. Default
+            :data:`~stereoloc_gym.bench.executors.DEFAULT_CELL_TIMEOUT_S` (2 h). On
+            Ray it counts from the task's submission.
 
     Returns:
         The path of ``results.jsonl``. :data:`last_run` holds the counts.
@@ -102,6 +121,7 @@ def run_suite(
     if int(workers) < 1:
         raise BenchError(f"workers must be >= 1, got {workers!r}")
     workers = int(workers)
+    cell_timeout_s = check_cell_timeout(cell_timeout_s)
     out = Path(out_dir) if out_dir is not None else default_out_dir(suite)
     all_cells = expand_cells(suite)
     if cells is not None:
@@ -152,11 +172,9 @@ def run_suite(
             if not todo:
                 pass
             elif executor == "ray":
-                _run_ray(todo, workers, address, on_result)
-            elif workers == 1 or len(todo) == 1:
-                _run_inline(todo, on_result, replay_dir)
+                _run_ray(todo, workers, address, on_result, cell_timeout_s)
             else:
-                _run_pool(todo, min(workers, len(todo)), on_result, replay_dir)
+                _run_pool(todo, min(workers, len(todo)), on_result, replay_dir, cell_timeout_s)
         finally:
             if bar is not None:
                 bar.close()
@@ -189,6 +207,7 @@ def _bar_write(bar: Any, text: str) -> None:
 
 __all__ = [
     "CALIBRATION_DEFAULTS",
+    "DEFAULT_CELL_TIMEOUT_S",
     "EXECUTORS",
     "BenchError",
     "Cell",
