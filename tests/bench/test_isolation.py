@@ -138,28 +138,32 @@ def test_a_cell_that_kills_its_worker_fails_alone(tmp_path, bad_plugins, workers
 
 
 def test_a_cell_that_never_returns_times_out(tmp_path, bad_plugins):
-    """Through the CLI: ``--cell-timeout 20`` kills the sleeper's cell, the rest runs."""
-    suite = tiny_suite(tmp_path, ["sleeper", "sa"], [0])
+    """Through the CLI: ``--cell-timeout 40`` kills the sleeper's cell and the suite goes
+    on in a fresh process (one worker: the limit is far above the ok cells' run time
+    even on a loaded machine)."""
+    suite = tiny_suite(tmp_path, ["sa", "sleeper", "mpml"], [0])
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "stereoloc_gym.cli", "bench", "--suite", str(suite),
-           "--out", str(out), "--workers", "2", "--no-progress", "--cell-timeout", "20"]  # fmt: skip
+           "--out", str(out), "--workers", "1", "--no-progress", "--cell-timeout", "40"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)  # fmt: skip
     try:
-        stdout, stderr = proc.communicate(timeout=300)  # bounds a hang, not a speed check
+        stdout, stderr = proc.communicate(timeout=400)  # bounds a hang, not a speed check
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate()
         pytest.fail("the bench did not finish: the sleeping cell was not stopped")
     assert proc.returncode == 1, stderr  # 1: the run finished with failed cells
-    assert "2 cells computed (1 failed)" in stdout
+    assert "3 cells computed (1 failed)" in stdout
     rows = _by_optimizer(out)
     (slept,) = rows["sleeper"]
-    assert slept["status"] == "failed" and slept["error"] == "timed out after 20 s"
-    assert slept["wall_time_s"] >= 20
-    assert f"failed: {slept['cell_id']}: timed out after 20 s" in stderr
-    (ok,) = rows["sa"]
-    assert ok["status"] == "ok" and ok["summary"]["frames"] == 8, ok["error"]
+    assert slept["status"] == "failed" and slept["error"] == "timed out after 40 s"
+    assert slept["wall_time_s"] >= 40 and slept["summary"] is None
+    assert f"failed: {slept['cell_id']}: timed out after 40 s" in stderr
+    for name in ("sa", "mpml"):
+        (ok,) = rows[name]
+        assert ok["status"] == "ok" and ok["summary"]["frames"] == 8, ok["error"]
+    assert set(read_steps(out)) == {rows["sa"][0]["cell_id"], rows["mpml"][0]["cell_id"]}
 
 
 def test_cell_timeout_arguments(tmp_path):
