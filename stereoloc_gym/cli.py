@@ -457,8 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
                    default=_bench_timeout_default(),
                    help="kill a cell running longer and record it failed ('timed out after "
                    "S s'), then go on; 0 or 'none': no limit (default %(default)g s; the "
-                   "slowest shipped cells take ~15 min on an idle core; with --executor "
-                   "ray counted from the task's submission)")  # fmt: skip
+                   "slowest shipped cells should take ~15 min on an idle core); counted "
+                   "from when a worker picks the cell up, with --executor ray from the "
+                   "task's submission")  # fmt: skip
     b.set_defaults(func=cmd_bench)
 
     lb = add_parser("leaderboard", help="build the leaderboard page from results")

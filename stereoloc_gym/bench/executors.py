@@ -37,8 +37,9 @@ from stereoloc_gym.errors import StereoLocError
 EXECUTORS = ("local", "ray")
 
 #: default per-cell time limit (s): the slowest shipped cells (the paper suite's
-#: 1200-frame SGBM episodes, rendered into the replay cache by their first cell) take
-#: about 15 min on an idle core; this leaves room for a loaded machine.
+#: 1200-frame SGBM episodes, rendered into the replay cache by their first cell) should
+#: take about 15 min on an idle core (scaled from the quick suite's slowest 40-frame
+#: cell, 27 s with its rendering); 2 h leaves room for a loaded machine.
 DEFAULT_CELL_TIMEOUT_S = 7200.0
 
 #: how long a worker may take to exit after it is told to stop (s).

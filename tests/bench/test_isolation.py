@@ -55,11 +55,9 @@ def bad_plugins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     dist = site / "bad_opts-0.1.dist-info"
     dist.mkdir(parents=True)
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: bad-opts\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(
-        "[stereoloc_gym.optimizers]\n"
-        "killer = bad_opts_mod:Killer\n"
-        "sleeper = bad_opts_mod:Sleeper\n"
-    )
+    entry_points = ["[stereoloc_gym.optimizers]", "killer = bad_opts_mod:Killer",
+                    "sleeper = bad_opts_mod:Sleeper", ""]  # fmt: skip
+    (dist / "entry_points.txt").write_text("\n".join(entry_points))
     (site / "bad_opts_mod.py").write_text(PLUGIN_MODULE)
     monkeypatch.syspath_prepend(str(site))
     old = os.environ.get("PYTHONPATH")
@@ -143,8 +141,8 @@ def test_a_cell_that_never_returns_times_out(tmp_path, bad_plugins):
     even on a loaded machine)."""
     suite = tiny_suite(tmp_path, ["sa", "sleeper", "mpml"], [0])
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "stereoloc_gym.cli", "bench", "--suite", str(suite),
-           "--out", str(out), "--workers", "1", "--no-progress", "--cell-timeout", "40"]  # fmt: skip
+    cmd = [sys.executable, "-m", "stereoloc_gym.cli", "bench", "--suite", str(suite), "--out",
+           str(out), "--workers", "1", "--no-progress", "--cell-timeout", "40"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)  # fmt: skip
     try:
