@@ -26,18 +26,41 @@ from stereoloc_gym.optimizers.registry import refresh_plugins
 REPO = Path(__file__).resolve().parents[2]
 
 PLUGIN_MODULE = '''\
-"""Optimizers that misbehave: one kills its own process, one never returns."""
+"""Optimizers that misbehave: one kills its own process, one never returns; and one that
+is in flight, by construction, when the first killer dies."""
 
 import os
 import signal
 import time
+from pathlib import Path
 
-from stereoloc_gym.optimizers.base import Optimizer
+from stereoloc_gym.optimizers.base import FrameResult, Optimizer
+
+MARK = Path(os.environ["BAD_OPTS_MARK"])
 
 
 class Killer(Optimizer):
     def solve(self, task):
+        MARK.touch()
         os.kill(os.getpid(), signal.SIGKILL)
+
+
+class Patient(Optimizer):
+    """Returns the box centre; its first frame waits until a killer is about to die."""
+
+    waited = False
+
+    def solve(self, task):
+        if not self.waited:
+            t0 = time.monotonic()
+            while not MARK.exists():
+                if time.monotonic() - t0 > 120:
+                    raise TimeoutError("no killer ran beside this cell")
+                time.sleep(0.05)
+            time.sleep(2.0)  # the killer's process is dead by now
+            self.waited = True
+        f = task.cost(task.center[None, :])
+        return FrameResult(x=task.center, cost=float(f[0]), evaluations=1)
 
 
 class Sleeper(Optimizer):
@@ -56,12 +79,14 @@ def bad_plugins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     dist.mkdir(parents=True)
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: bad-opts\nVersion: 0.1\n")
     entry_points = ["[stereoloc_gym.optimizers]", "killer = bad_opts_mod:Killer",
-                    "sleeper = bad_opts_mod:Sleeper", ""]  # fmt: skip
+                    "sleeper = bad_opts_mod:Sleeper", "patient = bad_opts_mod:Patient",
+                    ""]  # fmt: skip
     (dist / "entry_points.txt").write_text("\n".join(entry_points))
     (site / "bad_opts_mod.py").write_text(PLUGIN_MODULE)
     monkeypatch.syspath_prepend(str(site))
     old = os.environ.get("PYTHONPATH")
     monkeypatch.setenv("PYTHONPATH", str(site) + (os.pathsep + old if old else ""))
+    monkeypatch.setenv("BAD_OPTS_MARK", str(tmp_path / "a-killer-ran"))
     refresh_plugins()
     yield site
     monkeypatch.undo()
@@ -69,8 +94,9 @@ def bad_plugins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     sys.modules.pop("bad_opts_mod", None)
 
 
-def tiny_suite(tmp_path: Path, optimizers: list[str], seeds: list[int]) -> Path:
-    """A suite of 8-frame noise-model ``urban_grid`` cells (2 bootstrap frames)."""
+def tiny_suite(tmp_path: Path, optimizers: list[str], seeds: list[int], first: str = "") -> Path:
+    """A suite of 8-frame noise-model ``urban_grid`` cells (2 bootstrap frames); ``first``:
+    the optimizer of a one-cell group (seed 0) before them."""
     text = textwrap.dedent(
         f"""\
         name = "iso"
@@ -94,6 +120,9 @@ def tiny_suite(tmp_path: Path, optimizers: list[str], seeds: list[int]) -> Path:
         scenario = "urban_grid"
         """
     ).replace("'", '"')
+    if first:
+        head = f'[[groups]]\nname = "first"\nscenario = "urban_grid"\noptimizers = ["{first}"]\n'
+        text = text.replace("[[groups]]", head + "seeds = [0]\n\n[[groups]]", 1)
     p = tmp_path / "iso.toml"
     p.write_text(text)
     return p
@@ -111,10 +140,17 @@ DIED = "worker process died (signal 9 SIGKILL) twice running it"
 
 @pytest.mark.parametrize(("workers", "seeds"), [(2, [0, 1]), (1, [0])])
 def test_a_cell_that_kills_its_worker_fails_alone(tmp_path, bad_plugins, workers, seeds):
-    suite = tiny_suite(tmp_path, ["killer", "sa"], seeds)
+    """With 2 workers the ``patient`` cell runs beside the first killer and outlives it."""
+    first = "patient" if workers > 1 else ""
+    suite = tiny_suite(tmp_path, ["killer", "sa"], seeds, first=first)
     out = tmp_path / "out"
     run_suite(suite, out, workers=workers, progress=False)  # this process survives
     rows = _by_optimizer(out)
+    if first:
+        (patient,) = rows.pop("patient")
+        assert patient["status"] == "ok" and patient["summary"]["frames"] == 8, patient["error"]
+        assert patient["wall_time_s"] > 2.0  # it did wait for the killer
+    n_ok = len(seeds) + bool(first)
     assert sorted(r["seed"] for r in rows["killer"]) == seeds
     assert sorted(r["seed"] for r in rows["sa"]) == seeds
     for r in rows["killer"]:
@@ -123,9 +159,9 @@ def test_a_cell_that_kills_its_worker_fails_alone(tmp_path, bad_plugins, workers
         assert r["status"] == "ok" and r["error"] is None, r["error"]
         assert r["summary"]["frames"] == 8
     st = bench.last_run
-    assert st.computed == 2 * len(seeds) and st.failed == len(seeds)
+    assert st.computed == n_ok + len(seeds) and st.failed == len(seeds)
     assert sorted(st.failed_ids) == sorted(r["cell_id"] for r in rows["killer"])
-    assert set(read_steps(out)) == {r["cell_id"] for r in rows["sa"]}
+    assert len(read_steps(out)) == n_ok
     # --retry-failed reruns only the killer's cells, which fail the same way again
     before = {r["cell_id"]: r for r in rows["sa"]}
     run_suite(suite, out, workers=workers, progress=False, retry_failed=True)
