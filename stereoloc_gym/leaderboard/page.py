@@ -27,7 +27,6 @@ from stereoloc_gym.leaderboard.stats import Group, _num, _seed_key
 from stereoloc_gym.leaderboard.summary import PRIMARY
 from stereoloc_gym.leaderboard.tables import Table, first_line
 
-
 #: How the groups are ranked, said at the top of both pages.
 RANKING_TEXT = (
     "Every scheduled frame of an episode is scored: a divergence does not end it, and "
