@@ -154,15 +154,16 @@ def test_shipped_suites_load_expand_and_check():
 
 
 def test_quick_suite_shape():
-    """The README's main benchmark: >= 10 seeds of >= 100 frames, every built-in and the
-    baselines, with a turn and a GNSS outage that ends inside the episode."""
+    """The README's main benchmark: >= 10 seeds of >= 100 frames, the seed paper's
+    optimizers and the baselines, with a turn and a GNSS outage that ends inside the
+    episode."""
     from stereoloc_gym import optimizers
-    from stereoloc_gym.tracking.baselines import BASELINE_NAMES
+    from stereoloc_gym.tracking.baselines import BASELINE_TRACKERS
 
     cells = load_suite("quick").cells()
-    builtin = {"pso", "mpml", "spsl", "pf", "apf", "ga", "sa"}
-    assert builtin <= set(optimizers.available())
-    assert {c.optimizer for c in cells} == builtin | BASELINE_NAMES
+    paper = {"pso", "mpml", "pf", "apf"}
+    assert paper <= set(optimizers.available())
+    assert {c.optimizer for c in cells} == paper | set(BASELINE_TRACKERS) | {"random", "cma"}
     assert {c.scenario for c in cells} == {"urban_grid"}
     assert len({c.seed for c in cells}) >= 10
     o = cells[0].overrides
