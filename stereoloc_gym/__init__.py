@@ -9,6 +9,6 @@ Importing the package registers the environments with Gymnasium::
 from stereoloc_gym import _gl  # noqa: F401  (must precede any OpenGL import)
 from stereoloc_gym._registration import register_envs
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 register_envs()
