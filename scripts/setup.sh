@@ -24,5 +24,6 @@ fi
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
-.venv/bin/python -m pip install -q -e '.[test]'
+# the versions CI ran (constraints/ci.txt); scripts/ci_newest.sh tries the newest allowed
+.venv/bin/python -m pip install -q -e '.[test]' -c constraints/ci.txt
 echo "setup: ready ($(.venv/bin/python --version), $(.venv/bin/python -c 'import pyrender, OpenGL; print("pyrender", pyrender.__version__, "PyOpenGL", OpenGL.__version__)'))"
