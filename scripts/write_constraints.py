@@ -19,7 +19,7 @@ from importlib import metadata
 from pathlib import Path
 
 #: Never pinned: the project itself, and the installers a fresh venv brings.
-SKIP = frozenset({"stereoloc-gym", "pip", "setuptools", "wheel"})
+SKIP = frozenset({"stereoloc-gym", "pip", "setuptools"})
 
 OUT = Path(__file__).resolve().parents[1] / "constraints" / "ci.txt"
 
