@@ -11,6 +11,8 @@ have_lib 'libEGL.so.1' || need+=(libegl1)
 [ -e /usr/lib/x86_64-linux-gnu/dri/swrast_dri.so ] || ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1 \
   || ls /usr/lib/*/libEGL_mesa.so.0 >/dev/null 2>&1 || need+=(libgl1-mesa-dri libegl-mesa0)
 have_lib 'libGL.so.1' || need+=(libgl1)
+# pyrender imports its pyglet viewer, whose X11 bindings load libXrender even when headless
+have_lib 'libXrender.so.1' || need+=(libxrender1)
 # numba's OpenMP threading layer: the fast cost backends' threads start with little latency
 have_lib 'libgomp.so.1' || need+=(libgomp1)
 python3 -c 'import ensurepip' >/dev/null 2>&1 || need+=(python3-venv)
@@ -26,4 +28,6 @@ PY=${PYTHON:-python3}
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
 # the versions CI ran (constraints/ci.txt); scripts/ci_newest.sh tries the newest allowed
 .venv/bin/python -m pip install -q -e '.[test]' -c constraints/ci.txt
-echo "setup: ready ($(.venv/bin/python --version), $(.venv/bin/python -c 'import pyrender, OpenGL; print("pyrender", pyrender.__version__, "PyOpenGL", OpenGL.__version__)'))"
+# the renderer's imports, as the package makes them (EGL): a missing library stops here
+versions=$(.venv/bin/python -c 'import stereoloc_gym.render, pyrender, OpenGL; print("pyrender", pyrender.__version__, "PyOpenGL", OpenGL.__version__)')
+echo "setup: ready ($(.venv/bin/python --version), $versions)"
