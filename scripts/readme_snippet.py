@@ -1,8 +1,9 @@
 """Print the README's usage snippet ("Using the environment") as a runnable script.
 
 The snippet leaves the search to the reader (``candidates = ...``); this fills that one
-line with 16 poses scattered around the prior (a seeded generator) and changes nothing
-else, so a snippet edited in the README is what CI runs::
+line with 16 poses around the GNSS-INS pose, or the last estimate in an outage (the
+centre and 15 drawn by a seeded generator), and changes nothing else, so a snippet
+edited in the README is what CI runs::
 
     python scripts/readme_snippet.py > snippet.py && python snippet.py
 
@@ -20,9 +21,10 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 SECTION = "## Using the environment"
 PLACEHOLDER = re.compile(r"^(?P<indent>\s*)candidates = \.\.\.(?P<rest>.*)$", re.MULTILINE)
 FILL = (
-    "{indent}rng = np.random.default_rng(problem.prior.frame)\n"
-    "{indent}candidates = np.repeat(prior.world_T_vehicle[None], 16, axis=0)\n"
-    "{indent}candidates[:, :2, 3] += rng.normal(0.0, 0.5, (16, 2))  # (N, 4, 4)"
+    "{indent}centre = prior.gnss_world_T_vehicle if prior.gnss_valid else prior.world_T_vehicle\n"
+    "{indent}rng = np.random.default_rng(prior.frame)\n"
+    "{indent}candidates = np.repeat(centre[None], 16, axis=0)  # (N, 4, 4)\n"
+    "{indent}candidates[1:, :2, 3] += rng.normal(0.0, 0.3, (15, 2))"
 )
 
 

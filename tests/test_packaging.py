@@ -73,8 +73,17 @@ def test_plugin_runs_beside_a_users_optimizers_py(installed_plugin: Path, tmp_pa
     assert all(isinstance(s[2], float) and s[2] == s[2] for s in out["steps"])  # finite
 
 
-#: What the build reads: the metadata, its readme and the three source folders.
-_BUILD_INPUTS = ("pyproject.toml", "README.md", "stereoloc_gym", "optimizers", "scenarios")
+#: What the build reads: the metadata, its readme, the licences and the three source folders.
+_BUILD_INPUTS = (
+    "pyproject.toml",
+    "README.md",
+    "LICENSE",
+    "LICENSES",
+    "MANIFEST.in",
+    "stereoloc_gym",
+    "optimizers",
+    "scenarios",
+)
 
 
 @pytest.mark.slow
@@ -114,3 +123,10 @@ def test_wheel_holds_the_package_only(tmp_path: Path) -> None:
     assert "stereoloc_gym/scenarios/urban_grid.toml" in tomls
     assert tomls <= scenarios, sorted(tomls - scenarios)
     assert "stereoloc_gym/errors.py" in names
+    # the metadata names every licence of what the wheel holds, with their files
+    with zipfile.ZipFile(wheel) as zf:
+        meta = zf.read(f"stereoloc_gym-{version}.dist-info/METADATA").decode("utf-8")
+    assert "License-Expression: MIT AND CC-BY-4.0 AND CC-BY-NC-SA-3.0" in meta.splitlines()
+    for name in ("LICENSE", "LICENSES/CC-BY-4.0.txt", "LICENSES/CC-BY-NC-SA-3.0.txt"):
+        assert f"License-File: {name}" in meta.splitlines()
+        assert f"stereoloc_gym-{version}.dist-info/licenses/{name}" in names
