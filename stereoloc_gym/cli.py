@@ -276,7 +276,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
     grab = _frame_grabber(env) if args.gif else None
     try:
         result = run_episode(grab if grab is not None else env, optimizer=args.optimizer,
-                             seed=args.seed)  # fmt: skip
+                             seed=args.seed, tracker_errors="raise")  # fmt: skip
     finally:
         env.close()
     d = result.to_json_dict()

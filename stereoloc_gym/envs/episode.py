@@ -126,6 +126,7 @@ def run_episode(
     seed: int = 0,
     *,
     optimizer_params: dict[str, Any] | None = None,
+    tracker_errors: str = "miss",
     **overrides: Any,
 ) -> EpisodeResult:
     """Run one ``StereoLoc-v0`` episode with the :class:`Tracker`.
@@ -140,6 +141,10 @@ def run_episode(
             scenario's ``tracker.optimizer``.
         seed: episode seed; the optimizer's Generator is spawned from ``env.np_random``.
         optimizer_params: the optimizer's parameters.
+        tracker_errors: ``"miss"`` (the benchmark's rule): a tracker that raises a
+            :class:`~stereoloc_gym.errors.StereoLocError` stops, its remaining frames
+            are misses and ``stop_reason`` says why; ``"raise"``: the error propagates
+            (``stereoloc episode`` uses it, so a plugin's bug is shown, not scored).
         **overrides: scenario overrides (``episode_frames=35``, ``tracker__budget=50``).
 
     Returns:
@@ -151,6 +156,8 @@ def run_episode(
     """
     from stereoloc_gym.envs.stereoloc import StereoLocEnv
 
+    if tracker_errors not in ("miss", "raise"):
+        raise InvalidValueError(f"tracker_errors must be 'miss' or 'raise', got {tracker_errors!r}")
     own = isinstance(env, str)
     if own:
         env = gym.make(env, scenario=scenario, **overrides)
@@ -175,6 +182,8 @@ def run_episode(
             except BootstrapError:
                 raise
             except StereoLocError as exc:
+                if tracker_errors == "raise":
+                    raise
                 stop_reason = f"frame {k}: the tracker raised {type(exc).__name__}: {exc}"
                 break
             if not u.pose_in_box(ts.estimate):
