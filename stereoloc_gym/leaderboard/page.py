@@ -247,8 +247,8 @@ _CAPTIONS = {
     "shaded: GNSS outage.",
     "tracks": "Estimated vs true track, top-down (one seed per optimizer).",
     "ecdf": "ECDF of per-frame translation errors (all seeds pooled).",
-    "accuracy_speed": "Mean translation error against ms per frame "
-    "(large: mean, small: seeds, bars: std).",
+    "accuracy_speed": "Recall at 0.5 m / 5° (older rows: mean translation error) against "
+    "ms per frame (large: mean, small: seeds, bars: std).",
 }
 
 

@@ -9,7 +9,8 @@
   (each optimizer's lowest ok seed);
 * ``<gid>_ecdf.png``: the ECDF of per-frame translation errors per optimizer (all seeds
   pooled, log x);
-* ``<gid>_accuracy_speed.png``: mean translation error against ms per frame (log x),
+* ``<gid>_accuracy_speed.png``: recall at 0.5 m / 5° (older rows: mean translation error)
+  against ms per frame (log x),
   one point per optimizer with its seeds and std bars.
 
 A plot without data still gets a file, saying what is missing, so the page's images
@@ -195,10 +196,14 @@ def plot_ecdf(ax, cells, steps, opts) -> None:
 
 
 def plot_accuracy_speed(ax, cells, opts) -> None:
+    """The ranking metric against ms per frame: recall at 0.5 m / 5 deg for scored rows
+    (rows written before the score: mean translation error)."""
     any_data = False
+    scored = all("recall_0.5m_5deg" in (c.get("summary") or {}) for c in _ok(cells))
+    key = "recall_0.5m_5deg" if scored else "mean_translation_m"
     for opt, cs in _by_opt(_ok(cells)).items():
         pts = [((c.get("summary") or {}).get("ms_per_frame"),
-                (c.get("summary") or {}).get("mean_translation_m")) for c in cs]  # fmt: skip
+                (c.get("summary") or {}).get(key)) for c in cs]  # fmt: skip
         pts = np.array([(_f(a), _f(b)) for a, b in pts], dtype=float).reshape(-1, 2)
         pts = pts[np.all(np.isfinite(pts), axis=1) & (pts[:, 0] > 0)]
         if len(pts) == 0:
@@ -220,7 +225,8 @@ def plot_accuracy_speed(ax, cells, opts) -> None:
         ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.tick_params(axis="x", which="minor", labelsize=7)
     ax.set_xlabel("ms per frame (log)")
-    ax.set_ylabel("mean translation error [m]")
+    ax.set_ylabel("recall at 0.5 m / 5° (tracked frames)" if scored
+                  else "mean translation error [m]")  # fmt: skip
     ax.legend(fontsize=7.5, loc="best")
 
 
