@@ -1,7 +1,7 @@
 """Budget sweeps: the primary metric against the evaluation budget, per tracker.
 
-A sweep is a set of result rows of one suite, scenario, dataset and bench group (or
-table tag) whose overrides differ only in ``tracker.budget`` (``row["overrides"]`` is
+A sweep is a set of result rows of one suite, scenario, dataset and table tag (or,
+rows without one, bench group) whose overrides differ only in ``tracker.budget`` (``row["overrides"]`` is
 nested: ``{"tracker": {"budget": 50}, ...}``), with two budgets at least. Pure functions.
 """
 
@@ -66,7 +66,9 @@ def budget_sweeps(rows: Sequence[Mapping], key: str = PRIMARY) -> list[Sweep]:
         b = budget_of(r)
         if b is None:
             continue
-        name = str(r.get("group") or r.get("table") or "")
+        # a suite gives each budget its own group (one overrides table per group), so
+        # the groups of a sweep share their table tag
+        name = str(r.get("table") or r.get("group") or "")
         k = (str(r.get("suite") or ""), str(r.get("scenario")), str(r.get("dataset") or ""),
              name, _rest_of_overrides(r.get("overrides")))  # fmt: skip
         found.setdefault(k, {}).setdefault(b, []).append(r)

@@ -125,3 +125,22 @@ def test_budget_sweeps_group_rows_differing_only_in_the_budget():
 def test_budget_sweep_without_the_metric_is_left_out():
     rows = [_cell("a", 0, None, overrides={"tracker": {"budget": b}}) for b in (25, 50)]
     assert budget_sweeps(rows) == []
+
+
+def test_the_shipped_full_suite_makes_one_sweep_of_its_budget_groups():
+    """A suite gives each budget its own group (one overrides table per group): the
+    groups of one table tag whose overrides differ only in the budget are one sweep."""
+    from stereoloc_gym.bench.suites import load_suite
+
+    rows = []
+    for c in load_suite("full").cells():
+        if "anytime" in c.tables:
+            budget = c.overrides["tracker"]["budget"]
+            rows.append({**_cell(c.optimizer, c.seed, min(1.0, budget / 1000.0),
+                                 overrides=c.overrides),
+                         "group": c.group, "table": c.table, "suite": "full",
+                         "dataset": c.dataset})  # fmt: skip
+    (s,) = budget_sweeps(rows)
+    assert s.budgets == [25.0, 50.0, 100.0, 250.0, 500.0, 1000.0]
+    assert sorted(s.points) == ["mpml", "pf", "pso"]
+    assert [p[1] for p in s.points["pf"]] == pytest.approx([0.025, 0.05, 0.1, 0.25, 0.5, 1.0])
