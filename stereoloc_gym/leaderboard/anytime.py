@@ -1,8 +1,9 @@
 """Budget sweeps: the primary metric against the evaluation budget, per tracker.
 
-A sweep is a set of result rows of one suite, scenario, dataset and table tag (or,
-rows without one, bench group) whose overrides differ only in ``tracker.budget`` (``row["overrides"]`` is
-nested: ``{"tracker": {"budget": 50}, ...}``), with two budgets at least. Pure functions.
+A sweep is a set of result rows of one suite, scenario, dataset and table tag (or, for
+rows without one, bench group) whose overrides differ only in ``tracker.budget``
+(``row["overrides"]`` is nested: ``{"tracker": {"budget": 50}, ...}``), with two budgets
+at least. Pure functions.
 """
 
 from __future__ import annotations
