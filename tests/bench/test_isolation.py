@@ -138,6 +138,7 @@ def _by_optimizer(out: Path) -> dict[str, list[dict]]:
 DIED = "worker process died (signal 9 SIGKILL) twice running it"
 
 
+@pytest.mark.slow  # real worker processes rendering real episodes: about 1.5 min
 @pytest.mark.parametrize(("workers", "seeds"), [(2, [0, 1]), (1, [0])])
 def test_a_cell_that_kills_its_worker_fails_alone(tmp_path, bad_plugins, workers, seeds):
     """With 2 workers the ``patient`` cell runs beside the first killer and outlives it."""
@@ -171,6 +172,7 @@ def test_a_cell_that_kills_its_worker_fails_alone(tmp_path, bad_plugins, workers
     assert {r["cell_id"]: r for r in again["sa"]} == before  # untouched, not doubled
 
 
+@pytest.mark.slow  # waits out a 40 s limit: about 1 min
 def test_a_cell_that_never_returns_times_out(tmp_path, bad_plugins):
     """Through the CLI: ``--cell-timeout 40`` kills the sleeper's cell and the suite goes
     on in a fresh process (one worker: the limit is far above the ok cells' run time

@@ -267,13 +267,14 @@ def test_page_renders_in_headless_chromium(built, tmp_path, width):
     tests/leaderboard/test_page.py (test_layout_at_800_and_1600_px)."""
     if not Path(CHROMIUM).exists():
         pytest.skip(f"{CHROMIUM} not installed (apt-get install -y chromium)")
-    shot = _shoot((built / "index.html").as_uri(), tmp_path / "page.png", width)
-    assert shot.shape[:2] == (2000, width)
+    # tall enough to hold the tables, their notes and the first row of plots at both widths
+    shot = _shoot((built / "index.html").as_uri(), tmp_path / "page.png", width, 3200)
+    assert shot.shape[:2] == (3200, width)
     assert shot.std() > 20, "the screenshot is blank"
     # the same page with its PNGs missing: the figures must be what differs
     bare = tmp_path / "bare"
     shutil.copytree(built, bare, ignore=shutil.ignore_patterns("*.png"))
-    noimg = _shoot((bare / "index.html").as_uri(), tmp_path / "noimg.png", width)
+    noimg = _shoot((bare / "index.html").as_uri(), tmp_path / "noimg.png", width, 3200)
     diff = np.abs(shot - noimg).max(axis=2) > 30
     assert diff[:400].mean() < 0.01, "the header part should not change"
     assert diff.mean() > 0.05, "the plots did not load (page looks the same without them)"
