@@ -509,6 +509,7 @@ def test_select_groups(tmp_path):
         suites.select_groups(suite, ["nope"])
 
 
+@pytest.mark.slow  # a calibration bench run
 def test_calibration_cells_run_and_reach_the_leaderboard(tmp_path):
     from stereoloc_gym.leaderboard.build import build_leaderboard
 

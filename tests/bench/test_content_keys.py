@@ -71,6 +71,7 @@ def _edit(path: Path, old: str, new: str) -> None:
     path.write_text(text.replace(old, new, 1))
 
 
+@pytest.mark.slow  # three bench runs of real episodes: about 25 s
 def test_edits_recompute_only_their_cells_and_keep_old_rows(tmp_path, capsys):
     from stereoloc_gym.cli import main
 

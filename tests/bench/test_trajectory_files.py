@@ -4,6 +4,7 @@ the same poses, which ``stereoloc eval`` scores as the bench did."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from stereoloc_gym.bench.results import (
     read_kitti,
@@ -40,6 +41,7 @@ scenario = "urban_grid"
 """
 
 
+@pytest.mark.slow  # a bench run of real episodes
 def test_every_cell_writes_kitti_files_that_match_its_tum_files(tmp_path):
     suite = tmp_path / "tiny_traj.toml"
     suite.write_text(SUITE)

@@ -86,6 +86,7 @@ def test_a_tracker_that_raises_leaves_misses_at_the_cap(registered):
     assert d[PRIMARY_METRIC] <= len(played) / (FRAMES - 3)
 
 
+@pytest.mark.slow  # six rendered episodes: about 20 s
 @pytest.mark.parametrize("name", ["dead_reckoning", "gnss_kf", "random"])
 def test_baselines_run_and_are_scored_alike(name):
     res = run_episode(optimizer=name, seed=1, **KW)
@@ -101,6 +102,7 @@ def test_baselines_run_and_are_scored_alike(name):
     assert np.array_equal(again.estimates, res.estimates)
 
 
+@pytest.mark.slow  # two rendered episodes
 def test_gnss_kf_uses_gnss_on_tracked_frames_and_dead_reckoning_does_not():
     kw = dict(KW, outages={"intervals_s": [[0.25, 1.2]]})  # GNSS back at frame 12
     gk = run_episode(optimizer="gnss_kf", seed=2, **kw)
