@@ -169,7 +169,7 @@ def test_quick_suite_shape():
     o = cells[0].overrides
     assert o["episode_frames"] >= 100
     assert o["tracker"]["budget"] == 250  # the seed paper's per-frame budget
-    (start, end), = o["outages"]["intervals_s"]
+    ((start, end),) = o["outages"]["intervals_s"]
     assert start < end < o["episode_frames"] / 10.0  # GNSS comes back before the end
 
 
