@@ -30,6 +30,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
+from stereoloc_gym.core.scoring import PRIMARY_METRIC
+from stereoloc_gym.leaderboard.stats import has_scores
+
 #: Fixed colours for the built-in optimizers; others take the rest of tab10 by name.
 COLORS = {
     "pso": "#1f77b4", "mpml": "#d62728", "spsl": "#2ca02c", "pf": "#ff7f0e",
@@ -199,8 +202,8 @@ def plot_accuracy_speed(ax, cells, opts) -> None:
     """The ranking metric against ms per frame: recall at 0.5 m / 5 deg for scored rows
     (rows written before the score: mean translation error)."""
     any_data = False
-    scored = all("recall_0.5m_5deg" in (c.get("summary") or {}) for c in _ok(cells))
-    key = "recall_0.5m_5deg" if scored else "mean_translation_m"
+    scored = has_scores(cells)
+    key = PRIMARY_METRIC if scored else "mean_translation_m"
     for opt, cs in _by_opt(_ok(cells)).items():
         pts = [((c.get("summary") or {}).get("ms_per_frame"),
                 (c.get("summary") or {}).get(key)) for c in cs]  # fmt: skip

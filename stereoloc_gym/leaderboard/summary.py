@@ -22,11 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import rankdata
 
+from stereoloc_gym.core.scoring import PRIMARY_METRIC
 from stereoloc_gym.leaderboard.stats import Group
 from stereoloc_gym.leaderboard.tables import Table
 
 #: The summary key every ranking here is by (higher is better).
-PRIMARY = "recall_0.5m_5deg"
+PRIMARY = PRIMARY_METRIC
 
 
 def tracker_of(row: Mapping) -> str:

@@ -25,13 +25,11 @@ from typing import Any
 import numpy as np
 
 from stereoloc_gym.config.schema import TrackerConfig
-from stereoloc_gym.config.validation import check_tracker_config
 from stereoloc_gym.core.geometry import matrix_to_xyzrpy, perturb
 from stereoloc_gym.errors import InvalidValueError
-from stereoloc_gym.localization.problem import LocalizationProblem
-from stereoloc_gym.tracking.policy import BootstrapPolicy
+from stereoloc_gym.localization.problem import LocalizationProblem, Prior
 from stereoloc_gym.tracking.task import odometry_delta
-from stereoloc_gym.tracking.tracker import Tracker, TrackStep
+from stereoloc_gym.tracking.tracker import FloatArray, Tracker, TrackStep
 
 #: Tracker names that are not optimizers of the depth tracker.
 BASELINE_TRACKERS = ("dead_reckoning", "gnss_kf")
@@ -56,19 +54,16 @@ class _NoOptimizerTracker(Tracker):
             raise InvalidValueError(
                 f"tracker {self.name!r} takes no parameters, got {sorted(params)}"
             )
-        check_tracker_config(cfg)
-        self.cfg = cfg
+        self._start_episode(cfg)
         self.optimizer_name = self.name
         self.optimizer = None
-        self.policy = BootstrapPolicy(cfg.bootstrap_frames, cfg.reinit_on_gnss_return)
-        self.kalman = None
-        self.init_frames: list[int] = []
-        self.modes = []
-        self._history = []
-        self._last_rp = (0.0, 0.0)
 
     def _on_initialize(self, frame: int) -> None:
         pass
+
+    def _dead_reckon(self, p: Prior) -> FloatArray:
+        """The previous estimate moved by this frame's odometry arc."""
+        return perturb(self._history[-1], odometry_delta(p.speed_mps, p.yaw_rate_rps, p.dt_s))
 
 
 class DeadReckoningTracker(_NoOptimizerTracker):
@@ -81,7 +76,7 @@ class DeadReckoningTracker(_NoOptimizerTracker):
     ) -> TrackStep:
         p = problem.prior
         t0 = time.perf_counter()
-        est = perturb(self._history[-1], odometry_delta(p.speed_mps, p.yaw_rate_rps, p.dt_s))
+        est = self._dead_reckon(p)
         ms = (time.perf_counter() - t0) * 1e3
         return TrackStep(p.frame, "track", est, 0, ms, None, initialize, 0)
 
@@ -107,7 +102,7 @@ class GnssKalmanTracker(_NoOptimizerTracker):
             self._last_rp = (float(g[3]), float(g[4]))
             est = kf.pose(*self._last_rp)
         else:  # an outage: odometry from the last estimate, as dead_reckoning
-            est = perturb(self._history[-1], odometry_delta(p.speed_mps, p.yaw_rate_rps, p.dt_s))
+            est = self._dead_reckon(p)
         ms = (time.perf_counter() - t0) * 1e3
         return TrackStep(p.frame, "track", est, 0, ms, None, initialize, 0)
 

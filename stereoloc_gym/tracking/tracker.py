@@ -124,10 +124,14 @@ class Tracker:
         rng: np.random.Generator,
         **optimizer_params: Any,
     ) -> None:
-        check_tracker_config(cfg)
-        self.cfg = cfg
+        self._start_episode(cfg)
         self.optimizer_name = optimizer_name or cfg.optimizer
         self.optimizer = make_optimizer(self.optimizer_name, rng, **optimizer_params)
+
+    def _start_episode(self, cfg: TrackerConfig) -> None:
+        """The episode state every tracker of this loop starts from (optimizer aside)."""
+        check_tracker_config(cfg)
+        self.cfg = cfg
         self.policy = BootstrapPolicy(cfg.bootstrap_frames, cfg.reinit_on_gnss_return)
         self.kalman: PoseKalman | None = None
         self.init_frames: list[int] = []
