@@ -135,7 +135,7 @@ def load_depth(
     if path.suffix.lower() == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, EOFError) as exc:
             raise RecordingError(
                 f"frame {frame_id}: {path} is not a readable .npy ({exc})"
             ) from None

@@ -26,6 +26,52 @@ ROTATION_TOL = 1e-3
 _TIMESTAMP = re.compile(r"^(\d{4}-\d{2}-\d{2} \d{2}:\d{2}:\d{2})(?:\.(\d{1,9}))?$")
 
 
+def read_text(path: Path, what: str) -> str:
+    """The text of a small KITTI file, or an error naming it.
+
+    Args:
+        path: the file.
+        what: what it should be (``"calibration file"``), for the message.
+
+    Raises:
+        RecordingError: the file cannot be read or is not text (UTF-8), naming the file
+            and the byte at fault.
+    """
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise RecordingError(
+            f"{path}: not a text {what} (byte {exc.start} is 0x{exc.object[exc.start]:02x}, "
+            "not UTF-8 text)"
+        ) from None
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read the {what}: {exc.strerror or exc}") from None
+
+
+def check_intrinsics(P: NDArray[np.float64], key: str, path: str | Path) -> None:
+    """Refuse a projection matrix whose focal lengths are not positive.
+
+    Args:
+        P: ``(3, 4)`` projection matrix of a rectified camera.
+        key: its entry in the calibration file (``"P0"``), for the message.
+        path: the file, for the message.
+
+    Raises:
+        RecordingError: ``fx = P[0, 0]`` or ``fy = P[1, 1]`` is not > 0, or the
+            bottom row is not ``[0, 0, 1, *]``; the message names the file and the key.
+    """
+    for name, v in (("fx", P[0, 0]), ("fy", P[1, 1])):
+        if not v > 0:
+            raise RecordingError(
+                f"{path}: {key!r}: focal length {name} = {float(v)!r} px, must be > 0"
+            )
+    if not np.allclose(P[2, :3], (0.0, 0.0, 1.0)):
+        raise RecordingError(
+            f"{path}: {key!r}: bottom row {P[2].tolist()} is not [0, 0, 1, t] (not a "
+            "rectified camera's projection)"
+        )
+
+
 def read_calib_file(path: str | Path) -> dict[str, str]:
     """Read a KITTI ``key: values`` calibration file.
 
@@ -43,7 +89,7 @@ def read_calib_file(path: str | Path) -> dict[str, str]:
     if not path.is_file():
         raise RecordingError(f"{path}: calibration file not found")
     out: dict[str, str] = {}
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text(path, "calibration file").splitlines(), start=1):
         if not line.strip():
             continue
         key, sep, value = line.partition(":")
@@ -132,7 +178,7 @@ def read_kitti_poses(path: str | Path) -> NDArray[np.float64]:
     if not path.is_file():
         raise RecordingError(f"{path}: pose file not found")
     poses = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text(path, "pose file").splitlines(), start=1):
         if not line.strip():
             raise RecordingError(f"{path}, line {lineno}: empty line in a pose file")
         try:
@@ -168,7 +214,7 @@ def read_times_txt(path: str | Path) -> NDArray[np.float64]:
     """
     path = Path(path)
     out = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text(path, "times file").splitlines(), start=1):
         try:
             v = float(line)
         except ValueError:
@@ -202,7 +248,7 @@ def read_kitti_timestamps(path: str | Path) -> NDArray[np.int64]:
     if not path.is_file():
         raise RecordingError(f"{path}: timestamps file not found")
     out: list[int] = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text(path, "timestamps file").splitlines(), start=1):
         m = _TIMESTAMP.match(line.strip())
         if m is None:
             raise RecordingError(
@@ -235,7 +281,7 @@ def read_kitti_gps(path: str | Path) -> tuple[NDArray[np.float64], NDArray[np.fl
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: GPS file not found")
-    lines = path.read_text().splitlines()
+    lines = read_text(path, "GPS file").splitlines()
     if not lines or lines[0].replace(" ", "") != "Time,X,Y,Z":
         raise RecordingError(f"{path}, line 1: expected the header 'Time,X,Y,Z'")
     rows = []

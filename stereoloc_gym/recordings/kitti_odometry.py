@@ -55,11 +55,13 @@ from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.recordings.frames import check_image_sizes
 from stereoloc_gym.recordings.kitti_files import (
     calib_matrix,
+    check_intrinsics,
     nearest_rotation,
     read_calib_file,
     read_kitti_poses,
     read_times_txt,
 )
+from stereoloc_gym.recordings.plausibility import check_pose_steps
 from stereoloc_gym.recordings.recording import Recording
 from stereoloc_gym.recordings.types import FrameFiles, RecordingError
 
@@ -191,6 +193,8 @@ def read_kitti_odometry(
     calib = read_calib_file(calib_path)
     P0 = calib_matrix(calib, "P0", (3, 4), calib_path)
     P1 = calib_matrix(calib, "P1", (3, 4), calib_path)
+    check_intrinsics(P0, "P0", calib_path)
+    check_intrinsics(P1, "P1", calib_path)
     if P1[0, 0] <= 0 or P0[0, 0] <= 0:
         raise RecordingError(f"{calib_path}: P0/P1 focal length is not positive")
     baseline = -P1[0, 3] / P1[0, 0]
@@ -253,6 +257,9 @@ def read_kitti_odometry(
     t = t_all[idx] - t_all[idx[0]]
     if np.any(np.diff(t) <= 0):
         raise RecordingError(f"{seq}: the selected frames' timestamps do not increase")
+    check_pose_steps(
+        kitti_T_cam0[idx, :3, 3], t, lambda j: f"{poses_path}, line {idx[j] + 1} (frame {idx[j]})"
+    )
     rig = StereoRig(
         width=width,
         height=height,

@@ -43,6 +43,7 @@ from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.recordings.frames import check_image_sizes
 from stereoloc_gym.recordings.kitti_files import (
     calib_matrix,
+    check_intrinsics,
     nearest_rotation,
     read_calib_file,
     read_kitti_timestamps,
@@ -111,6 +112,8 @@ def _rig(calib_dir: Path) -> tuple[StereoRig, NDArray[np.float64]]:
     R_rect = rigid_from_rt(
         nearest_rotation(calib_matrix(cam, "R_rect_00", (3, 3), cam_path)), np.zeros(3)
     )
+    check_intrinsics(P0, "P_rect_00", cam_path)
+    check_intrinsics(P1, "P_rect_01", cam_path)
     if P0[0, 0] <= 0 or not np.isclose(P1[0, 0], P0[0, 0]):
         raise RecordingError(f"{cam_path}: P_rect_00/P_rect_01 focal lengths differ or are <= 0")
     baseline = -P1[0, 3] / P1[0, 0]

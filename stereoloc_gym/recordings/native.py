@@ -79,6 +79,12 @@ from PIL import Image
 
 from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.errors import ExistingOutputError, InvalidValueError, StateError
+from stereoloc_gym.recordings.geodetic import (
+    check_geodetic,
+    check_geodetic_origin,
+    geodetic_to_local,
+)
+from stereoloc_gym.recordings.plausibility import check_pose_steps
 from stereoloc_gym.recordings.recording import Recording
 from stereoloc_gym.recordings.types import FrameFiles, RecordedGnss, RecordingError
 
@@ -87,6 +93,8 @@ FORMAT_VERSION = 1
 
 POSE_COLUMNS = ("t_s",) + tuple(f"T{r}{c}" for r in range(3) for c in range(4))
 GNSS_COLUMNS = ("t_s", "valid", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad", "sigma_m")
+#: ``gnss.csv`` with WGS-84 fixes instead of world positions (needs ``geodetic_origin``).
+GNSS_GEODETIC_COLUMNS = ("t_s", "valid", "lat_deg", "lon_deg", "alt_m", *GNSS_COLUMNS[5:])
 ODOMETRY_COLUMNS = ("t_s", "speed_mps", "yaw_rate_rps")
 _RIG_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "baseline_m", "max_depth_m")
 _CHANNEL_TYPES = {
@@ -104,6 +112,7 @@ _T_TOL_S = 1e-6
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "GNSS_GEODETIC_COLUMNS",
     "NativeLogWriter",
     "load_disparity_file",
     "read_native",
@@ -128,7 +137,7 @@ def load_disparity_file(path: Path) -> NDArray[np.float32]:
     """
     try:
         d = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         raise RecordingError(f"{path}: cannot read the disparity map: {exc}") from None
     if d.dtype != np.float32 or d.ndim != 2:
         raise RecordingError(f"{path}: expected (H, W) float32 disparity, got {d.dtype} {d.shape}")
@@ -279,6 +288,15 @@ def _read_csv(path: Path, columns: tuple[str, ...], num_frames: int) -> NDArray[
     return out
 
 
+def _csv_header(path: Path) -> tuple[str, ...]:
+    """The stripped header fields of a CSV file (empty for a missing or empty file)."""
+    if not path.is_file():
+        return ()
+    with open(path, newline="") as fh:
+        first = next(csv.reader(fh), [])
+    return tuple(c.strip() for c in first)
+
+
 def _check_times(t: NDArray[np.float64], path: Path) -> None:
     back = np.flatnonzero(np.diff(t) <= 0)
     if back.size:
@@ -315,7 +333,7 @@ def _array_shape(path: Path, what: str, k: int) -> tuple[int, ...]:
         raise _fail(path, f"missing: the {what} of frame {k}")
     try:
         return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         raise _fail(path, f"frame {k}: not a readable .npy file ({exc})") from None
 
 
@@ -390,11 +408,16 @@ def read_native(path: str | Path) -> Recording:
     poses = np.empty((n, 4, 4))
     for k in range(n):
         poses[k] = _check_rigid(P[k, 1:].reshape(3, 4), ppath, f"line {k + 2} (frame {k})")
+    check_pose_steps(poses[:, :3, 3], t, lambda k: f"{ppath}: line {k + 2} (frame {k})")
+    geo = m.get("geodetic_origin")
+    if geo is not None:
+        geo = check_geodetic_origin(geo, f"{mpath}: geodetic_origin")
 
     gnss = None
     if "gnss" in ch:
         gpath = root / "gnss.csv"
-        G = _read_csv(gpath, GNSS_COLUMNS, n)
+        geodetic = _csv_header(gpath) == GNSS_GEODETIC_COLUMNS
+        G = _read_csv(gpath, GNSS_GEODETIC_COLUMNS if geodetic else GNSS_COLUMNS, n)
         _check_same_times(G[:, 0], t, gpath)
         bad = np.flatnonzero((G[:, 1] != 0) & (G[:, 1] != 1))
         if bad.size:
@@ -409,6 +432,8 @@ def read_native(path: str | Path) -> Recording:
             raise _fail(
                 gpath, f"line {k + 2} (frame {k}): sigma_m = {float(G[k, 8])!r} must be >= 0"
             )
+        if geodetic:
+            G[:, 2:5] = _geodetic_rows(G, valid, geo, gpath, mpath)
         keep = valid[:, None]
         gnss = RecordedGnss(
             valid=valid,
@@ -428,13 +453,6 @@ def read_native(path: str | Path) -> Recording:
         vTl = _check_rigid(
             _matrix(m.get("vehicle_T_lidar"), 4, mpath, "vehicle_T_lidar"), mpath, "vehicle_T_lidar"
         )
-    geo = m.get("geodetic_origin")
-    if geo is not None:
-        ok = isinstance(geo, list) and len(geo) == 3
-        ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in geo)
-        if not ok:
-            raise _fail(mpath, f"geodetic_origin: expected [lat_deg, lon_deg, alt_m], got {geo!r}")
-        geo = (float(geo[0]), float(geo[1]), float(geo[2]))
     bounds = m.get("bounds_xy")
     if bounds is not None:
         b = np.asarray(bounds, dtype=object)
@@ -474,6 +492,27 @@ def read_native(path: str | Path) -> Recording:
     )
 
 
+def _geodetic_rows(
+    G: NDArray[np.float64],
+    valid: NDArray[np.bool_],
+    origin: tuple[float, float, float] | None,
+    gpath: Path,
+    mpath: Path,
+) -> NDArray[np.float64]:
+    """``(N, 3)`` world positions of the valid WGS-84 fixes of ``gnss.csv`` (zeros else)."""
+    if origin is None:
+        raise _fail(
+            gpath, "line 1: latitude/longitude columns need the world frame's geodetic_origin "
+            f"in {mpath}"
+        )  # fmt: skip
+    for k in np.flatnonzero(valid):
+        check_geodetic(*(float(v) for v in G[k, 2:5]), f"{gpath}: line {k + 2} (frame {k})")
+    out = np.zeros((len(G), 3))
+    if valid.any():
+        out[valid] = geodetic_to_local(G[valid, 2], G[valid, 3], G[valid, 4], origin)
+    return out
+
+
 # --------------------------------------------------------------------------- writing
 
 
@@ -505,6 +544,9 @@ class NativeLogWriter:
             ``"simulated"``), written to the manifest.
         vehicle_T_lidar: ``(4, 4)`` lidar pose, when frames carry scans.
         geodetic_origin: ``(lat_deg, lon_deg, alt_m)`` of the world origin.
+        gnss_geodetic: the frames' GNSS positions are ``(lat_deg, lon_deg, alt_m)``
+            (written as such, with :data:`GNSS_GEODETIC_COLUMNS`; the reader turns them
+            into the world frame with ``geodetic_origin``, which is then required).
         bounds_xy: ``(2, 2)`` world extent, metres.
         notes: free text for the manifest.
 
@@ -524,6 +566,7 @@ class NativeLogWriter:
         gnss_origin: str = "receiver",
         vehicle_T_lidar: NDArray[np.float64] | None = None,
         geodetic_origin: tuple[float, float, float] | None = None,
+        gnss_geodetic: bool = False,
         bounds_xy: NDArray[np.float64] | None = None,
         notes: tuple[str, ...] | list[str] = (),
     ) -> None:
@@ -539,7 +582,12 @@ class NativeLogWriter:
         self.overwrite = overwrite
         self.gnss_origin = gnss_origin
         self.vehicle_T_lidar = vehicle_T_lidar
+        if geodetic_origin is not None:
+            geodetic_origin = check_geodetic_origin(list(geodetic_origin), "geodetic_origin")
+        elif gnss_geodetic:
+            raise InvalidValueError("gnss_geodetic needs the geodetic_origin of the world frame")
         self.geodetic_origin = geodetic_origin
+        self.gnss_geodetic = gnss_geodetic
         self.bounds_xy = bounds_xy
         self.notes = list(notes)
         self.out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -694,7 +742,8 @@ class NativeLogWriter:
             ch = self._channels
             self._write_csv("poses.csv", POSE_COLUMNS, self._poses)
             if "gnss" in ch:
-                self._write_csv("gnss.csv", GNSS_COLUMNS, self._gnss)
+                cols = GNSS_GEODETIC_COLUMNS if self.gnss_geodetic else GNSS_COLUMNS
+                self._write_csv("gnss.csv", cols, self._gnss)
             if "odometry" in ch:
                 self._write_csv("odometry.csv", ODOMETRY_COLUMNS, self._odo)
             rig = self.rig

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+from stereoloc_gym.recordings.kitti_files import read_text
 from stereoloc_gym.recordings.types import RecordingError
 
 #: Earth radius of the KITTI devkit's Mercator projection, metres.
@@ -45,7 +46,7 @@ def read_oxts_dataformat(path: str | Path) -> tuple[str, ...]:
     if not path.is_file():
         raise RecordingError(f"{path}: OXTS dataformat file not found")
     names: list[str] = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text(path, "OXTS dataformat file").splitlines(), start=1):
         if not line.strip():
             continue
         name, sep, desc = line.partition(":")
@@ -82,7 +83,7 @@ def read_oxts_record(path: str | Path, fields: tuple[str, ...]) -> NDArray[np.fl
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: OXTS record not found")
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    lines = [ln for ln in read_text(path, "OXTS record").splitlines() if ln.strip()]
     if len(lines) != 1:
         raise RecordingError(f"{path}: expected one line of OXTS values, found {len(lines)}")
     try:

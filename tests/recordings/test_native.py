@@ -34,8 +34,11 @@ def _frames(rng: np.random.Generator):
     """``N`` frames of random content (exactly representable data is not needed:
     the format must round-trip any float64/float32)."""
     out = []
+    start = rng.normal(0, 50, 3)
     for k in range(N):
-        T = xyzrpy_to_matrix([*rng.normal(0, 50, 3), *rng.uniform(-3, 3, 3)])
+        # a drive: ~1 m a frame (the reader refuses implausible jumps)
+        xyz = start + [1.0 * k, 0.0, 0.0] + rng.normal(0, 0.2, 3)
+        T = xyzrpy_to_matrix([*xyz, *rng.uniform(-3, 3, 3)])
         left = rng.integers(0, 256, (RIG.height, RIG.width, 3), dtype=np.uint8)
         right = rng.integers(0, 256, (RIG.height, RIG.width), dtype=np.uint8)
         depth = rng.uniform(0, 60, (RIG.height, RIG.width)).astype(np.float32)
