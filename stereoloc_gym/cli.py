@@ -18,6 +18,9 @@ Commands (``stereoloc [--debug] COMMAND ...``; ``--debug`` may also follow the c
                    [--drift-lengths M,M,...] [--json]
     stereoloc export --scenario S --seed N --out DIR [--depth npy|png] [--frames N]
                      [--set KEY=VALUE ...] [--overwrite]
+    stereoloc import-bag BAG --out DIR --left-image T --right-image T --left-info T
+                         --right-info T --truth T [--truth-frames PARENT,CHILD]
+                         --vehicle-T-camera V [--gnss T] [--imu T] [--odometry T] [...]
 
 Exit codes: 0 success; 1 the run finished but some cells failed; 2 an error
 stereoloc-gym reports (any :class:`~stereoloc_gym.errors.StereoLocError`: an unknown
@@ -376,6 +379,71 @@ def cmd_export(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_import_bag(args: argparse.Namespace) -> int:
+    from stereoloc_gym.recordings.bag_import import BagTopics, import_bag
+
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise UsageError(f"{out} exists; pass --overwrite to replace it")
+    _output(out, "--out", "dir", replace_in_parent=True)
+    topics = BagTopics(
+        left_image=args.left_image, right_image=args.right_image, left_info=args.left_info,
+        right_info=args.right_info, truth=args.truth, truth_tf=args.truth_frames,
+        gnss=args.gnss, imu=args.imu, odometry=args.odometry,
+    )  # fmt: skip
+    res = import_bag(
+        args.bag, out, topics, vehicle_T_camera=args.vehicle_T_camera,
+        pair_tolerance_s=args.pair_tolerance, max_gap_s=args.max_gap,
+        geodetic_origin=args.geodetic_origin, gnss_sigma_m=args.gnss_sigma,
+        max_depth_m=args.max_depth, camera_height_m=args.camera_height,
+        overwrite=args.overwrite,
+    )  # fmt: skip
+    print(f"{res.path}: {res.frames} frames ({res.unpaired} left images without a right "
+          f"partner, {res.outside_truth} pairs outside the ground truth dropped)")  # fmt: skip
+    return EXIT_OK
+
+
+def _numbers(text: str, counts: tuple[int, ...]) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) not in counts or not all(math.isfinite(v) for v in vals):
+        want = " or ".join(str(c) for c in counts)
+        raise argparse.ArgumentTypeError(f"expected {want} comma-separated numbers, got {text!r}")
+    return vals
+
+
+def _vehicle_T_camera(text: str) -> Any:
+    import numpy as np
+
+    from stereoloc_gym.core.geometry import xyzrpy_to_matrix
+
+    v = _numbers(text, (6, 16))
+    if len(v) == 6:
+        return xyzrpy_to_matrix([*v[:3], *np.radians(v[3:])])
+    return np.asarray(v).reshape(4, 4)
+
+
+def _geodetic(text: str) -> tuple[float, float, float]:
+    lat, lon, alt = _numbers(text, (3,))
+    return lat, lon, alt
+
+
+def _frames_pair(text: str) -> tuple[str, str]:
+    parent, sep, child = text.partition(",")
+    if not sep or not parent.strip() or not child.strip():
+        raise argparse.ArgumentTypeError(f"expected PARENT,CHILD frame ids, got {text!r}")
+    return parent.strip(), child.strip()
+
+
+def _positive_float(text: str) -> float:
+    v = _numbers(text, (1,))[0]
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return v
+
+
 def _lengths_m(text: str) -> tuple[float, ...]:
     try:
         vals = tuple(float(v) for v in text.split(",") if v.strip())
@@ -586,6 +654,37 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenario override, e.g. stereo.mode=noise_model (repeatable)")  # fmt: skip
     x.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
     x.set_defaults(func=cmd_export)
+
+    ib = add_parser("import-bag", help="convert a ROS 1/ROS 2/MCAP bag into a native log")
+    ib.add_argument("bag", help="a ROS 1 .bag, a ROS 2 bag directory, a .db3 or .mcap file")
+    ib.add_argument("--out", required=True, help="log directory to create")
+    for flag, what in (("--left-image", "left rectified Image or CompressedImage"),
+                       ("--right-image", "right rectified Image or CompressedImage"),
+                       ("--left-info", "left CameraInfo"), ("--right-info", "right CameraInfo"),
+                       ("--truth", "ground truth: PoseStamped, Odometry or tf")):  # fmt: skip
+        ib.add_argument(flag, required=True, metavar="TOPIC", help=f"{what} topic")
+    ib.add_argument("--truth-frames", type=_frames_pair, metavar="PARENT,CHILD",
+                    help="the tf edge world -> vehicle (with a tf --truth topic)")  # fmt: skip
+    ib.add_argument("--vehicle-T-camera", type=_vehicle_T_camera, required=True, metavar="V",
+                    help="the left camera's optical frame in the vehicle frame: "
+                    "x,y,z,roll,pitch,yaw (m, deg) or 16 numbers of the 4x4, row-major")  # fmt: skip
+    ib.add_argument("--gnss", metavar="TOPIC", help="NavSatFix topic")
+    ib.add_argument("--imu", metavar="TOPIC", help="Imu topic (yaw rate, GNSS attitude)")
+    ib.add_argument("--odometry", metavar="TOPIC", help="Odometry topic (speed, yaw rate)")
+    ib.add_argument("--geodetic-origin", type=_geodetic, metavar="LAT,LON,ALT",
+                    help="the world frame's origin (default: the first valid fix)")  # fmt: skip
+    ib.add_argument("--gnss-sigma", type=_positive_float, metavar="M",
+                    help="GNSS 1-sigma, m (default: from each fix's covariance)")  # fmt: skip
+    ib.add_argument("--pair-tolerance", type=_positive_float, default=0.005, metavar="S",
+                    help="left/right stamp tolerance, s (default 0.005)")  # fmt: skip
+    ib.add_argument("--max-gap", type=_positive_float, default=1.0, metavar="S",
+                    help="longest truth/odometry gap to interpolate over, s (default 1)")  # fmt: skip
+    ib.add_argument("--max-depth", type=_positive_float, default=80.0, metavar="M",
+                    help="rig max_depth_m (default 80)")  # fmt: skip
+    ib.add_argument("--camera-height", type=_positive_float, default=1.6, metavar="M",
+                    help="rig camera_height_m (default 1.6)")  # fmt: skip
+    ib.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
+    ib.set_defaults(func=cmd_import_bag)
 
     ev = add_parser("eval", help="score a trajectory file against a ground-truth file")
     ev.add_argument("--gt", required=True, metavar="FILE", help="ground-truth trajectory")
