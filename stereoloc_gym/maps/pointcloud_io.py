@@ -5,10 +5,11 @@ Formats read by :func:`read_point_cloud` (chosen by the file suffix):
 - PLY (``.ply``): ``ascii``, ``binary_little_endian`` and ``binary_big_endian``; the
   ``x``, ``y``, ``z`` properties of the ``vertex`` element (other properties and
   elements are skipped; binary files whose elements before ``vertex`` have list
-  properties are refused).
-- PCD (``.pcd``): ``DATA ascii`` and ``DATA binary``, fields ``x``, ``y``, ``z`` of any
-  ``SIZE``/``TYPE``; ``DATA binary_compressed`` (LZF) raises a :class:`PointCloudError`
-  naming the file and the DATA type (convert with ``pcl_convert_pcd_ascii_binary``).
+  properties are refused). Element counts must be >= 0, and a binary file must hold
+  every element's bytes the header announces before ``vertex``.
+- PCD (``.pcd``): ``DATA ascii``, ``binary`` and ``binary_compressed`` (PCL's LZF of the
+  fields one after the other, read by :mod:`stereoloc_gym.maps.lzf`), fields ``x``,
+  ``y``, ``z`` of any ``SIZE``/``TYPE``.
 - LAS/LAZ (``.las``, ``.laz``) with ``laspy`` (and ``lazrs`` for LAZ): coordinates with
   the header's scale and offset applied.
 
@@ -100,6 +101,10 @@ def _read_ply(path: Path) -> NDArray[np.float64]:
                 elements.append((tok[1], int(tok[2]), []))
             except (IndexError, ValueError):
                 raise PointCloudError(f"{path}: header field 'element': bad {line!r}") from None
+            if elements[-1][1] < 0:
+                raise PointCloudError(
+                    f"{path}: header field {line!r}: the element count must be >= 0"
+                )
         elif tok[0] == "property":
             if not elements:
                 raise PointCloudError(f"{path}: header field 'property' before any element")
@@ -207,10 +212,48 @@ def _read_pcd(path: Path) -> NDArray[np.float64]:
             )
         rec = np.frombuffer(raw, dtype=dt, count=n, offset=body)
         return np.stack([rec[a].astype(np.float64).reshape(n) for a in "xyz"], axis=1)
+    if data == "binary_compressed":
+        return _pcd_compressed(path, raw, body, cols, n)
     raise PointCloudError(
-        f"{path}: header field 'DATA {data}' is not supported (ascii and binary are; convert "
-        "binary_compressed files first, e.g. with pcl_convert_pcd_ascii_binary)"
+        f"{path}: header field 'DATA {data}' is not supported (ascii, binary and "
+        "binary_compressed are)"
     )
+
+
+def _pcd_compressed(
+    path: Path, raw: bytes, body: int, cols: list[tuple[str, str, int]], n: int
+) -> NDArray[np.float64]:
+    """``DATA binary_compressed``: ``uint32`` compressed and decompressed sizes, then
+    LZF of the fields one after the other (all points' ``x``, then all ``y``, ...)."""
+    from stereoloc_gym.maps.lzf import LzfError, lzf_decompress
+
+    if len(raw) - body < 8:
+        raise PointCloudError(f"{path}: DATA binary_compressed: no size words after the header")
+    csize, usize = (int(v) for v in np.frombuffer(raw, "<u4", count=2, offset=body))
+    need = sum(np.dtype(d).itemsize * c for _, d, c in cols) * n
+    if usize != need:
+        raise PointCloudError(
+            f"{path}: DATA binary_compressed: decompressed size {usize} bytes, but header "
+            f"fields POINTS {n}, SIZE and COUNT need {need}"
+        )
+    if len(raw) - body - 8 < csize:
+        raise PointCloudError(
+            f"{path}: DATA binary_compressed: {csize} compressed bytes announced, the file "
+            f"has {len(raw) - body - 8}"
+        )
+    src = np.frombuffer(raw, np.uint8, count=csize, offset=body + 8)
+    try:
+        buf = lzf_decompress(src, usize) if n else np.empty(0, np.uint8)
+    except LzfError as exc:
+        raise PointCloudError(f"{path}: DATA binary_compressed: {exc}") from None
+    out, pos = {}, 0
+    for f, d, c in cols:
+        nbytes = np.dtype(d).itemsize * c * n
+        if f in "xyz" and len(f) == 1:
+            a = np.frombuffer(buf[pos : pos + nbytes].tobytes(), "<" + d).reshape(n, c)
+            out[f] = a[:, 0].astype(np.float64)
+        pos += nbytes
+    return np.stack([out[a] for a in "xyz"], axis=1)
 
 
 def _read_las(path: Path) -> NDArray[np.float64]:

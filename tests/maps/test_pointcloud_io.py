@@ -175,3 +175,59 @@ def test_reading_does_not_depend_on_the_suffix_case(tmp_path, points):
     write_point_cloud(tmp_path / "UP.PLY", points)
     assert Path(tmp_path / "UP.PLY").is_file()
     assert read_point_cloud(tmp_path / "UP.PLY").shape == (2000, 3)
+
+
+def test_pcd_binary_compressed_written_by_pypcd4(tmp_path, points):
+    """An independent writer (pypcd4, liblzf through python-neo-lzf), with an extra
+    field and repeated values (LZF back references that overlap their output)."""
+    pypcd4 = pytest.importorskip("pypcd4")
+    pts = points.astype(np.float32).copy()
+    pts[:500, 2] = 1.5  # long runs: back references
+    intensity = np.arange(len(pts), dtype=np.uint16) % 7
+    pc = pypcd4.PointCloud.from_points(
+        [pts[:, 0], pts[:, 1], pts[:, 2], intensity],
+        ("x", "y", "z", "intensity"),
+        (np.float32, np.float32, np.float32, np.uint16),
+    )
+    path = tmp_path / "c.pcd"
+    pc.save(path, encoding=pypcd4.Encoding.BINARY_COMPRESSED)
+    assert b"DATA binary_compressed" in path.read_bytes()[:400]
+    got = read_point_cloud(path)
+    np.testing.assert_array_equal(got, pts)
+
+
+def test_pcd_binary_compressed_from_hand_built_bytes(tmp_path):
+    """Bytes built from the PCD and LZF specs: a literal run, then a back reference
+    that repeats the first point's 12 bytes 3 more times (overlapping its output)."""
+    p = np.array([1.0, 2.0, 3.0], "<f4")
+    # field-major: x x x x y y y y z z z z; a literal of one x (4 bytes), a reference
+    # of 12 bytes at distance 4 (x repeated), then the same for y and z
+    body = b""
+    for v in p:
+        lit = struct.pack("<f", v)
+        # control byte: length-2 = 10 -> (7 << 5) then 10-7 = 3 extra; offset 4-1 = 3
+        body += bytes([len(lit) - 1]) + lit + bytes([(7 << 5) | 0, 10 - 7, 3])
+    head = _pcd_header(POINTS="4", WIDTH="4", DATA="binary_compressed").encode()
+    path = tmp_path / "hand.pcd"
+    path.write_bytes(head + struct.pack("<II", len(body), 48) + body)
+    np.testing.assert_array_equal(read_point_cloud(path), np.tile(p, (4, 1)))
+    # the same bytes with a reference before the start of the output
+    bad = bytearray(body)
+    bad[5 + 2] = 200  # the first reference's offset byte: distance 201 > 4 bytes written
+    path.write_bytes(head + struct.pack("<II", len(bad), 48) + bytes(bad))
+    with pytest.raises(PointCloudError, match=r"hand\.pcd: DATA binary_compressed: corrupt LZF"):
+        read_point_cloud(path)
+
+
+def test_ply_negative_vertex_count_before_faces_is_refused(tmp_path):
+    """``element vertex -1`` used to read the face bytes as 13 garbage points."""
+    face = struct.pack("<B3i", 3, 0, 1, 2) * 13
+    path = tmp_path / "neg.ply"
+    path.write_bytes(
+        b"ply\nformat binary_little_endian 1.0\nelement vertex -1\nproperty float x\n"
+        b"property float y\nproperty float z\nelement face 13\n"
+        b"property list uchar int vertex_indices\nend_header\n" + face
+    )
+    with pytest.raises(PointCloudError, match=r"neg\.ply: header field 'element vertex -1': "
+                       r"the element count must be >= 0"):  # fmt: skip
+        read_point_cloud(path)
