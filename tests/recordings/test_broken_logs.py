@@ -139,6 +139,46 @@ def test_calib_malformed_line(tmp_path):
     _raises(rf"{re.escape(str(calib))}, line 3: expected 'KEY: values'", _read, seq, poses)
 
 
+def test_calib_of_random_bytes_is_named(tmp_path):
+    seq, poses = _seq(tmp_path)
+    calib = seq / "calib.txt"
+    calib.write_bytes(np.random.default_rng(3).integers(128, 256, 300, dtype=np.uint8).tobytes())
+    _raises(rf"{re.escape(str(calib))}: not a text calibration file \(byte 0 is 0x", _read, seq,
+            poses)  # fmt: skip
+
+
+def test_calib_zero_focal_length_is_refused(tmp_path):
+    """``fy = 0`` used to be accepted and fail later as "point map has no points"."""
+    seq, poses = _seq(tmp_path)
+    calib = seq / "calib.txt"
+    lines = calib.read_text().splitlines(True)
+    vals = lines[0].split()
+    vals[6] = "0.0"  # P0[1, 1] = fy (after the "P0:" key)
+    lines[0] = " ".join(vals) + "\n"
+    calib.write_text("".join(lines))
+    _raises(rf"{re.escape(str(calib))}: 'P0': focal length fy = 0.0 px, must be > 0", _read,
+            seq, poses)  # fmt: skip
+
+
+def test_pose_file_jump_is_a_defect_of_the_file(tmp_path):
+    """A 500 m jump used to be scored as a tracker divergence."""
+    seq, poses = _seq(tmp_path, n=4)
+    lines = poses.read_text().splitlines()
+    vals = lines[2].split()
+    vals[3] = repr(float(vals[3]) + 500.0)  # frame 2's x
+    lines[2] = " ".join(vals)
+    poses.write_text("\n".join(lines) + "\n")
+    _raises(rf"{re.escape(str(poses))}, line 3 \(frame 2\): the ground truth jumps 50\d\.\d m "
+            r"in 0.1 s from the previous pose \(50\d\d m/s", _read, seq, poses)  # fmt: skip
+
+
+def test_empty_npy_depth_is_named(tmp_path):
+    path = tmp_path / "000000.npy"
+    path.write_bytes(b"")
+    _raises(rf"frame 0: {re.escape(str(path))} is not a readable .npy", load_depth, path,
+            frame_id="0")  # fmt: skip
+
+
 def test_times_txt_short_or_not_increasing(tmp_path):
     seq, poses = _seq(tmp_path)
     times = seq / "times.txt"

@@ -13,7 +13,10 @@ from PIL import Image
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.recordings.frames import load_depth, load_image
+from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.recordings.geodetic import local_to_geodetic
 from stereoloc_gym.recordings.native import (
+    GNSS_GEODETIC_COLUMNS,
     NativeLogWriter,
     load_disparity_file,
     read_native,
@@ -185,6 +188,18 @@ def _small_image(path: Path) -> None:
     Image.fromarray(np.zeros((20, 40, 3), np.uint8)).save(path / "left" / "000002.png")
 
 
+def _jump_500m(path: Path) -> None:
+    x = float((path / "poses.csv").read_text().splitlines()[3].split(",")[4])
+    _edit_csv(path / "poses.csv", 4, 4, repr(x + 500.0))
+
+
+def _geodetic_header(path: Path) -> None:
+    g = path / "gnss.csv"
+    rows = g.read_text().splitlines()
+    rows[0] = ",".join(GNSS_GEODETIC_COLUMNS)
+    g.write_text("\n".join(rows) + "\n")
+
+
 BROKEN = [
     ("no manifest", lambda p: (p / "manifest.json").unlink(), "manifest.json: missing"),
     ("format", lambda p: _edit_manifest(p, format="other"), "manifest.json: format"),
@@ -230,6 +245,42 @@ BROKEN = [
         r"depth/000001.npy: frame 1: depth map has shape \(3, 3\)",
     ),  # fmt: skip
     ("no csv", lambda p: (p / "gnss.csv").unlink(), "gnss.csv: missing"),
+    (
+        "empty npy",
+        lambda p: (p / "depth" / "000001.npy").write_bytes(b""),
+        r"depth/000001.npy: frame 1: not a readable .npy file",
+    ),  # fmt: skip
+    (
+        "nan origin",
+        lambda p: _edit_manifest(p, geodetic_origin=[float("nan"), 4.36, 0.0]),
+        r"manifest.json: geodetic_origin: latitude nan is not finite",
+    ),  # fmt: skip
+    (
+        "latitude range",
+        lambda p: _edit_manifest(p, geodetic_origin=[91.0, 4.36, 0.0]),
+        r"manifest.json: geodetic_origin: latitude 91.0 deg is outside \[-90, 90\]",
+    ),  # fmt: skip
+    (
+        "longitude range",
+        lambda p: _edit_manifest(p, geodetic_origin=[52.0, 181.0, 0.0]),
+        r"manifest.json: geodetic_origin: longitude 181.0 deg is outside \[-180, 180\]",
+    ),  # fmt: skip
+    (
+        "altitude",
+        lambda p: _edit_manifest(p, geodetic_origin=[52.0, 4.36, 52000.0]),
+        r"manifest.json: geodetic_origin: altitude 52000.0 m is not plausible",
+    ),  # fmt: skip
+    (
+        "jump",
+        _jump_500m,
+        r"poses.csv: line 4 \(frame 2\): the ground truth jumps 50\d.\d m in 0.\d+ s from "
+        r"the previous pose .*a defect of the pose file",
+    ),  # fmt: skip
+    (
+        "geodetic gnss without origin",
+        _geodetic_header,
+        r"gnss.csv: line 1: latitude/longitude columns need the world frame's geodetic_origin",
+    ),  # fmt: skip
 ]
 
 
@@ -257,3 +308,29 @@ def test_bad_frame_data_is_named_when_loaded(log):
 def test_missing_directory():
     with pytest.raises(RecordingError, match="no such log directory"):
         read_native("/nonexistent/log")
+
+
+def test_geodetic_gnss_is_turned_into_the_local_frame(tmp_path):
+    """WGS-84 fixes in gnss.csv (lat_deg, lon_deg, alt_m) come back in the local ENU
+    frame at geodetic_origin (pymap3d); an invalid row keeps zeros."""
+    frames = _frames(np.random.default_rng(3))
+    origin = (52.0116, 4.3571, 40.0)
+    enu = np.array([[0.0, 0.0, 0.0], [120.0, -35.0, 2.0], [0.0, 0.0, 0.0], [-800.0, 950.0, -4.0]])
+    geo = local_to_geodetic(enu, origin)
+    with NativeLogWriter(tmp_path / "g", RIG, 10.0, geodetic_origin=origin,
+                         gnss_geodetic=True) as w:  # fmt: skip
+        for k, (t, T, left, *_rest) in enumerate(frames):
+            w.add_frame(t, T, left, gnss=(k != 2, geo[k], np.zeros(3), 0.5))
+    head = (tmp_path / "g" / "gnss.csv").read_text().splitlines()[0]
+    assert head == ",".join(GNSS_GEODETIC_COLUMNS)
+    rec = read_native(tmp_path / "g")
+    assert rec.geodetic_origin == origin
+    assert rec.gnss.valid.tolist() == [True, True, False, True]
+    np.testing.assert_allclose(rec.gnss.position_m, enu, atol=1e-6)
+    # 800 m east of Delft is ~0.0117 deg of longitude: the fix is really geodetic
+    assert geo[3, 1] - origin[1] == pytest.approx(800 / (6378137 * np.cos(np.radians(52.01))) * 180
+                                                  / np.pi * -1, rel=5e-3)  # fmt: skip
+    with pytest.raises(InvalidValueError, match="gnss_geodetic needs the geodetic_origin"):
+        NativeLogWriter(tmp_path / "h", RIG, 10.0, gnss_geodetic=True)
+    with pytest.raises(RecordingError, match="geodetic_origin: latitude nan is not finite"):
+        NativeLogWriter(tmp_path / "h", RIG, 10.0, geodetic_origin=(float("nan"), 4.0, 0.0))
