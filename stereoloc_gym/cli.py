@@ -667,7 +667,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the tf edge world -> vehicle (with a tf --truth topic)")  # fmt: skip
     ib.add_argument("--vehicle-T-camera", type=_vehicle_T_camera, required=True, metavar="V",
                     help="the left camera's optical frame in the vehicle frame: "
-                    "x,y,z,roll,pitch,yaw (m, deg) or 16 numbers of the 4x4, row-major")  # fmt: skip
+                    "x,y,z,roll,pitch,yaw (m, deg) or 16 numbers of the 4x4, "
+                    "row-major")  # fmt: skip
     ib.add_argument("--gnss", metavar="TOPIC", help="NavSatFix topic")
     ib.add_argument("--imu", metavar="TOPIC", help="Imu topic (yaw rate, GNSS attitude)")
     ib.add_argument("--odometry", metavar="TOPIC", help="Odometry topic (speed, yaw rate)")
@@ -678,7 +679,8 @@ def build_parser() -> argparse.ArgumentParser:
     ib.add_argument("--pair-tolerance", type=_positive_float, default=0.005, metavar="S",
                     help="left/right stamp tolerance, s (default 0.005)")  # fmt: skip
     ib.add_argument("--max-gap", type=_positive_float, default=1.0, metavar="S",
-                    help="longest truth/odometry gap to interpolate over, s (default 1)")  # fmt: skip
+                    help="longest truth/odometry gap to interpolate over, s "
+                    "(default 1)")  # fmt: skip
     ib.add_argument("--max-depth", type=_positive_float, default=80.0, metavar="M",
                     help="rig max_depth_m (default 80)")  # fmt: skip
     ib.add_argument("--camera-height", type=_positive_float, default=1.6, metavar="M",

@@ -165,7 +165,9 @@ def _where(bag: Path, topic: str, k: int) -> str:
     return f"{bag}: topic {topic!r}, message {k}"
 
 
-def _pair(left: NDArray[np.float64], right: NDArray[np.float64], tol: float) -> list[tuple[int, int]]:
+def _pair(
+    left: NDArray[np.float64], right: NDArray[np.float64], tol: float
+) -> list[tuple[int, int]]:
     """``(left index, right index)`` pairs: the nearest right stamp within ``tol``,
     each right image used once."""
     order = np.argsort(right)

@@ -99,9 +99,7 @@ def geodetic_to_local(
     return np.stack([np.asarray(e), np.asarray(n), np.asarray(u)], axis=-1).reshape(-1, 3)
 
 
-def local_to_geodetic(
-    xyz_m: ArrayLike, origin: tuple[float, float, float]
-) -> NDArray[np.float64]:
+def local_to_geodetic(xyz_m: ArrayLike, origin: tuple[float, float, float]) -> NDArray[np.float64]:
     """The inverse of :func:`geodetic_to_local`: ``(N, 3)`` ENU metres to ``(N, 3)``
     ``lat_deg, lon_deg, alt_m`` (``pymap3d.enu2geodetic``)."""
     import pymap3d

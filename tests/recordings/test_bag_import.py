@@ -97,8 +97,10 @@ def _messages(ts, rec, left, right, ros1: bool, truth: str, compressed: bool):
                 msg = T["sensor_msgs/msg/CompressedImage"](header=hd, format="png", data=data)
                 typ = "sensor_msgs/msg/CompressedImage"
             else:
-                msg = T["sensor_msgs/msg/Image"](header=hd, height=h, width=w, encoding="mono8",
-                                                 is_bigendian=0, step=w, data=img.ravel())  # fmt: skip
+                msg = T["sensor_msgs/msg/Image"](
+                    header=hd, height=h, width=w, encoding="mono8", is_bigendian=0, step=w,
+                    data=img.ravel(),
+                )  # fmt: skip
                 typ = "sensor_msgs/msg/Image"
             out.append((f"/{side}/image_rect", typ, t + dt, msg))
         Tv = rec.world_T_vehicle[k]

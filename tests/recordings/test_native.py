@@ -12,8 +12,8 @@ from PIL import Image
 
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 from stereoloc_gym.core.rig import StereoRig
-from stereoloc_gym.recordings.frames import load_depth, load_image
 from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.recordings.frames import load_depth, load_image
 from stereoloc_gym.recordings.geodetic import local_to_geodetic
 from stereoloc_gym.recordings.native import (
     GNSS_GEODETIC_COLUMNS,
