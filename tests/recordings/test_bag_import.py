@@ -3,6 +3,7 @@ MCAP bags with rosbags, imported with the CLI and read back exactly."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import cv2
@@ -11,6 +12,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from stereoloc_gym.cli import main
+from stereoloc_gym.core.geometry import matrix_to_xyzrpy
 from stereoloc_gym.recordings.geodetic import local_to_geodetic
 from stereoloc_gym.recordings.kitti_odometry import read_kitti_odometry
 from stereoloc_gym.recordings.native import read_native
@@ -136,6 +138,13 @@ def _messages(ts, rec, left, right, ros1: bool, truth: str, compressed: bool):
             twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=_cov(36)),
         )  # fmt: skip
         out.append(("/odom", "nav_msgs/msg/Odometry", t, odo))
+        imu = T["sensor_msgs/msg/Imu"](
+            header=_header(ts, t + 0.004, "imu", ros1), orientation=_quat(ts, Tv[:3, :3]),
+            orientation_covariance=_cov(9), angular_velocity=V3(x=0.0, y=0.0, z=0.02 * k),
+            angular_velocity_covariance=_cov(9), linear_acceleration=V3(x=0.0, y=0.0, z=9.8),
+            linear_acceleration_covariance=_cov(9),
+        )  # fmt: skip
+        out.append(("/imu", "sensor_msgs/msg/Imu", t + 0.004, imu))
     out.sort(key=lambda m: m[2])
     return out
 
@@ -173,7 +182,7 @@ def _args(bag: Path, out: Path, rec, *extra: str) -> list[str]:
     ]  # fmt: skip
 
 
-def _check_round_trip(log: Path, kitti) -> None:
+def _check_round_trip(log: Path, kitti, imu: bool = False) -> None:
     rec, left, right = kitti
     got = read_native(log)
     assert len(got.frames) == N
@@ -197,21 +206,33 @@ def _check_round_trip(log: Path, kitti) -> None:
     assert np.allclose(got.gnss.sigma_m[ok], 0.5)
     assert got.odometry is not None
     np.testing.assert_allclose(got.odometry[:, 0], 10.0 + np.arange(N))
-    np.testing.assert_allclose(got.odometry[:, 1], 0.01 * np.arange(N))
+    if not imu:
+        np.testing.assert_allclose(got.odometry[:, 1], 0.01 * np.arange(N))
+        assert np.all(got.gnss.rpy_rad == 0.0)
+        return
+    # with --imu: the yaw rate is the IMU's, interpolated at the frame stamps (4 ms before
+    # the IMU's; frame 0, before the first IMU message, holds it), the GNSS attitude its
+    # orientation
+    want_rate = np.maximum(0.02 * np.arange(N) - 0.02 * 0.04, 0.0)
+    np.testing.assert_allclose(got.odometry[:, 1], want_rate, atol=1e-6)
+    want = matrix_to_xyzrpy(rec.world_T_vehicle[ok])[:, 3:]
+    np.testing.assert_allclose(got.gnss.rpy_rad[ok], want, atol=1e-9)
 
 
 @pytest.mark.parametrize(
-    ("kind", "name", "truth", "compressed"),
-    [("ros1", "drive.bag", "pose", False), ("ros2", "drive_ros2", "tf", True),
-     ("mcap", "drive_mcap", "pose", True)],
+    ("kind", "name", "truth", "compressed", "imu"),
+    [("ros1", "drive.bag", "pose", False, False), ("ros2", "drive_ros2", "tf", True, True),
+     ("mcap", "drive_mcap", "pose", True, False)],
 )  # fmt: skip
-def test_import_round_trip(tmp_path, kitti, capsys, kind, name, truth, compressed):
+def test_import_round_trip(tmp_path, kitti, capsys, kind, name, truth, compressed, imu):
     bag = write_bag(tmp_path / name, kind, kitti, truth=truth, compressed=compressed)
-    extra = ("--truth", "/tf", "--truth-frames", "map,base_link") if truth == "tf" else (
-        "--truth", "/truth")  # fmt: skip
+    extra = ["--truth", "/tf", "--truth-frames", "map,base_link"] if truth == "tf" else [
+        "--truth", "/truth"]  # fmt: skip
+    if imu:
+        extra += ["--imu", "/imu"]
     assert main(_args(bag, tmp_path / "log", kitti[0], *extra)) == 0
     assert "5 frames" in capsys.readouterr().out
-    _check_round_trip(tmp_path / "log", kitti)
+    _check_round_trip(tmp_path / "log", kitti, imu=imu)
 
 
 def test_missing_topic_lists_the_bags_topics(tmp_path, kitti, capsys):
@@ -261,4 +282,14 @@ def test_imported_log_runs_as_an_episode(tmp_path, kitti, capsys):
     import json
 
     d = json.loads(capsys.readouterr().out)
-    assert d["frames_scheduled"] == N
+    # every frame played; the frame without a fix (frame 2) is the one outage frame
+    assert d["frames_played"] == N and d["frames_gnss"] == N - 1 and d["frames_outage"] == 1
+    assert np.isfinite(d["mean_translation_m"]) and not d["diverged"]
+
+
+def test_missing_rosbags_says_how_to_install(tmp_path, kitti, capsys, monkeypatch):
+    bag = write_bag(tmp_path / "drive.bag", "ros1", kitti)
+    monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)  # import fails
+    assert main(_args(bag, tmp_path / "log", kitti[0], "--truth", "/truth")) == 2
+    err = capsys.readouterr().err
+    assert "needs the rosbags package" in err and "pip install 'stereoloc-gym[bag]'" in err
