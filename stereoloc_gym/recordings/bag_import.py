@@ -400,6 +400,11 @@ def import_bag(
                         odometry=odo_rows[nxt] if odo_rows is not None else None,
                     )  # fmt: skip
                     nxt += 1
+            if nxt != len(t):  # the second pass must see the images the first one did
+                raise RecordingError(
+                    f"{bag}: frame {nxt} of {len(t)}: its images were not found again on "
+                    f"{topics.left_image!r} / {topics.right_image!r}"
+                )
     finally:
         reader.close()
     return BagImport(
