@@ -10,7 +10,8 @@ frame's :class:`~stereoloc_gym.localization.problem.LocalizationProblem` from
 **Action encoding.** The action is the pose estimate ``[x, y, z, roll, pitch, yaw]``
 in the world frame, normalised to ``[-1, 1]`` so that the space is the symmetric,
 normalised Box Gymnasium's checker asks for: ``x = cx + a0 * sx`` (``cx, sx`` the
-centre and half-extent of the world plus a margin, likewise y and z) and angles
+centre and half-extent of the world plus a margin, likewise y; z spans the map's
+height range plus a margin, so models at any altitude encode) and angles
 ``= a3..a5 * pi``. :meth:`StereoLocEnv.encode_pose` and
 :meth:`StereoLocEnv.decode_action` convert both ways; float64 keeps sub-millimetre
 precision.
@@ -48,14 +49,38 @@ from stereoloc_gym.sources.protocol import EpisodeSource
 __all__ = ["COST_BACKENDS", "StereoLocEnv"]
 
 _POS_MARGIN_M = 200.0
+_Z_MARGIN_M = 100.0
 _BIG = 1.0e6
 
 
-def _pose_box(bounds_xy: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _height_range(source: EpisodeSource) -> tuple[float, float] | None:
+    """Lowest and highest height of the source's map, world and recorded poses, metres."""
+    zs: list[NDArray[np.float64]] = []
+    m = source.map_model
+    parts = list(m.parts) + list(getattr(getattr(source, "world", None), "parts", ()) or ())
+    zs += [np.asarray(p.mesh.bounds, dtype=np.float64)[:, 2] for p in parts]
+    if m.mesh is not None:
+        zs.append(np.asarray(m.mesh.bounds, dtype=np.float64)[:, 2])
+    if m.points_m is not None and len(m.points_m):
+        zs.append(np.asarray(m.points_m[:, 2], dtype=np.float64))
+    rec = getattr(source, "recording", None)
+    if rec is not None:
+        zs.append(np.asarray(rec.world_T_vehicle, dtype=np.float64)[:, 2, 3])
+    z = np.concatenate([np.ravel(v) for v in zs]) if zs else np.zeros(0)
+    z = z[np.isfinite(z)]
+    return (float(z.min()), float(z.max())) if len(z) else None
+
+
+def _pose_box(
+    bounds_xy: NDArray[np.float64], z_range: tuple[float, float] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Centre and half-size of the action's pose box: the xy extent plus
+    ``_POS_MARGIN_M``, the height range plus ``_Z_MARGIN_M`` (about 0 without one)."""
     lo, hi = np.asarray(bounds_xy[0], float), np.asarray(bounds_xy[1], float)
-    centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])
+    z_lo, z_hi = z_range if z_range is not None else (0.0, 0.0)
+    centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (z_lo + z_hi) / 2])
     half = np.array([(hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, 0.0]) + _POS_MARGIN_M
-    half[2] = 100.0
+    half[2] = (z_hi - z_lo) / 2 + _Z_MARGIN_M
     return centre, half
 
 
@@ -89,6 +114,9 @@ class StereoLocEnv(gym.Env):
         pose_bounds_xy: ``(2, 2)`` ``[[xmin, ymin], [xmax, ymax]]`` world extent the
             action's pose box is built from (the source's ``bounds_xy``, else its
             world's, else +-1 km).
+        pose_height_range_m: ``(lowest, highest)`` height of the map, the world and
+            the recorded poses (``None`` if the source has none), metres: the pose box
+            spans it with 100 m to spare, wherever the model stands (e.g. 400 m up).
 
     Info: after ``reset`` it describes frame 0; after ``step`` it describes the frame
     just scored: ``frame``, ``t_s``, ``gnss_valid``, ``errors`` (``translation_m``,
@@ -139,7 +167,10 @@ class StereoLocEnv(gym.Env):
         if bounds is None:
             bounds = np.array([[-1000.0, -1000.0], [1000.0, 1000.0]])
         self.pose_bounds_xy = np.asarray(bounds, dtype=np.float64).copy()
-        self._pose_centre, self._pose_half = _pose_box(self.pose_bounds_xy)
+        self.pose_height_range_m = _height_range(self.source)
+        self._pose_centre, self._pose_half = _pose_box(
+            self.pose_bounds_xy, self.pose_height_range_m
+        )
 
         H, W = rig.height, rig.width
         obs = {

@@ -366,12 +366,17 @@ def _openness_fn(
     res_m: float = 4.0,
     n_az: int = 24,
     max_dist_m: float = 120.0,
+    pad_m: float = 0.0,
 ) -> Callable[[F64], F64]:
-    """Precompute a sky-openness grid from building boxes; return its bilinear lookup."""
+    """Precompute a sky-openness grid from building boxes; return its bilinear lookup.
+
+    The grid covers ``bounds``; the buildings' height map covers ``bounds`` widened by
+    ``pad_m`` metres (a tile of a larger model sees the buildings around it).
+    """
     hres = 1.0
-    x0, y0 = bounds[0]
-    nxh = int(np.ceil((bounds[1, 0] - x0) / hres)) + 1
-    nyh = int(np.ceil((bounds[1, 1] - y0) / hres)) + 1
+    x0, y0 = bounds[0] - pad_m
+    nxh = int(np.ceil((bounds[1, 0] + pad_m - x0) / hres)) + 1
+    nyh = int(np.ceil((bounds[1, 1] + pad_m - y0) / hres)) + 1
     hmap = np.zeros((nyh, nxh))
     ix0 = np.clip(np.floor((boxes_lo[:, 0] - x0) / hres).astype(int), 0, nxh - 1)
     ix1 = np.clip(np.ceil((boxes_hi[:, 0] - x0) / hres).astype(int), 0, nxh - 1)
@@ -380,8 +385,8 @@ def _openness_fn(
     for a, b, c, d, z in zip(ix0, ix1, iy0, iy1, boxes_hi[:, 2], strict=True):
         sl = hmap[c : d + 1, a : b + 1]
         np.maximum(sl, z, out=sl)
-    gx = np.arange(x0, bounds[1, 0] + res_m, res_m)
-    gy = np.arange(y0, bounds[1, 1] + res_m, res_m)
+    gx = np.arange(bounds[0, 0], bounds[1, 0] + res_m, res_m)
+    gy = np.arange(bounds[0, 1], bounds[1, 1] + res_m, res_m)
     px, py = np.meshgrid(gx, gy)
     az = np.arange(n_az) * 2 * np.pi / n_az
     dists = np.arange(2.0, max_dist_m, 2.0)

@@ -10,14 +10,17 @@ world the cameras see and the trackers' mesh map is made of:
   (concrete), roads (asphalt), low vegetation (foliage), terrain (paving), water and
   other structures (concrete);
 - ``ground_z``: the height of the road surfaces (Road, TransportSquare, Railway and
-  Bridge objects), rasterised on a ``ROAD_CELL_M`` grid; off the roads it is the
-  height of the nearest road cell;
+  Bridge objects), rasterised on a ``ROAD_CELL_M`` grid tile by tile where asked for;
+  off the roads it is the height of the nearest road cell. Models without roads stand
+  on their terrain surfaces, or on a synthesized ground plane (see :func:`city_world`);
 - ``route_xy``: a drivable path along the road surfaces (:func:`road_centre_path`),
   kept clear of anything standing on them (the footprint of any other object taller
-  than ``RAISED_M``, e.g. the LoD1 block of a tree in the road);
+  than ``RAISED_M``, e.g. the LoD1 block of a tree in the road); ``None`` (with
+  ``metadata["route_unavailable"]``) where there is none: give ``route.waypoints_xy``;
 - ``sky_openness`` from the buildings' bounding boxes, like the procedural city;
-- ``metadata``: ``origin_crs`` (the local frame's origin in CRS coordinates),
-  ``epsg``, ``source`` and the route's clearance facts.
+- ``metadata``: the frame (``crs``, origin easting/northing/height or latitude/
+  longitude/height, the local projection of geographic models), ``origin_crs``,
+  ``epsg``, ``source``, the ground's kind and height and the route's facts.
 """
 
 from __future__ import annotations
@@ -31,7 +34,13 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from stereoloc_gym.world import textures as tex
-from stereoloc_gym.world.city import _openness_fn, planar_uv
+from stereoloc_gym.world.city import planar_uv
+from stereoloc_gym.world.city_ground import (
+    TriangleIndex,
+    ground_plane,
+    tiled_ground,
+    tiled_openness,
+)
 from stereoloc_gym.world.cityjson import CityJSONError, CityModel
 from stereoloc_gym.world.types import Label, MeshPart, World
 
@@ -49,6 +58,10 @@ DRIVABLE_TYPES = frozenset({"Road", "TransportSquare", "Railway", "Bridge"})
 RAISED_M = 0.5
 #: Faces steeper than this (angle of the normal from vertical) count as walls.
 WALL_MIN_TILT_DEG = 60.0
+#: Largest side of the road raster a route is derived on, metres (4 M cells).
+ROUTE_WINDOW_M = 1000.0
+#: Margin of the synthesized ground plane around a model without ground surfaces, metres.
+PLANE_MARGIN_M = 200.0
 
 
 def _normals(tris: F64) -> F64:
@@ -174,25 +187,61 @@ def road_centre_path(
     return xy, float(clear[k[:, 1], k[:, 0]].min())
 
 
-def _ground_lookup(heights: F64, origin_xy: F64, cell_m: float):  # noqa: ANN202
-    """A ``(N, 2) -> (N,)`` lookup of the nearest covered cell's height."""
-    missing = np.isnan(heights)
-    if missing.all():
-        raise CityJSONError("the city model has no road surfaces: no ground height")
-    _, (nj, ni) = ndimage.distance_transform_edt(missing, return_indices=True)
-    filled = heights[nj, ni]
+def _ground_estimate(model: CityModel) -> float:
+    """The model's ground height: the median of its buildings' lowest points (of all
+    objects' lowest points when it has no buildings), metres."""
+    objs = [o for o in model.objects if o.label == Label.BUILDING] or list(model.objects)
+    return float(np.median([o.triangles[..., 2].min() for o in objs]))
 
-    def ground_z(xy: F64) -> F64:
-        q = np.atleast_2d(np.asarray(xy, dtype=np.float64))
-        i = np.clip(((q[:, 0] - origin_xy[0]) / cell_m).astype(int), 0, filled.shape[1] - 1)
-        j = np.clip(((q[:, 1] - origin_xy[1]) / cell_m).astype(int), 0, filled.shape[0] - 1)
-        return filled[j, i]
 
-    return ground_z
+def _route_window(bounds: F64) -> tuple[F64, tuple[int, int]]:
+    """Corner and ``(rows, cols)`` of the road raster the route is derived on: the
+    model's extent, or ``ROUTE_WINDOW_M`` square about its centre where it is wider."""
+    centre = 0.5 * (bounds[0] + bounds[1])
+    lo = np.floor(np.maximum(bounds[0], centre - ROUTE_WINDOW_M / 2))
+    hi = np.minimum(bounds[1], centre + ROUTE_WINDOW_M / 2)
+    shape = tuple(np.ceil((hi - lo) / ROAD_CELL_M).astype(int)[::-1] + 1)
+    return lo, (int(shape[0]), int(shape[1]))
+
+
+def _derive_route(
+    drive: TriangleIndex, raised: TriangleIndex, bounds: F64, source: str
+) -> tuple[F64, float, F64]:
+    """The route along the road surfaces within the route window (see :func:`city_world`)."""
+    origin_xy, shape = _route_window(bounds)
+    top = origin_xy + np.array(shape[::-1]) * ROAD_CELL_M
+    heights = rasterise_heights(drive.over(origin_xy, top), origin_xy, ROAD_CELL_M, shape)
+    # one-cell cracks between adjacent road triangles are not edges of the road, but
+    # whatever stands on it is (e.g. a tree's LoD1 block in a tree pit)
+    mask = ndimage.binary_closing(~np.isnan(heights), structure=np.ones((3, 3)))
+    del heights
+    standing = raised.over(origin_xy, top)
+    if len(standing):
+        mask &= np.isnan(rasterise_heights(standing, origin_xy, ROAD_CELL_M, shape))
+    try:
+        route, clearance = road_centre_path(mask, origin_xy, ROAD_CELL_M, MIN_CLEARANCE_M)
+    except CityJSONError as exc:
+        raise CityJSONError(f"{source}: {exc}") from None
+    return route, clearance, np.array([origin_xy, top])
 
 
 def city_world(model: CityModel, seed: int = 0) -> World:
     """The textured, drivable world of a city model.
+
+    The ground (``world.ground_z``) is the road surfaces; without any, the terrain
+    surfaces (``LandUse``, ``TINRelief``); without either, a synthesized flat, asphalt
+    textured ground plane (part ``ground``) at the model's ground height (the median
+    of its buildings' lowest points) covering the model and ``PLANE_MARGIN_M`` around
+    it. ``metadata["ground"]`` says which. Ground heights and sky openness are made
+    tile by tile where a route asks for them (:mod:`stereoloc_gym.world.city_ground`),
+    so memory does not grow with the model's extent.
+
+    The derived route (``world.route_xy``) follows the road surfaces within the model
+    or, where the model is wider than ``ROUTE_WINDOW_M``, within a window of that size
+    about its centre (``metadata["route_window_xy"]``). Where no route can be derived
+    (no road surfaces, or none wide enough), ``route_xy`` is ``None`` and
+    ``metadata["route_unavailable"]`` says why: such a world needs
+    ``route.waypoints_xy``.
 
     Args:
         model: the model (local frame, metres).
@@ -200,16 +249,15 @@ def city_world(model: CityModel, seed: int = 0) -> World:
 
     Returns:
         The :class:`World` (parts named ``buildings_brick``, ``buildings_plaster``,
-        ``roofs``, ``road``, ``vegetation``, ``terrain``, ``water``, ``structures``
-        where present; no street graph; ``ground_z``, ``route_xy``, ``metadata``).
-
-    Raises:
-        CityJSONError: the model has no road surfaces, or none wide enough for a route
-            (naming its file; a ``ValueError``).
+        ``roofs``, ``road``, ``vegetation``, ``terrain``, ``water``, ``structures``,
+        ``ground`` where present; no street graph; ``ground_z``, ``route_xy``,
+        ``metadata``: the frame's CRS and origin (:meth:`CityModel.frame_metadata`),
+        ``origin_crs``, ``epsg``, ``source``, ``ground``, ``ground_z_m`` and the route's
+        facts).
     """
     rng = np.random.default_rng([seed, 0x636A73])
     groups: dict[str, list[F64]] = {}
-    box_lo, box_hi, drive, raised = [], [], [], []
+    box_lo, box_hi, drive, raised, terrain = [], [], [], [], []
     for obj in model.objects:
         t = obj.triangles
         if obj.object_type not in DRIVABLE_TYPES and np.ptp(t[..., 2]) > RAISED_M:
@@ -224,6 +272,8 @@ def city_world(model: CityModel, seed: int = 0) -> World:
             continue
         if obj.object_type in DRIVABLE_TYPES:
             drive.append(t)
+        if obj.label == Label.TERRAIN:
+            terrain.append(t)
         name = {
             Label.ROAD: "road",
             Label.VEGETATION: "vegetation",
@@ -250,23 +300,51 @@ def city_world(model: CityModel, seed: int = 0) -> World:
             parts.append(MeshPart(name, label, _textured(tris, tile, img)))
     lo3, hi3 = model.bounds()
     bounds = np.array([lo3[:2], hi3[:2]], dtype=np.float64)
+    z_est = _ground_estimate(model)
+    meta: dict[str, object] = {
+        **model.frame_metadata(),
+        "origin_crs": tuple(float(v) for v in model.origin_crs),
+        "epsg": model.epsg,
+        "source": model.source,
+    }
+    if drive or terrain:
+        meta["ground"] = "road surfaces" if drive else "terrain surfaces (no road surfaces)"
+        ground = TriangleIndex(np.concatenate(drive or terrain))
+        ground_z = tiled_ground(ground, np.floor(bounds[0]), ROAD_CELL_M, z_est, rasterise_heights)
+    else:
+        meta["ground"] = (
+            f"synthesized plane at z = {z_est:.2f} m (the model has no road or terrain surfaces)"
+        )
+        plane_rng = np.random.default_rng(rng.integers(2**63))
+        plane = ground_plane(
+            bounds[0] - PLANE_MARGIN_M, bounds[1] + PLANE_MARGIN_M, z_est, plane_rng
+        )
+        parts.append(MeshPart("ground", Label.TERRAIN, plane))
+
+        def ground_z(xy: F64) -> F64:
+            return np.full(len(np.atleast_2d(xy)), z_est)
+
+    meta["ground_z_m"] = z_est
+    route = None
     if not drive:
-        raise CityJSONError(f"{model.source}: no road surfaces (Road, TransportSquare, ...)")
-    origin_xy = np.floor(bounds[0])
-    shape = tuple(np.ceil((bounds[1] - origin_xy) / ROAD_CELL_M).astype(int)[::-1] + 1)
-    heights = rasterise_heights(np.concatenate(drive), origin_xy, ROAD_CELL_M, shape)
-    # one-cell cracks between adjacent road triangles are not edges of the road, but
-    # whatever stands on it is (e.g. a tree's LoD1 block in a tree pit)
-    mask = ndimage.binary_closing(~np.isnan(heights), structure=np.ones((3, 3)))
-    if raised:
-        tops = rasterise_heights(np.concatenate(raised), origin_xy, ROAD_CELL_M, shape)
-        mask &= np.isnan(tops)
-    try:
-        route, clearance = road_centre_path(mask, origin_xy, ROAD_CELL_M, MIN_CLEARANCE_M)
-    except CityJSONError as exc:
-        raise CityJSONError(f"{model.source}: {exc}") from None
+        meta["route_unavailable"] = (
+            f"{model.source}: the city model has no road surfaces (Road, TransportSquare, "
+            "Railway, Bridge) to derive a route from"
+        )
+    else:
+        try:
+            route, clearance, window = _derive_route(
+                TriangleIndex(np.concatenate(drive)),
+                TriangleIndex(np.concatenate(raised) if raised else np.zeros((0, 3, 3))),
+                bounds,
+                model.source,
+            )
+            meta["route_min_clearance_m"] = clearance
+            meta["route_window_xy"] = window.tolist()
+        except CityJSONError as exc:
+            meta["route_unavailable"] = str(exc)
     if box_lo:
-        openness = _openness_fn(np.array(box_lo), np.array(box_hi), bounds, {})
+        openness = tiled_openness(np.array(box_lo), np.array(box_hi), bounds[0])
     else:
         openness = World.__dataclass_fields__["sky_openness"].default
     return World(
@@ -275,12 +353,7 @@ def city_world(model: CityModel, seed: int = 0) -> World:
         bounds_xy=bounds,
         sky_openness=openness,
         name=f"cityjson {model.source}",
-        ground_z=_ground_lookup(heights, origin_xy, ROAD_CELL_M),
+        ground_z=ground_z,
         route_xy=route,
-        metadata={
-            "origin_crs": tuple(float(v) for v in model.origin_crs),
-            "epsg": model.epsg,
-            "source": model.source,
-            "route_min_clearance_m": clearance,
-        },
+        metadata=meta,
     )

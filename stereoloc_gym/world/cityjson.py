@@ -28,14 +28,23 @@ What is read:
   ``CityObjectGroup``) contribute nothing.
 - ``metadata.referenceSystem``: an EPSG URL or URN (``.../EPSG/0/7415``,
   ``urn:ogc:def:crs:EPSG::7415``). Projected metric CRSs (e.g. EPSG:7415, 28992, UTM)
-  only need a translation into the local frame. Geographic CRSs (degrees, see
-  :data:`GEOGRAPHIC_EPSG`) raise :class:`CityJSONError`: reproject the file first
-  (e.g. ``cjio in.json crs_reproject 7415 save out.json``).
+  only need a translation into the local frame. Geographic CRSs (degrees, e.g.
+  EPSG:4326, 4979; pyproj decides) are reprojected with pyproj to a local transverse
+  Mercator about the model (vertex ``x`` is the longitude, ``y`` the latitude, ``z``
+  the height in metres); the projection is kept in :attr:`CityModel.local_projection`.
+- Sanity of the extent: a model wider than :data:`MAX_EXTENT_M` (or taller than
+  :data:`MAX_HEIGHT_RANGE_M`) is refused before anything is allocated, naming
+  ``transform.scale`` where the file has one (a scale in the wrong unit).
+- A model without a single building is read (e.g. roads and terrain alone) with a
+  ``UserWarning`` naming the file.
 
-The local frame: x east, y north, z up, metres; ``local = crs - origin``. With
+The local frame: x east, y north, z up, metres; ``local = crs - origin`` (projected
+CRSs) or ``local = tmerc(lon, lat) - origin`` (geographic ones). With
 ``origin="centre"`` the origin is the centre of the xy extent of the kept vertices,
 rounded to the metre, with ``z = 0`` so heights stay those of the file (NAP for Dutch
-data). The origin is stored in :attr:`CityModel.origin_crs`.
+data, 400 m and more for Swiss data: the env's pose box follows the map's heights).
+The origin is stored in :attr:`CityModel.origin_crs` (longitude, latitude, height for
+geographic CRSs) and :meth:`CityModel.frame_metadata`.
 """
 
 from __future__ import annotations
@@ -97,8 +106,10 @@ GEOMETRY_DEPTH: dict[str, int] = {
     "CompositeSolid": 5,
 }
 
-#: Geographic (degree-valued) EPSG codes that are refused.
-GEOGRAPHIC_EPSG = frozenset({4326, 4258, 4269, 4283, 4289, 4937, 4959, 4979, 7844, 9057})
+#: Largest horizontal extent of a model (either axis), metres.
+MAX_EXTENT_M = 200_000.0
+#: Largest range of heights in a model, metres.
+MAX_HEIGHT_RANGE_M = 20_000.0
 
 _EPSG_RE = re.compile(r"EPSG(?:/\d+/|::?)(\d+)\s*$", re.IGNORECASE)
 
@@ -136,6 +147,9 @@ class CityModel:
         epsg: EPSG code of ``metadata.referenceSystem`` (``None`` if the file has none).
         version: the file's CityJSON version.
         source: the file path.
+        geographic: whether the file's CRS is geographic (degrees, reprojected).
+        local_projection: the PROJ string of the local transverse Mercator the
+            vertices were reprojected with (geographic CRSs), else ``""``.
     """
 
     objects: tuple[CityObjectMesh, ...]
@@ -143,6 +157,24 @@ class CityModel:
     epsg: int | None
     version: str
     source: str
+    geographic: bool = False
+    local_projection: str = ""
+
+    def frame_metadata(self) -> dict[str, object]:
+        """Where the local frame stands: CRS, origin (easting/northing/height, or
+        latitude/longitude/height for geographic CRSs) and the local projection."""
+        o = [float(v) for v in self.origin_crs]
+        meta: dict[str, object] = {"crs": f"EPSG:{self.epsg}" if self.epsg else "unknown"}
+        if self.geographic:
+            meta.update(
+                origin_lon_deg=o[0],
+                origin_lat_deg=o[1],
+                origin_h_m=o[2],
+                local_projection=self.local_projection,
+            )
+        else:
+            meta.update(origin_easting_m=o[0], origin_northing_m=o[1], origin_h_m=o[2])
+        return meta
 
     def count(self, object_type: str) -> int:
         """Number of objects of one CityJSON type that have triangles."""
@@ -186,7 +218,34 @@ def parse_epsg(reference_system: str) -> int:
     return int(m.group(1))
 
 
-def _vertices(doc: dict[str, Any], where: str) -> F64:
+def _check_extent(out: F64, where: str, tr: dict[str, Any] | None, geographic: bool) -> None:
+    """Refuse absurd extents (before any raster is sized from them), naming the field."""
+    if geographic:
+        lon, lat = out[:, 0], out[:, 1]
+        if np.abs(lon).max() > 180.0 or np.abs(lat).max() > 90.0:
+            field = "transform.scale" if tr is not None else "vertices"
+            raise CityJSONError(
+                f"{where}: field {field!r} gives coordinates outside longitude [-180, 180] "
+                "and latitude [-90, 90] degrees (vertex x is the longitude, y the latitude)"
+            )
+        return
+    ext = np.ptp(out, axis=0)
+    if ext[:2].max() <= MAX_EXTENT_M and ext[2] <= MAX_HEIGHT_RANGE_M:
+        return
+    what = (
+        f"a model {ext[0] / 1000:.4g} km x {ext[1] / 1000:.4g} km wide and "
+        f"{ext[2] / 1000:.4g} km tall (limits: {MAX_EXTENT_M / 1000:g} km wide, "
+        f"{MAX_HEIGHT_RANGE_M / 1000:g} km tall)"
+    )
+    if tr is not None:
+        raise CityJSONError(
+            f"{where}: field 'transform.scale' = {list(tr['scale'])} makes {what}; "
+            "CityJSON scales are metres per integer unit (typically 0.001)"
+        )
+    raise CityJSONError(f"{where}: field 'vertices' spans {what}")
+
+
+def _vertices(doc: dict[str, Any], where: str, geographic: bool = False) -> F64:
     raw = doc.get("vertices")
     if not isinstance(raw, list) or not raw:
         raise CityJSONError(f"{where}: 'vertices' must be a non-empty list")
@@ -209,10 +268,59 @@ def _vertices(doc: dict[str, Any], where: str) -> F64:
             raise CityJSONError(
                 f"{where}: 'transform' needs 'scale' and 'translate' of 3 numbers each"
             ) from None
+        if not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise CityJSONError(
+                f"{where}: field 'transform.scale' must be 3 positive numbers, got {scale.tolist()}"
+            )
         out = v * scale + translate
     if not np.all(np.isfinite(out)):
         raise CityJSONError(f"{where}: 'vertices' has non-finite coordinates")
+    _check_extent(out, where, tr, geographic)
     return out
+
+
+def _is_geographic(code: int, path: Path) -> bool:
+    """Whether EPSG ``code`` is a geographic (degree-valued) CRS, by pyproj."""
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+
+    try:
+        crs = CRS.from_epsg(code)
+    except CRSError:
+        raise CityJSONError(
+            f"{path}: metadata.referenceSystem is EPSG:{code}, which PROJ does not know"
+        ) from None
+    return bool(crs.is_geographic)
+
+
+def local_tmerc(lon0_deg: float, lat0_deg: float, a_m: float, rf: float) -> str:
+    """The PROJ string of the local transverse Mercator about a point.
+
+    Args:
+        lon0_deg, lat0_deg: the point (the local frame's origin), degrees.
+        a_m, rf: the ellipsoid's semi-major axis (metres) and inverse flattening
+            (those of the file's CRS, so that no datum shift is applied).
+
+    Returns:
+        ``+proj=tmerc ...``: scale 1, false easting and northing 0 (x east, y north,
+        metres from the point).
+    """
+    return (
+        f"+proj=tmerc +lat_0={lat0_deg:.9f} +lon_0={lon0_deg:.9f} +k=1 +x_0=0 +y_0=0 "
+        f"+a={a_m:.4f} +rf={rf:.9f} +units=m +no_defs"
+    )
+
+
+def _reproject(verts: F64, code: int, origin_lonlat: F64) -> tuple[F64, str]:
+    """``(N, 3)`` lon/lat (degrees)/h (metres) vertices to the local transverse Mercator
+    about ``origin_lonlat``; heights are kept. Returns the vertices and the projection."""
+    from pyproj import CRS, Proj
+
+    ell = CRS.from_epsg(code).ellipsoid
+    rf = ell.inverse_flattening if ell.inverse_flattening else 1e12
+    proj = local_tmerc(float(origin_lonlat[0]), float(origin_lonlat[1]), ell.semi_major_metre, rf)
+    x, y = Proj(proj)(verts[:, 0], verts[:, 1])
+    return np.stack([np.asarray(x), np.asarray(y), verts[:, 2]], axis=1), proj
 
 
 def _surfaces(boundaries: Any, depth: int, where: str) -> list[list[list[int]]]:
@@ -409,11 +517,6 @@ def _epsg(doc: dict[str, Any], path: Path) -> int | None:
         code = parse_epsg(ref)
     except ValueError as exc:
         raise CityJSONError(f"{path}: metadata.referenceSystem: {exc}") from None
-    if code in GEOGRAPHIC_EPSG:
-        raise CityJSONError(
-            f"{path}: metadata.referenceSystem is EPSG:{code}, a geographic CRS (degrees); "
-            "reproject the file to a projected metric CRS first (e.g. with cjio crs_reproject)"
-        )
     return code
 
 
@@ -430,21 +533,44 @@ def load_cityjson(
         lod: the level of detail to keep (``"1"``, ``"2"``, ``"1.2"``, ...); ``None``
             keeps each object's highest.
         origin: ``"centre"`` (centre of the kept vertices' xy extent rounded to the
-            metre, ``z = 0``) or ``(x, y, z)`` in CRS coordinates.
+            metre, ``z = 0``; for geographic CRSs the centre of all vertices' lon/lat
+            extent rounded to 1e-7 degrees) or ``(x, y, z)`` in CRS coordinates
+            (``(lon, lat, h)`` for geographic CRSs).
 
     Returns:
-        The model; triangles are ``crs - origin`` (x east, y north, z up, metres).
+        The model; triangles are ``crs - origin`` (x east, y north, z up, metres), or
+        the local transverse Mercator about the origin minus its height.
 
     Raises:
         MissingFileError: the file does not exist (a ``FileNotFoundError``).
-        CityJSONError: unreadable, not JSON, not CityJSON, an unsupported version, a
-            geographic CRS, malformed metadata, vertices, transform or boundaries (naming
-            file and object id), or no object with usable triangles.
+        CityJSONError: unreadable, not JSON, not CityJSON, an unsupported version, an
+            EPSG code PROJ does not know, malformed metadata, vertices, transform or
+            boundaries (naming file and object id), an extent over
+            :data:`MAX_EXTENT_M` (naming ``transform.scale``), or no object with usable
+            triangles.
+
+    Warns:
+        UserWarning: the model has no buildings (naming the file), no
+            ``referenceSystem``, skipped types or degenerate surfaces.
     """
     path = Path(path)
     doc = _read_doc(path)
     epsg = _epsg(doc, path)
-    verts = _vertices(doc, str(path))
+    geographic = epsg is not None and _is_geographic(epsg, path)
+    verts = _vertices(doc, str(path), geographic)
+    if isinstance(origin, str) and origin != "centre":
+        raise InvalidValueError(f"origin must be 'centre' or (x, y, z), got {origin!r}")
+    projection = ""
+    if geographic:
+        assert epsg is not None
+        if isinstance(origin, str):  # the centre of the lon/lat extent, about 1 cm
+            mid = 0.5 * (verts.min(axis=0) + verts.max(axis=0))
+            org = np.array([np.round(mid[0], 7), np.round(mid[1], 7), 0.0])
+        else:
+            org = np.asarray(origin, dtype=np.float64).reshape(3)
+        verts, projection = _reproject(verts, epsg, org[:2])
+        _check_extent(verts, str(path), doc.get("transform"), False)
+        verts[:, 2] -= org[2]  # the projection is centred on the origin already
     objects: list[tuple[str, str, Label, str, F64]] = []
     for oid, obj in doc["CityObjects"].items():
         if not isinstance(obj, dict) or "type" not in obj:
@@ -466,18 +592,28 @@ def load_cityjson(
     if not objects:
         wanted = f" at LoD {lod}" if lod is not None else ""
         raise CityJSONError(f"{path}: no city object with usable surfaces{wanted}")
-    if isinstance(origin, str):
-        if origin != "centre":
-            raise InvalidValueError(f"origin must be 'centre' or (x, y, z), got {origin!r}")
+    if not any(lab == Label.BUILDING for _, _, lab, _, _ in objects):
+        wanted = f" at LoD {lod}" if lod is not None else ""
+        warnings.warn(
+            f"{path}: the model has no buildings{wanted}; its world is made of "
+            f"{', '.join(sorted({t for _, t, *_ in objects}))} alone",
+            UserWarning,
+            stacklevel=2,
+        )
+    if geographic:
+        shift = np.zeros(3)
+    elif isinstance(origin, str):
         allv = np.concatenate([t.reshape(-1, 3) for *_, t in objects])
         mid = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
-        org = np.array([np.round(mid[0]), np.round(mid[1]), 0.0])
+        org = shift = np.array([np.round(mid[0]), np.round(mid[1]), 0.0])
     else:
-        org = np.asarray(origin, dtype=np.float64).reshape(3)
+        org = shift = np.asarray(origin, dtype=np.float64).reshape(3)
     return CityModel(
-        objects=tuple(CityObjectMesh(o, t, lab, lv, tr - org) for o, t, lab, lv, tr in objects),
+        objects=tuple(CityObjectMesh(o, t, lab, lv, tr - shift) for o, t, lab, lv, tr in objects),
         origin_crs=org,
         epsg=epsg,
         version=doc["version"],
         source=str(path),
+        geographic=geographic,
+        local_projection=projection,
     )

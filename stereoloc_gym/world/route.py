@@ -440,6 +440,14 @@ def generate_route(
             raise InvalidValueError(
                 "route.through_zone needs a world with a street graph (a procedural city)"
             )
+        if (
+            not cfg.waypoints_xy
+            and world.route_xy is None
+            and world.metadata.get("route_unavailable")
+        ):
+            raise InvalidValueError(
+                f"route.waypoints_xy is required: {world.metadata['route_unavailable']}"
+            )
         if cfg.waypoints_xy or world.route_xy is None:
             xy, heading, kappa = _waypoint_path(cfg)
         else:
