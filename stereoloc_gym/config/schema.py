@@ -134,8 +134,11 @@ class WorldConfig:
     Attributes:
         kind: ``"procedural"`` (seeded city generator), ``"mesh"`` (a file) or
             ``"cityjson"`` (a CityJSON city model, see
-            :mod:`stereoloc_gym.world.cityjson`; textured with the project's textures,
-            routes along its road surfaces unless ``route.waypoints_xy`` is given), or
+            :mod:`stereoloc_gym.world.cityjson`: projected or geographic CRSs, heights
+            wherever the model stands; textured with the project's textures, routes
+            along its road surfaces unless ``route.waypoints_xy`` is given, which a
+            model without road surfaces needs: it then stands on its terrain or on a
+            synthesized ground plane, see :func:`stereoloc_gym.world.city_model.city_world`), or
             ``"log"`` (a recorded drive, see :class:`LogConfig`: the episode replays
             its frames and there is no world to render).
         seed: seed of the generator (and of a city model's textures); the world is
@@ -239,7 +242,9 @@ class RouteConfig:
 
     The route is drawn per episode from ``seed`` and the episode seed. Worlds loaded
     from a mesh file have no street graph: they need ``waypoints_xy`` (metres, world
-    frame), which the route then follows at ``ground_z_m``.
+    frame), which the route then follows at ``ground_z_m``. City models follow
+    ``waypoints_xy`` where given (else the route derived from their road surfaces) at
+    the height of their ground, not ``ground_z_m``.
 
     ``through_zone`` names a world zone (e.g. ``"tunnel"``) that the route must drive
     through: it then starts ``lead_in_m`` metres (along the street) before the zone's

@@ -63,10 +63,11 @@ def tiled_ground(
     cell_m: float,
     fallback_z: float,
     rasterise: Callable[[F64, F64, float, tuple[int, int]], F64],
+    tile_m: float = TILE_M,
 ) -> Callable[[F64], F64]:
     """A ``(N, 2) -> (N,)`` ground-height lookup rasterised tile by tile on demand.
 
-    A tile ``(i, j)`` covers ``origin_xy + [i, j] * TILE_M`` to ``+ TILE_M``; it is
+    A tile ``(i, j)`` covers ``origin_xy + [i, j] * tile_m`` to ``+ tile_m``; it is
     rasterised with ``GROUND_PAD_M`` around it on cells of ``cell_m`` aligned with
     ``origin_xy`` (so a model smaller than one tile is one raster, as if rasterised
     whole). Cells no triangle covers take the height of the nearest covered cell of the
@@ -78,18 +79,19 @@ def tiled_ground(
         cell_m: raster cell edge, metres.
         fallback_z: height of tiles without ground triangles, metres.
         rasterise: :func:`~stereoloc_gym.world.city_model.rasterise_heights`.
+        tile_m: tile edge, metres (a multiple of ``cell_m``).
 
     Returns:
         The lookup (heights in metres, world frame); it keeps the tiles it made
-        (``float32``, ``(TILE_M + 2 GROUND_PAD_M) / cell_m`` cells square each).
+        (``float32``, ``(tile_m + 2 GROUND_PAD_M) / cell_m`` cells square each).
     """
     origin_xy = np.asarray(origin_xy, dtype=np.float64)
-    n = int(round((TILE_M + 2 * GROUND_PAD_M) / cell_m))
+    n = int(round((tile_m + 2 * GROUND_PAD_M) / cell_m))
     tiles: dict[tuple[int, int], NDArray[np.float32] | None] = {}
 
     def tile(key: tuple[int, int]) -> NDArray[np.float32] | None:
         if key not in tiles:
-            lo = origin_xy + np.asarray(key) * TILE_M - GROUND_PAD_M
+            lo = origin_xy + np.asarray(key) * tile_m - GROUND_PAD_M
             tris = index.over(lo, lo + n * cell_m)
             h = rasterise(tris, lo, cell_m, (n, n)) if len(tris) else np.full((n, n), np.nan)
             missing = np.isnan(h)
@@ -102,14 +104,14 @@ def tiled_ground(
 
     def ground_z(xy: F64) -> F64:
         q = np.atleast_2d(np.asarray(xy, dtype=np.float64))
-        keys = _tile_keys(q, origin_xy, TILE_M)
+        keys = _tile_keys(q, origin_xy, tile_m)
         out = np.full(len(q), float(fallback_z))
         for key in {tuple(k) for k in keys.tolist()}:
             h = tile(key)
             if h is None:
                 continue
             sel = np.all(keys == key, axis=1)
-            lo = origin_xy + np.asarray(key) * TILE_M - GROUND_PAD_M
+            lo = origin_xy + np.asarray(key) * tile_m - GROUND_PAD_M
             ij = np.clip(((q[sel] - lo) / cell_m).astype(int), 0, n - 1)
             out[sel] = h[ij[:, 1], ij[:, 0]]
         return out
@@ -117,10 +119,12 @@ def tiled_ground(
     return ground_z
 
 
-def tiled_openness(boxes_lo: F64, boxes_hi: F64, origin_xy: F64) -> Callable[[F64], F64]:
+def tiled_openness(
+    boxes_lo: F64, boxes_hi: F64, origin_xy: F64, tile_m: float = TILE_M
+) -> Callable[[F64], F64]:
     """Sky openness (as :mod:`stereoloc_gym.world.city` computes it) tile by tile.
 
-    Each tile of ``TILE_M`` (anchored at ``origin_xy``) gets its own openness grid from
+    Each tile of ``tile_m`` (anchored at ``origin_xy``) gets its own openness grid from
     the buildings' boxes within ``OPENNESS_REACH_M`` of it, when first asked for.
     Buildings count with their height above their own base (``hi - lo``), so that the
     openness is the same wherever the model stands (NAP 0 m or 400 m up).
@@ -128,6 +132,7 @@ def tiled_openness(boxes_lo: F64, boxes_hi: F64, origin_xy: F64) -> Callable[[F6
     Args:
         boxes_lo, boxes_hi: ``(B, 3)`` corners of the buildings' bounding boxes, metres.
         origin_xy: ``(2,)`` corner of tile ``(0, 0)``, metres.
+        tile_m: tile edge, metres (a multiple of the openness grid's 4 m).
 
     Returns:
         A ``(N, 2) -> (N,)`` lookup of the openness in ``[0, 1]``.
@@ -140,8 +145,8 @@ def tiled_openness(boxes_lo: F64, boxes_hi: F64, origin_xy: F64) -> Callable[[F6
 
     def tile(key: tuple[int, int]) -> Callable[[F64], F64] | None:
         if key not in tiles:
-            lo = origin_xy + np.asarray(key) * TILE_M
-            hi = lo + TILE_M
+            lo = origin_xy + np.asarray(key) * tile_m
+            hi = lo + tile_m
             near = np.all(
                 (boxes_hi[:, :2] >= lo - OPENNESS_REACH_M)
                 & (boxes_lo[:, :2] <= hi + OPENNESS_REACH_M),
@@ -163,7 +168,7 @@ def tiled_openness(boxes_lo: F64, boxes_hi: F64, origin_xy: F64) -> Callable[[F6
 
     def openness(xy: F64) -> F64:
         q = np.atleast_2d(np.asarray(xy, dtype=np.float64))
-        keys = _tile_keys(q, origin_xy, TILE_M)
+        keys = _tile_keys(q, origin_xy, tile_m)
         out = np.ones(len(q))
         for key in {tuple(k) for k in keys.tolist()}:
             fn = tile(key)

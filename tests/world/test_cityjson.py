@@ -177,15 +177,79 @@ def test_parse_epsg_forms():
         parse_epsg("local")
 
 
-def test_geographic_crs_is_refused(tmp_path):
+@pytest.mark.parametrize("code", [4326, 4979])
+def test_geographic_crs_is_reprojected_to_a_local_metric_frame(tmp_path, code):
+    """Lon/lat vertices (degrees) land in a local transverse Mercator about the model:
+    distances are the geodesic ones, heights stay, the origin is kept."""
+    from pyproj import Geod
+
+    lon0, lat0 = 8.54, 47.37
+    ring = [[lon0, lat0], [lon0 + 1e-3, lat0], [lon0 + 1e-3, lat0 + 1e-3], [lon0, lat0 + 1e-3]]
+    verts = [[x, y, z] for z in (417.0, 437.0) for x, y in ring]
     path = _write(
         tmp_path,
         {"c": {"type": "Building", "geometry": [_solid_cube()]}},
-        CUBE_V,
+        [[round(x * 1e8), round(y * 1e8), round(z * 1e3)] for x, y, z in verts],
+        transform={"scale": [1e-8, 1e-8, 1e-3], "translate": [0, 0, 0]},
+        metadata={"referenceSystem": _ref("2.0", code)},
+    )
+    m = load_cityjson(path)
+    assert m.geographic and m.epsg == code
+    v = np.unique(m.objects[0].triangles.reshape(-1, 3), axis=0)
+    geod = Geod(ellps="WGS84")
+    _, _, east = geod.inv(lon0, lat0, lon0 + 1e-3, lat0)
+    _, _, north = geod.inv(lon0, lat0, lon0, lat0 + 1e-3)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    np.testing.assert_allclose(hi - lo, [east, north, 20.0], atol=0.01)  # 75.5 m x 111.2 m
+    np.testing.assert_allclose(0.5 * (lo + hi)[:2], 0.0, atol=0.01)  # centred on the origin
+    assert lo[2] == pytest.approx(417.0)
+    meta = m.frame_metadata()
+    assert meta["crs"] == f"EPSG:{code}"
+    assert meta["origin_lon_deg"] == pytest.approx(lon0 + 5e-4)
+    assert meta["origin_lat_deg"] == pytest.approx(lat0 + 5e-4)
+    assert meta["local_projection"].startswith("+proj=tmerc +lat_0=47.370500000 +lon_0=8.540500000")
+
+
+def test_geographic_coordinates_out_of_range_name_the_field(tmp_path):
+    path = _write(
+        tmp_path,
+        {"c": {"type": "Building", "geometry": [_solid_cube()]}},
+        [[x * 200, y, z] for x, y, z in CUBE_V],
         metadata={"referenceSystem": _ref("2.0", 4326)},
     )
-    with pytest.raises(CityJSONError, match=r"model\.city\.json.*EPSG:4326.*geographic"):
+    with pytest.raises(CityJSONError, match=r"field 'transform.scale' gives coordinates outside"):
         load_cityjson(path)
+
+
+def test_absurd_transform_scale_is_refused_naming_file_and_field(tmp_path):
+    """A scale of 1e6 (instead of 1e-3) used to size a 4.77 EiB road raster."""
+    path = _write(
+        tmp_path,
+        {"c": {"type": "Building", "geometry": [_solid_cube()]}},
+        [[x * 1000, y * 1000, z * 1000] for x, y, z in CUBE_V],
+        transform={"scale": [1e6, 1e6, 1e6], "translate": [0, 0, 0]},
+    )
+    with pytest.raises(
+        CityJSONError,
+        match=r"model\.city\.json: field 'transform.scale' = \[1000000.0, 1000000.0, 1000000.0\] "
+        r"makes a model 1e\+06 km x 1e\+06 km wide",
+    ):
+        load_cityjson(path)
+    doc = json.loads(path.read_text())
+    doc["transform"]["scale"] = [0.001, 0, 0.001]
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CityJSONError, match=r"'transform.scale' must be 3 positive numbers"):
+        load_cityjson(path)
+
+
+def test_a_model_without_buildings_warns_naming_its_file(tmp_path):
+    road = {"type": "MultiSurface", "lod": "1", "boundaries": [[[0, 1, 2, 3]]]}
+    path = _write(tmp_path, {"r": {"type": "Road", "geometry": [road]}}, CUBE_V[:4])
+    with pytest.warns(
+        UserWarning, match=r"model\.city\.json: the model has no buildings; .*Road alone"
+    ):
+        m = load_cityjson(path)
+    assert m.count("Road") == 1
 
 
 def test_missing_transform_in_2_0_and_bad_version(tmp_path):
@@ -375,10 +439,24 @@ def test_load_errors_are_stereoloc_errors(tmp_path):
     assert issubclass(CityJSONError, StereoLocError) and issubclass(CityJSONError, ValueError)
 
 
-def test_a_model_without_roads_names_its_file(tmp_path):
+def test_a_model_without_roads_needs_waypoints_naming_its_file(tmp_path):
+    from stereoloc_gym.config.schema import RouteConfig
     from stereoloc_gym.world.city_model import city_world
+    from stereoloc_gym.world.route import generate_route
 
     cube = {"type": "Solid", "lod": "1", "boundaries": [[[f] for f in CUBE_FACES]]}
     path = _write(tmp_path, {"b-1": {"type": "Building", "geometry": [cube]}}, CUBE_V)
-    with pytest.raises(CityJSONError, match=r"model\.city\.json: no road surfaces"):
-        city_world(load_cityjson(path))
+    world = city_world(load_cityjson(path))
+    assert world.route_xy is None
+    with pytest.raises(
+        ValueError, match=r"route.waypoints_xy is required: .*model\.city\.json: .*no road surfaces"
+    ):
+        generate_route(world, RouteConfig(), 10.0, 5, np.random.default_rng(0))
+    traj = generate_route(
+        world,
+        RouteConfig(waypoints_xy=((-5.0, 0.0), (5.0, 0.0))),
+        10.0,
+        5,
+        np.random.default_rng(0),
+    )
+    np.testing.assert_allclose(traj.world_T_vehicle[:, 2, 3], 1.7)  # on the cube's base, z = 0
