@@ -5,7 +5,8 @@ every block edge, a Road surface along every street) as a CityJSON file, then, i
 fresh process, reads it (:func:`~stereoloc_gym.world.cityjson.load_cityjson`), builds
 its world (:func:`~stereoloc_gym.world.city_model.city_world`: textures, the route
 derived from the roads) and draws a 60 s route over it (ground heights and sky openness
-along it), and prints the times and that process's peak resident memory.
+along it), and prints the wall and CPU times of each step and that process's peak
+resident memory (``ru_maxrss``).
 
     .venv/bin/python scripts/city_memory.py            # 10 km x 10 km
     .venv/bin/python scripts/city_memory.py --extent-m 2000
@@ -34,17 +35,17 @@ def _measure(path: str, out: mp.Queue) -> None:  # type: ignore[type-arg]
     from stereoloc_gym.world.route import generate_route, route_length_m
 
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = load_cityjson(path)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     world = city_world(model, seed=0)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     traj = generate_route(world, RouteConfig(), 10.0, 600, np.random.default_rng(0))
     xy = traj.world_T_vehicle[:, :2, 3]
     world.sky_openness(xy)
-    t3 = time.perf_counter()
+    t3, c3 = time.perf_counter(), time.process_time()
     out.put(
         {
             "objects": len(model.objects),
@@ -53,6 +54,9 @@ def _measure(path: str, out: mp.Queue) -> None:  # type: ignore[type-arg]
             "load_s": round(t1 - t0, 1),
             "world_s": round(t2 - t1, 1),
             "route_s": round(t3 - t2, 1),
+            "load_cpu_s": round(c1 - c0, 1),
+            "world_cpu_s": round(c2 - c1, 1),
+            "route_cpu_s": round(c3 - c2, 1),
             "route_m": round(route_length_m(traj), 1),
             "route_window_xy": world.metadata.get("route_window_xy"),
             "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),

@@ -97,7 +97,8 @@ def test_world_loads_and_the_pose_box_holds_the_true_poses(scenarios, case):
 @pytest.mark.parametrize("case", list(CASES))
 def test_pf_tracks_sixty_frames(scenarios, case):
     """5 frames of Kalman bootstrap, then 55 on depth alone (seed 0), along the street
-    through the centre. Measured mean tracked error: see the README's CityJSON notes."""
+    through the centre. Measured mean tracked error: high 0.28 m, roadless 0.31 m,
+    geographic 0.29 m (0.45, 0.41, 0.46 deg); about 70 s each on two CPU cores."""
     path = scenarios[case]
     if case != "roadless":
         path = _scenario(path.parents[1], case, WAYPOINTS)

@@ -268,6 +268,7 @@ def test_missing_transform_in_2_0_and_bad_version(tmp_path):
 # ------------------------------------------------------------ geometry types and holes
 
 
+@pytest.mark.filterwarnings("ignore:.*the model has no buildings")
 def test_square_with_hole_area_is_outer_minus_hole(tmp_path):
     verts = [
         [0, 0, 0],
@@ -399,6 +400,7 @@ def test_wrong_nesting_names_file_and_object(tmp_path, gtype, boundaries):
         load_cityjson(path)
 
 
+@pytest.mark.filterwarnings("ignore:.*the model has no buildings")
 def test_degenerate_ring_warns_naming_the_object(tmp_path):
     verts = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [2, 0, 0]]
     geom = {"type": "MultiSurface", "lod": "1", "boundaries": [[[0, 1, 2]], [[0, 1, 3]]]}
