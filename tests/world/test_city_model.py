@@ -134,3 +134,44 @@ def test_no_road_wide_enough_is_an_error():
     mask[10:14, :] = True  # 2 m wide
     with pytest.raises(ValueError, match="no road surface is 2.0 m from its edge"):
         cm.road_centre_path(mask, np.zeros(2), 0.5, 2.0)
+
+
+def test_a_roadless_model_stands_on_its_terrain(tmp_path):
+    """No road surfaces but a LandUse surface 417 m up: that is the ground (no plane
+    is synthesized), and the route must come from waypoints."""
+    import json
+
+    cube = [[x, y, z] for z in (417.0, 427.0) for x, y in ((0, 0), (10, 0), (10, 10), (0, 10))]
+    land = [[-50.0, -50.0, 416.0], [60.0, -50.0, 416.0], [60.0, 60.0, 418.0], [-50.0, 60.0, 418.0]]
+    faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+    doc = {
+        "type": "CityJSON",
+        "version": "2.0",
+        "transform": {"scale": [0.001] * 3, "translate": [0, 0, 0]},
+        "metadata": {"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/2056"},
+        "CityObjects": {
+            "b": {"type": "Building", "geometry": [
+                {"type": "Solid", "lod": "1", "boundaries": [[[f] for f in faces]]}]},
+            "t": {"type": "LandUse", "geometry": [
+                {"type": "MultiSurface", "lod": "1", "boundaries": [[[8, 9, 10, 11]]]}]},
+        },
+        "vertices": [[round(c * 1000) for c in v] for v in cube + land],
+    }  # fmt: skip
+    path = tmp_path / "terrain.city.json"
+    path.write_text(json.dumps(doc))
+    world = cm.city_world(load_cityjson(path, origin=(0.0, 0.0, 0.0)))
+    assert world.metadata["ground"] == "terrain surfaces (no road surfaces)"
+    assert "ground" not in {p.name for p in world.parts} and world.route_xy is None
+    z = world.ground_z(np.array([[-40.0, -40.0], [5.0, 5.0], [50.0, 50.0]]))
+    np.testing.assert_allclose(
+        z, [416.0 + 2 * 10.25 / 110, 417.0, 416.0 + 2 * 100.25 / 110], atol=0.02
+    )
+    traj = generate_route(
+        world,
+        RouteConfig(waypoints_xy=((-40.0, -20.0), (50.0, -20.0))),
+        10.0,
+        20,
+        np.random.default_rng(0),
+    )
+    zt = traj.world_T_vehicle[:, 2, 3] - 1.7
+    np.testing.assert_allclose(zt, 416.0 + 2 * 30 / 110, atol=0.05)  # y = -20 on the slope
