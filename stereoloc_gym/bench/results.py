@@ -35,6 +35,9 @@ Rows written since cells are keyed by content also have ``provenance`` (a dict, 
 is ``<base_id>.<content hash[:8]>``), ``scenario_hash`` and ``content_hash`` (12 hex
 digits each, :mod:`stereoloc_gym.bench.content`); readers treat rows without them as
 of unknown content.
+Tracking rows written since map kinds are recorded also have ``map``: ``{"kind":
+the scenario's map.kind, "self_map": bool}`` (true: a map built from the localized
+frames themselves, see :func:`~stereoloc_gym.sources.log_maps.map_info`).
 Calibration cells (:mod:`stereoloc_gym.bench.calibration_cells`) add ``task`` (``"calibration"``)
 and ``calibration`` (the group's calibration parameters); their ``summary`` holds the
 :class:`~stereoloc_gym.calibration.offline.CalibrationResult` (``feature_space``,

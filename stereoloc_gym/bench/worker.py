@@ -66,7 +66,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
             the replay cache there (:mod:`stereoloc_gym.bench.replay_cache`).
 
     Returns:
-        ``{"cell_id", "status", "error", "summary", "records", "t_s", "est", "gt",
+        ``{"cell_id", "status", "error", "summary", "records", "t_s", "est", "gt", "map",
         "wall_time_s", "versions", "provenance"}``; failed cells have ``None`` for the
         data.
     """
@@ -99,6 +99,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
 
         import stereoloc_gym  # noqa: F401  (registers the env ids)
         from stereoloc_gym.envs.episode import run_episode
+        from stereoloc_gym.sources.log_maps import map_info
 
         check_optimizer_name(spec["optimizer"])
         if spec.get("replay_dir"):
@@ -113,6 +114,8 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
 
             replayed = isinstance(env.unwrapped.source, RecordedSource)
             backend = str(env.unwrapped.cost_backend)
+            scenario = env.unwrapped.scenario
+            out["map"] = map_info(scenario.world.kind, scenario.map.kind)
             result = run_episode(
                 env,
                 optimizer=spec["optimizer"],
@@ -163,6 +166,10 @@ def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
     """The results row of a finished cell (calibration cells also carry ``task`` and
     ``calibration``; rows without ``task`` are tracking cells).
 
+    A tracking cell whose env was made also has ``map`` (``{"kind", "self_map"}``,
+    :func:`~stereoloc_gym.sources.log_maps.map_info`): the leaderboard labels
+    self-maps from it.
+
     Every row has ``provenance`` (:func:`~stereoloc_gym.bench.provenance.cell_provenance`,
     from the worker; taken here, with ``gl_renderer`` ``"unknown"``, for a cell whose
     worker gave none); a cell keyed by content
@@ -190,6 +197,8 @@ def make_row(cell: Cell, res: dict[str, Any], executor: str) -> dict[str, Any]:
         "versions": res.get("versions") or versions(),
         "provenance": res.get("provenance") or cell_provenance("unknown", None),
     }
+    if res.get("map"):
+        row["map"] = dict(res["map"])
     if cell.content_hash:
         row["base_id"] = cell.base_id
         row["scenario_hash"] = cell.scenario_hash

@@ -179,19 +179,25 @@ class MapConfig:
             (like a 360-degree lidar's upper field of view; it sees as far below).
         voxel_m: voxel edge of the maps built from a log (``"stereo"``,
             ``"lidar"``), metres: one point is kept per occupied voxel.
-        mapping_stride: the ``"stereo"`` map uses every ``mapping_stride``-th frame.
-        mapping_min_views: the ``"stereo"`` map keeps the voxels seen by at least
-            this many of those frames (removes matching outliers).
+        mapping_stride: a stereo map uses every ``mapping_stride``-th of its frames.
+        mapping_min_views: a stereo map keeps the voxels seen by at least this many
+            of those frames (removes matching outliers).
 
     Map kinds built from a log (``world.kind = "log"``, see
     :mod:`stereoloc_gym.sources.log_maps`): ``"stereo"``, the log's own stereo depth
     (matched and pruned like the env's observations) back-projected with the
     ground-truth poses, up to ``max_range_m`` from the camera: a *self-map*, made
-    from the very frames the episode replays; ``"lidar"``, the log's lidar scans
-    accumulated with the ground-truth poses, up to ``max_range_m`` from the lidar.
+    from the very frames the episode replays; ``"stereo_other_frames"``, the same
+    from the frames of the clip the episode does *not* replay (``log.frame_step >=
+    2``; with 2, frame phase 1: map from the even frames, localize on the odd ones):
+    the map no longer holds the localized frames' own matching errors, but it is
+    still the same drive a tenth of a second apart (a lower bar of a separate
+    survey); ``"lidar"``, the log's lidar scans accumulated with the ground-truth
+    poses, up to ``max_range_m`` from the lidar. ``mapping_stride`` and
+    ``mapping_min_views`` count the frames a stereo map is made from.
     """
 
-    kind: Literal["mesh", "points", "file", "stereo", "lidar"] = "mesh"
+    kind: Literal["mesh", "points", "file", "stereo", "stereo_other_frames", "lidar"] = "mesh"
     file: str = ""
     offset_m: tuple[float, float, float] = num((0.0, 0.0, 0.0))
     points_per_m2: float = num(20.0, gt=0)
@@ -223,6 +229,12 @@ class LogConfig:
         gnss: ``"recorded"`` replays the log's own GNSS readings (the outage script
             still applies on top); ``"simulate"`` draws them from the ground truth
             with the ``[gnss]`` receiver model (also when the log has none).
+        frame_step: the episode replays every ``frame_step``-th frame of the clip,
+            starting at ``frame_phase`` (``0 <= frame_phase < frame_step``). The
+            scenario's ``rate_hz`` is the episode's rate: the log's own frames are
+            timed at ``rate_hz * frame_step`` when it has no timestamps. The frames
+            left out are what a ``map.kind = "stereo_other_frames"`` map is built from.
+        frame_phase: the first replayed frame of the clip (see ``frame_step``).
     """
 
     format: Literal["kitti_odometry", "kitti_raw", "native"] = "native"
@@ -231,6 +243,8 @@ class LogConfig:
     first_frame: int = num(0, ge=0)
     num_frames: int = num(0, ge=0)
     gnss: Literal["recorded", "simulate"] = "recorded"
+    frame_step: int = num(1, ge=1)
+    frame_phase: int = num(0, ge=0)
 
 
 @dataclass(frozen=True)

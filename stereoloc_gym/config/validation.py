@@ -113,9 +113,16 @@ def validate(s: Scenario) -> None:
         if s.log.poses_file:
             must_exist("log.poses_file", s.log.poses_file)
         if s.map.kind in ("mesh", "points"):
-            fail("map.kind", f'a log world has no mesh to give a {s.map.kind!r} map; use '
-                 '"stereo" (a self-map from the log) or "lidar"')  # fmt: skip
-    elif s.map.kind in ("stereo", "lidar"):
+            fail("map.kind", f"a log world has no mesh to give a {s.map.kind!r} map; use "
+                 '"stereo" (a self-map from the log), "stereo_other_frames" or '
+                 '"lidar"')  # fmt: skip
+        if s.log.frame_phase >= s.log.frame_step:
+            fail("log.frame_phase", f"must be in [0, log.frame_step = {s.log.frame_step}), "
+                 f"got {s.log.frame_phase}")  # fmt: skip
+        if s.map.kind == "stereo_other_frames" and s.log.frame_step < 2:
+            fail("map.kind", '"stereo_other_frames" maps from the frames the episode does not '
+                 "replay: needs log.frame_step >= 2")  # fmt: skip
+    elif s.map.kind in ("stereo", "stereo_other_frames", "lidar"):
         fail("map.kind", f'{s.map.kind!r} maps are built from a log: needs world.kind = "log"')
     lo, hi = s.world.city.building_height_m
     if lo > hi:

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from stereoloc_gym.core.scoring import PRIMARY_METRIC
 from stereoloc_gym.leaderboard.stats import (
     ALPHA,
+    SELF_MAP_NOTE,
     Comparison,
     Group,
     OptStats,
@@ -161,6 +162,8 @@ def group_table(g: Group) -> Table:
     missed = _missed_note(ranked)
     if missed:
         notes.insert(1, missed)
+    if g.map_note:
+        notes.insert(0, f"Map: {g.map_note}.")
     return Table(header, rows, classes, [n for n in notes if n])
 
 
@@ -237,12 +240,17 @@ def paper_table(tag: str, cells: Sequence[dict]) -> Table:
     if paper:
         header.append("paper (feature-space)")
     rows, classes = [], []
+    self_maps = False
     for g in group_cells([c for c in cells if tag in table_tags(c)]):
         name = g.title
+        dataset = g.dataset or "—"
+        if g.map_note == SELF_MAP_NOTE:
+            self_maps = True
+            dataset += " (self-map)"
         for o in optimizer_stats(g.cells):
             if o.n:
                 row = [
-                    name, g.dataset or "—", o.optimizer, str(o.n),
+                    name, dataset, o.optimizer, str(o.n),
                     fmt(o.mean("mean_feature_space")), fmt(o.var("mean_feature_space"), 4),
                     fmt_pm(o, "mean_translation_m"), fmt_pm(o, "mean_rotation_deg"),
                     fmt_pm(o, "ms_per_frame", 1), fmt_pm(o, "evaluations_per_frame", 0),
@@ -252,13 +260,16 @@ def paper_table(tag: str, cells: Sequence[dict]) -> Table:
                 rows.append(row)
                 classes.append("")
             for f in o.failed:
-                row = [name, g.dataset or "—", o.optimizer, f"seed {f.get('seed')}",
+                row = [name, dataset, o.optimizer, f"seed {f.get('seed')}",
                        f"failed: {first_line(f.get('error'))}"]  # fmt: skip
                 rows.append(row + [""] * (len(header) - len(row)))
                 classes.append("failed")
     notes = ["Mean and variance (ddof 1) over seeds (trials) of each run's mean 7-dim "
              "feature-space error; the other columns mean ± std over seeds. Each group's "
              "settings are under its own table above."]  # fmt: skip
+    if self_maps:
+        notes.append(f"(self-map): {SELF_MAP_NOTE}; it holds the frames' own matching "
+                     "errors, so its errors are optimistic.")  # fmt: skip
     if paper:
         notes.append("paper: the seed paper's reported numbers, quoted for reference.")
     return Table(header, rows, classes, notes, left=(2, 0, 1))

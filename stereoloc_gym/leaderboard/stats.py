@@ -45,6 +45,32 @@ def table_tags(row: dict) -> list[str]:
     return [str(row["table"])] if row.get("table") else []
 
 
+#: How the leaderboard describes a map a log scenario built from its own drive.
+SELF_MAP_NOTE = "self-map: the map is built from the localized frames"
+#: Notes for the other map kinds of a log (by ``map.kind``).
+MAP_NOTES = {
+    "stereo_other_frames": (
+        "map from the drive's other frames (stereo of the frames not localized, e.g. "
+        "the even ones for the odd): not a self-map, but the same drive interleaved, "
+        "a lower bar of a separate survey"
+    ),
+}
+
+
+def map_note(rows: Sequence[dict]) -> str:
+    """What the map of these rows is, for a table's title and notes (``""``: nothing
+    to say, or rows written before ``map`` was recorded).
+
+    A self-map (any row's ``map.self_map``) gets :data:`SELF_MAP_NOTE`; a map kind of
+    :data:`MAP_NOTES` its note.
+    """
+    maps = [r["map"] for r in rows if isinstance(r.get("map"), dict)]
+    if any(m.get("self_map") for m in maps):
+        return SELF_MAP_NOTE
+    notes = sorted({MAP_NOTES[str(m.get("kind"))] for m in maps if m.get("kind") in MAP_NOTES})
+    return "; ".join(notes)
+
+
 @dataclass
 class Group:
     """The cells of one scenario (and dataset) under one bench group / table tag and
@@ -79,10 +105,17 @@ class Group:
         return t
 
     @property
+    def map_note(self) -> str:
+        """:func:`map_note` of the ranked cells."""
+        return map_note(self.cells)
+
+    @property
     def subtitle(self) -> str:
         parts = []
         if self.dataset:
             parts.append(f"dataset {self.dataset}")
+        if self.map_note:
+            parts.append(self.map_note)
         if self.overrides != "{}":
             parts.append(f"overrides {_variant(self.overrides)}")
         if self.left_out:

@@ -6,8 +6,16 @@
   on the frames an episode replays, this is a *self-map*: the map and the
   observations share the stereo errors, so it measures how well a tracker follows a
   map that fits, not how well it copes with a foreign map.
+* the same pass over the frames of the clip the episode does *not* replay
+  (``map.kind = "stereo_other_frames"`` with ``log.frame_step >= 2``, e.g. map from
+  the even frames, localize on the odd ones): the localized frames' own matching
+  errors are not in the map, but map and episode are still one drive, interleaved a
+  frame apart: a lower bar of the seed papers' separate survey, not that setting.
 * :func:`lidar_map`: the log's lidar scans accumulated with the ground-truth poses
   and ``vehicle_T_lidar``.
+
+:func:`map_info` says which of these a scenario's map is (carried into benchmark
+result rows, so that the leaderboard labels self-maps).
 
 Both thin the union on a voxel grid (one point per occupied voxel, the same
 thinning as the simulated street survey, :mod:`stereoloc_gym.world.survey`).
@@ -29,7 +37,25 @@ from stereoloc_gym.sensing.pipeline import StereoPipeline
 
 F32 = NDArray[np.float32]
 
-__all__ = ["frame_sensor_data", "lidar_map", "stereo_mapping_pass"]
+__all__ = ["SELF_MAP_KINDS", "frame_sensor_data", "lidar_map", "map_info", "stereo_mapping_pass"]
+
+#: Log map kinds built from the very frames the episode localizes (self-maps).
+SELF_MAP_KINDS = frozenset({"stereo"})
+
+
+def map_info(world_kind: str, map_kind: str) -> dict[str, str | bool]:
+    """What a scenario's map is, for result rows.
+
+    Args:
+        world_kind: the scenario's ``world.kind``.
+        map_kind: its ``map.kind``.
+
+    Returns:
+        ``{"kind": map_kind, "self_map": bool}``: ``self_map`` is true for a map
+        built from the localized frames themselves (``world.kind = "log"`` and a kind
+        in :data:`SELF_MAP_KINDS`).
+    """
+    return {"kind": map_kind, "self_map": world_kind == "log" and map_kind in SELF_MAP_KINDS}
 
 
 def frame_sensor_data(

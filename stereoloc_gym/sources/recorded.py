@@ -17,9 +17,9 @@ episode generator in the same order as :class:`~stereoloc_gym.sources.synthetic.
   derived from the poses (:func:`trajectory_from_poses`).
 
 The map is the scenario's: for ``world.kind = "log"`` one built from the log
-(``map.kind = "stereo"`` or ``"lidar"``, see :mod:`stereoloc_gym.sources.log_maps`,
-cached per scenario); for a synthetic scenario (replaying an episode exported from
-it) the scenario's own map.
+(``map.kind = "stereo"``, ``"stereo_other_frames"`` or ``"lidar"``, see
+:mod:`stereoloc_gym.sources.log_maps`, cached per scenario); for a synthetic scenario
+(replaying an episode exported from it) the scenario's own map.
 """
 
 from __future__ import annotations
@@ -49,7 +49,10 @@ __all__ = [
     "clip_recording",
     "load_log",
     "log_map",
+    "log_rate_hz",
     "scenario_recording",
+    "split_frames",
+    "take_frames",
     "trajectory_from_poses",
 ]
 
@@ -120,6 +123,75 @@ def clip_recording(recording: Recording, first_frame: int, num_frames: int) -> R
     )
 
 
+def take_frames(recording: Recording, index: NDArray[np.intp], step: int = 1) -> Recording:
+    """The frames ``index`` of a recording (increasing), timestamps shifted to start at 0.
+
+    Args:
+        recording: the drive.
+        index: ``(M,)`` increasing frame indices into ``recording`` (``M >= 1``).
+        step: the spacing of ``index`` when it is regular, which divides the log's
+            stated ``rate_hz`` (1: the rate is kept).
+
+    Returns:
+        A new :class:`Recording` with the frames' files, poses, GNSS readings and
+        odometry (each frame keeps its ``frame_id``, so errors name the log's frame).
+
+    Raises:
+        ValueError: on an empty, unsorted or out-of-range ``index``.
+    """
+    idx = np.asarray(index, dtype=np.intp)
+    n = len(recording)
+    if idx.ndim != 1 or not len(idx) or idx[0] < 0 or idx[-1] >= n or np.any(np.diff(idx) <= 0):
+        raise InvalidValueError(
+            f"{recording.root}: frames {idx.tolist()} are not increasing indices into the "
+            f"log's {n} frames"
+        )
+    g = recording.gnss
+    return dataclasses.replace(
+        recording,
+        t_s=recording.t_s[idx] - recording.t_s[idx[0]],
+        world_T_vehicle=recording.world_T_vehicle[idx].copy(),
+        frames=tuple(recording.frames[i] for i in idx),
+        gnss=None
+        if g is None
+        else RecordedGnss(g.valid[idx], g.position_m[idx], g.rpy_rad[idx], g.sigma_m[idx]),
+        odometry=None if recording.odometry is None else recording.odometry[idx].copy(),
+        rate_hz=None if recording.rate_hz is None else recording.rate_hz / step,
+    )
+
+
+def split_frames(recording: Recording, step: int, phase: int) -> tuple[Recording, Recording]:
+    """A clip's frames split into those an episode replays and the others.
+
+    The episode replays frames ``phase, phase + step, phase + 2 step, ...``
+    (``log.frame_step``, ``log.frame_phase``); the rest are the frames a
+    ``map.kind = "stereo_other_frames"`` map is built from. With ``step = 2, phase =
+    1``: localize on the odd frames, map from the even ones.
+
+    Returns:
+        ``(replayed, others)``; for ``step = 1`` both are ``recording`` itself
+        (nothing is held out: :func:`log_map` refuses a ``"stereo_other_frames"`` map).
+
+    Raises:
+        ValueError: naming ``log.frame_step`` / ``log.frame_phase`` when the phase is
+            not below the step or the clip has no frame at it.
+    """
+    if step < 1:
+        raise InvalidValueError(f"log.frame_step must be >= 1, got {step}")
+    if not 0 <= phase < step:
+        raise InvalidValueError(
+            f"log.frame_phase = {phase} must be in [0, log.frame_step = {step})"
+        )
+    n = len(recording)
+    if phase >= n:
+        raise InvalidValueError(f"log.frame_phase = {phase}: the clip has only {n} frames")
+    replayed_idx = np.arange(phase, n, step)
+    if step == 1:
+        return recording, recording
+    others_idx = np.setdiff1d(np.arange(n), replayed_idx)
+    return take_frames(recording, replayed_idx, step), take_frames(recording, others_idx)
+
+
 @functools.lru_cache(maxsize=8)
 def load_log(fmt: str, path: str, poses_file: str = "", rate_hz: float = 10.0) -> Recording:
     """Read a log (cached per arguments).
@@ -156,11 +228,19 @@ def scenario_recording(scenario: Scenario) -> Recording:
     cfg = scenario.log
     where = scenario.source_file or scenario.name
     poses = resolve_log_poses_file(scenario)
-    rec = load_log(cfg.format, str(resolve_log_path(scenario)), str(poses or ""), scenario.rate_hz)
+    rec = load_log(cfg.format, str(resolve_log_path(scenario)), str(poses or ""),
+                   log_rate_hz(scenario))  # fmt: skip
     try:
-        return clip_recording(rec, cfg.first_frame, cfg.num_frames)
+        clip = clip_recording(rec, cfg.first_frame, cfg.num_frames)
+        return split_frames(clip, cfg.frame_step, cfg.frame_phase)[0]
     except ValueError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
+
+
+def log_rate_hz(scenario: Scenario) -> float:
+    """The frame rate of the log itself, Hz: the episode's ``rate_hz`` times
+    ``log.frame_step`` (used to time logs without timestamps)."""
+    return float(scenario.rate_hz) * scenario.log.frame_step
 
 
 @functools.lru_cache(maxsize=8)
@@ -168,16 +248,24 @@ def _log_map(
     log_cfg: LogConfig, map_cfg: MapConfig, stereo_cfg: StereoConfig, path: str, poses: str,
     rate_hz: float,
 ) -> MapModel:  # fmt: skip
-    rec = clip_recording(
+    clip = clip_recording(
         load_log(log_cfg.format, path, poses, rate_hz), log_cfg.first_frame, log_cfg.num_frames
     )
-    if map_cfg.kind == "stereo":
+    replayed, others = split_frames(clip, log_cfg.frame_step, log_cfg.frame_phase)
+    if map_cfg.kind in ("stereo", "stereo_other_frames"):
+        if map_cfg.kind == "stereo_other_frames" and log_cfg.frame_step < 2:
+            raise InvalidValueError(
+                'map.kind = "stereo_other_frames" maps from the frames the episode does '
+                "not replay: needs log.frame_step >= 2 (e.g. 2: localize on every other "
+                "frame, map from the rest)"
+            )
         pts = stereo_mapping_pass(
-            rec, stereo_cfg, voxel_m=map_cfg.voxel_m, stride=map_cfg.mapping_stride,
+            replayed if map_cfg.kind == "stereo" else others, stereo_cfg,
+            voxel_m=map_cfg.voxel_m, stride=map_cfg.mapping_stride,
             max_range_m=map_cfg.max_range_m, min_views=map_cfg.mapping_min_views,
         )  # fmt: skip
     elif map_cfg.kind == "lidar":
-        pts = lidar_map(rec, voxel_m=map_cfg.voxel_m, max_range_m=map_cfg.max_range_m)
+        pts = lidar_map(clip, voxel_m=map_cfg.voxel_m, max_range_m=map_cfg.max_range_m)
     else:
         raise InvalidValueError(f"map.kind {map_cfg.kind!r} is not built from a log")
     pts.setflags(write=False)
@@ -190,7 +278,7 @@ def log_map(scenario: Scenario) -> MapModel:
     poses = resolve_log_poses_file(scenario)
     return _log_map(
         scenario.log, scenario.map, scenario.stereo, str(resolve_log_path(scenario)),
-        str(poses or ""), scenario.rate_hz,
+        str(poses or ""), log_rate_hz(scenario),
     )  # fmt: skip
 
 
