@@ -14,7 +14,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from stereoloc_gym.leaderboard.stats import slug
+from stereoloc_gym.leaderboard.stats import map_note, slug
 from stereoloc_gym.leaderboard.summary import PRIMARY, seed_mean, seed_values
 from stereoloc_gym.leaderboard.tables import Table, fmt
 
@@ -55,6 +55,8 @@ class Sweep:
     title: str
     budgets: list[float]
     points: dict[str, list[tuple[float, float, int]]] = field(default_factory=dict)
+    #: :func:`~stereoloc_gym.leaderboard.stats.map_note` of the sweep's rows.
+    map_note: str = ""
 
 
 def budget_sweeps(rows: Sequence[Mapping], key: str = PRIMARY) -> list[Sweep]:
@@ -91,7 +93,8 @@ def budget_sweeps(rows: Sequence[Mapping], key: str = PRIMARY) -> list[Sweep]:
         sid = slug("-".join(p for p in (suite, scenario, name) if p) + "-budget")
         if rest != "{}":
             sid += "-" + slug(rest)[:40]
-        out.append(Sweep(sid, title, sorted(by_budget), dict(sorted(points.items()))))
+        note = map_note([r for rs in by_budget.values() for r in rs])
+        out.append(Sweep(sid, title, sorted(by_budget), dict(sorted(points.items())), note))
     return sorted(out, key=lambda s: s.sid)
 
 
@@ -105,6 +108,8 @@ def sweep_table(s: Sweep) -> Table:
     for t, pts in s.points.items():
         at = {b: m for b, m, _ in pts}
         rows.append([t] + [fmt(at.get(b, math.nan)) for b in s.budgets])
-    note = f"{PRIMARY} (mean over seeds) at each evaluation budget (tracker.budget)."
+    notes = [f"{PRIMARY} (mean over seeds) at each evaluation budget (tracker.budget)."]
+    if s.map_note:
+        notes.append(f"Map: {s.map_note}.")
     header = ["tracker"] + [f"budget {_budget_label(b)}" for b in s.budgets]
-    return Table(header, rows, [""] * len(rows), [note], left=(0,))
+    return Table(header, rows, [""] * len(rows), notes, left=(0,))

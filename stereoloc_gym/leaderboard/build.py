@@ -56,7 +56,7 @@ from stereoloc_gym.leaderboard.page import (
     render_html,
     render_readme,
 )
-from stereoloc_gym.leaderboard.stats import group_cells, table_tags
+from stereoloc_gym.leaderboard.stats import SELF_MAP_NOTE, group_cells, table_tags
 from stereoloc_gym.leaderboard.summary import (
     PRIMARY,
     cross_summary,
@@ -125,6 +125,12 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
     scores = group_scores(groups)
     cs = cross_summary(scores)
     summary = (rank_table(cs), win_table(cs)) if len(cs.groups) >= 2 else None
+    if summary is not None:
+        shared = set(cs.groups)
+        self_mapped = [g.title for g in groups if g.gid in shared and g.map_note == SELF_MAP_NOTE]
+        for t in summary if self_mapped else ():
+            t.notes.append(f"On a self-map (the map is built from the localized frames): "
+                           f"{', '.join(self_mapped)}.")  # fmt: skip
     sweeps = budget_sweeps(track_rows)
     for folder in (CELLS_DIR, TABLES_DIR):  # before anything is written
         check_dir(out_dir / folder)

@@ -68,7 +68,8 @@ def test_mpml_whole_clip():
 def test_real_suite_lists_kitti06_cells():
     cells = expand_cells(load_suite("real"))
     got = {(c.scenario, c.optimizer, c.seed) for c in cells}
-    kitti = {("kitti06_clip", o, s) for o in ("mpml", "pf", "pso") for s in (0, 1)}
+    kitti = {(k, o, s) for k in ("kitti06_clip", "kitti01_turn") for o in ("mpml", "pf", "pso")
+             for s in (0, 1)}  # fmt: skip
     builtin = ("pso", "mpml", "spsl", "pf", "apf", "ga", "sa")
     delft = {("delft", o, s) for o in builtin for s in (0, 1)}
     assert got == kitti | delft
@@ -88,6 +89,7 @@ def test_bench_runner_runs_kitti06(tmp_path):
     for row in rows:
         assert row["status"] == "ok", row.get("error")
         assert row["summary"]["frames"] == 7
+        assert row["map"] == {"kind": "stereo", "self_map": True}  # labelled on the board
         errs[row["optimizer"]] = row["summary"]["mean_translation_m"]
     assert all(np.isfinite(e) for e in errs.values())
     # 5 bootstrap + 2 tracked frames at 40 evaluations: measured mpml 0.62 m, pf 0.58 m,
