@@ -41,109 +41,9 @@ from numpy.typing import NDArray
 from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.fast.common import FastBackendError, check_cells, default_threads
+from stereoloc_gym.fast.splat import build_clusters, splat_clusters, view_cull
 from stereoloc_gym.fast.tiles import TileIndex, TileWindow
 from stereoloc_gym.maps.model import MapModel
-
-
-@numba.njit(parallel=True, cache=True, fastmath=False)
-def _view_cull(
-    pts: NDArray[np.float32],
-    ref_T: NDArray[np.float64],
-    normals: NDArray[np.float64],
-    radius_m: float,
-    angle_rad: float,
-    reach_xy_m: float,
-) -> NDArray[np.bool_]:  # pragma: no cover - compiled
-    """``(P,) bool``: points some camera near ``ref_T`` (world_T_camera) may draw."""
-    n = pts.shape[0]
-    keep = np.zeros(n, np.bool_)
-    ox, oy, oz = ref_T[0, 3], ref_T[1, 3], ref_T[2, 3]
-    reach2 = reach_xy_m * reach_xy_m
-    for i in numba.prange(n):
-        dx = pts[i, 0] - ox
-        dy = pts[i, 1] - oy
-        dz = pts[i, 2] - oz
-        if dx * dx + dy * dy > reach2:
-            continue
-        rho = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if rho <= radius_m * 1.0001 + 1e-3:
-            keep[i] = True
-            continue
-        delta = angle_rad + math.asin(radius_m / rho)
-        if delta >= 0.5 * math.pi:
-            keep[i] = True
-            continue
-        lim = -math.sin(delta) * rho
-        # camera-frame coordinates: R^T (p - o)
-        cx = ref_T[0, 0] * dx + ref_T[1, 0] * dy + ref_T[2, 0] * dz
-        cy = ref_T[0, 1] * dx + ref_T[1, 1] * dy + ref_T[2, 1] * dz
-        cz = ref_T[0, 2] * dx + ref_T[1, 2] * dy + ref_T[2, 2] * dz
-        ok = True
-        for k in range(normals.shape[0]):
-            if normals[k, 0] * cx + normals[k, 1] * cy + normals[k, 2] * cz < lim:
-                ok = False
-                break
-        keep[i] = ok
-    return keep
-
-
-@numba.njit(parallel=True, cache=True, fastmath=False)
-def _splat(
-    pts: NDArray[np.float32],
-    camera_T_world: NDArray[np.float64],
-    block_start: NDArray[np.int32],
-    block_cells: NDArray[np.int32],
-    cells: NDArray[np.int64],
-    m: int,
-    w_keys: int,
-    side: int,
-    intr: NDArray[np.float64],
-) -> NDArray[np.float32]:  # pragma: no cover - compiled
-    """``(N, m) float32`` nearest splat z per sampled cell (0: none), one thread per pose.
-
-    A splat's covered cells lie in the ``side x side`` block whose top-left cell is
-    ``(floor(v - s/2) + 1, ceil(u - s/2))``; ``block_start``/``block_cells`` list the
-    sampled cells of every such block (keys offset by ``side``), and each is checked
-    against the exact coverage rule. ``intr``: fx, fy, cx, cy, half splat size, znear,
-    zfar, cull radius (xy), centre window u_lo, u_hi, v_lo, v_hi.
-    """
-    n = camera_T_world.shape[0]
-    fx, fy, cx, cy, half = intr[0], intr[1], intr[2], intr[3], intr[4]
-    znear, zfar, r2 = intr[5], intr[6], intr[7] * intr[7]
-    u_lo, u_hi, v_lo, v_hi = intr[8], intr[9], intr[10], intr[11]
-    out = np.zeros((n, m), np.float32)
-    for c in numba.prange(n):
-        T = camera_T_world[c]
-        # world xy of the camera centre: -R^T t
-        wx = -(T[0, 0] * T[0, 3] + T[1, 0] * T[1, 3] + T[2, 0] * T[2, 3])
-        wy = -(T[0, 1] * T[0, 3] + T[1, 1] * T[1, 3] + T[2, 1] * T[2, 3])
-        zbuf = np.full(m, np.inf)
-        for i in range(pts.shape[0]):
-            px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
-            z = T[2, 0] * px + T[2, 1] * py + T[2, 2] * pz + T[2, 3]
-            if z <= znear or z > zfar:
-                continue
-            inv = 1.0 / z
-            u = fx * (T[0, 0] * px + T[0, 1] * py + T[0, 2] * pz + T[0, 3]) * inv + cx
-            if u < u_lo or u > u_hi:
-                continue
-            v = fy * (T[1, 0] * px + T[1, 1] * py + T[1, 2] * pz + T[1, 3]) * inv + cy
-            if v < v_lo or v > v_hi:
-                continue
-            ex, ey = px - wx, py - wy
-            if ex * ex + ey * ey > r2:
-                continue
-            key = (math.floor(v - half) + 1 + side) * w_keys + math.ceil(u - half) + side
-            for j in range(block_start[key], block_start[key + 1]):
-                k = block_cells[j]
-                if z < zbuf[k]:
-                    row, col = cells[k, 0], cells[k, 1]
-                    if u - half <= col and col < u + half and v - half < row and row <= v + half:
-                        zbuf[k] = z
-        for k in range(m):
-            if zbuf[k] < np.inf:
-                out[c, k] = np.float32(zbuf[k])
-    return out
 
 
 def splat_blocks(
@@ -198,11 +98,23 @@ class PointCaster:
         threads: numba threads (default: :func:`~stereoloc_gym.fast.common.default_threads`).
         tile_m: tile edge of the active buffer, metres; ``None``: every point.
         view_radius_m, view_angle_deg: bounds of the cached view cull.
+        cluster_m: smallest voxel edge of the point clusters, metres.
+        cluster_deg: voxel edge of the clusters over their distance from the view's
+            reference camera, as an angle (degrees; see
+            :func:`~stereoloc_gym.fast.splat.build_clusters`).
+        group_factor: edge of the clusters' groups over that of the clusters.
+        cluster_points: most points of a cluster.
+        min_test: clusters of fewer points are splatted without the occlusion test.
 
     Attributes:
         points: points in the map.
         active_points: points in the active buffer.
         culled_points: points that passed the current view cull.
+        clusters: clusters of the culled points.
+        splatted_points: points splatted per pose in the last call (mean; the rest
+            were skipped with their clusters).
+        tested_clusters: clusters tested per pose in the last call (mean; the rest
+            were skipped with their groups).
         rebuilds: tile-window rebuilds; ``culls``: view culls computed.
     """
 
@@ -219,6 +131,11 @@ class PointCaster:
         tile_m: float | None = 100.0,
         view_radius_m: float = 3.0,
         view_angle_deg: float = 5.0,
+        cluster_m: float = 0.5,
+        cluster_deg: float = 4.0,
+        group_factor: float = 3.0,
+        cluster_points: int = 64,
+        min_test: int = 4,
     ) -> None:
         if map_model.kind != "points":
             raise FastBackendError(
@@ -235,6 +152,10 @@ class PointCaster:
             raise FastBackendError(f"point map point {bad} has non-finite coordinates")
         if not point_size_px > 0:
             raise InvalidValueError(f"point_size_px must be > 0, got {point_size_px!r}")
+        if not (math.isfinite(cluster_m) and cluster_m > 0):
+            raise InvalidValueError(f"cluster_m must be a positive length, got {cluster_m!r}")
+        if not cluster_points >= 1:
+            raise InvalidValueError(f"cluster_points must be >= 1, got {cluster_points!r}")
         r = small_rig
         self.rig = r
         self._pts = pts
@@ -246,6 +167,11 @@ class PointCaster:
         self.threads = default_threads(threads)
         self.view_radius_m = float(view_radius_m)
         self.view_angle_rad = math.radians(view_angle_deg)
+        self.cluster_m = float(cluster_m)
+        self.cluster_rad = math.radians(cluster_deg)
+        self.group_factor = float(group_factor)
+        self.min_test = int(min_test)
+        self.cluster_points = int(cluster_points)
         half = 0.5 * self.point_size_px
         if clip_centre:
             win = (-0.5, r.width - 0.5, -0.5, r.height - 0.5)
@@ -272,14 +198,28 @@ class PointCaster:
         self.culls = 0
         self._view: tuple[NDArray[np.float64], float, float] | None = None
         self._culled = pts[:0]
+        self._clusters = build_clusters(pts[:0], np.zeros(3), 1.0, 0.1, 4.0, 1)
+        self.splatted_points = 0.0
+        self.tested_clusters = 0.0
         self._cells: NDArray[np.int64] | None = None
         self._side = int(math.ceil(self.point_size_px))
         self._blocks: tuple[NDArray[np.int32], NDArray[np.int32], int] | None = None
+        self._cell_index: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None = None
 
     @property
     def culled_points(self) -> int:
         """Points that passed the current view cull."""
         return len(self._culled)
+
+    @property
+    def groups(self) -> int:
+        """Groups of the clusters."""
+        return self._clusters.groups
+
+    @property
+    def clusters(self) -> int:
+        """Clusters of the culled points."""
+        return self._clusters.clusters
 
     def _blocks_of(
         self, cells: NDArray[np.int64]
@@ -288,6 +228,10 @@ class PointCaster:
         if self._cells is None or not np.array_equal(cells, self._cells):
             check_cells(self.rig, cells)
             self._blocks = splat_blocks(cells, (self.rig.height, self.rig.width), self._side)
+            keys = cells[:, 0] * self.rig.width + cells[:, 1]
+            order = np.argsort(keys, kind="stable")
+            first = np.searchsorted(keys[order], np.arange(self.rig.height * self.rig.width))
+            self._cell_index = (keys[order], order.astype(np.int64), first.astype(np.int64))
             self._cells = cells.copy()  # by value: a caller's array edited in place is seen
         assert self._blocks is not None
         return self._blocks
@@ -306,8 +250,12 @@ class PointCaster:
         a = float(_rotation_angles(ref[:3, :3], poses[:, :3, :3]).max())
         rad = max(self.view_radius_m, 1.5 * d)
         ang = max(self.view_angle_rad, 1.5 * a)
-        keep = _view_cull(self._active, ref, self._normals, rad, ang, self.cull_radius_m + rad)
-        self._culled = np.ascontiguousarray(self._active[keep])
+        keep = view_cull(self._active, ref, self._normals, rad, ang, self.cull_radius_m + rad)
+        self._clusters = build_clusters(
+            self._active[keep], ref[:3, 3], self.cluster_m, self.cluster_rad,
+            self.group_factor, self.cluster_points,
+        )  # fmt: skip
+        self._culled = self._clusters.points
         self._view = (ref, rad, ang)
         self.culls += 1
 
@@ -342,4 +290,11 @@ class PointCaster:
         inv[:, 3, 3] = 1.0
         numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         start, members, w_keys = self._blocks_of(cells)
-        return _splat(self._culled, inv, start, members, cells, m, w_keys, self._side, self._intr)
+        assert self._cell_index is not None
+        out, work = splat_clusters(
+            *self._clusters.arrays(), inv, start, members, cells,
+            *self._cell_index, self.rig.width, w_keys, self._side, self._intr, self.min_test,
+        )  # fmt: skip
+        self.splatted_points = float(work[:, 0].mean())
+        self.tested_clusters = float(work[:, 1].mean())
+        return out
