@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 from stereoloc_gym.config.overrides import deep_merge, nest_overrides
 from stereoloc_gym.config.paths import read_toml, resolve_scenario_path
-from stereoloc_gym.config.schema import Scenario, ScenarioError
+from stereoloc_gym.config.schema import Scenario, ScenarioError, WorldConfig
 from stereoloc_gym.config.validation import check_ranges, validate
 from stereoloc_gym.errors import InvalidTypeError
 
@@ -102,6 +102,28 @@ def _build(cls: type, table: dict[str, Any], where: str) -> Any:
         raise ScenarioError(f"{where or 'scenario'}: {exc}") from None
 
 
+#: Defaults that depend on ``world.kind``, laid under the scenario's own keys. A
+#: recorded drive's map is a point cloud (or a mesh) that the fast backend serves
+#: within the reference's tolerances, at a fraction of its time (README, "Fast
+#: candidate scoring"); ``cost.backend = "pyrender"`` in the file, or an override,
+#: still picks the reference.
+KIND_DEFAULTS: dict[str, dict[str, Any]] = {"log": {"cost": {"backend": "fast"}}}
+
+
+def with_kind_defaults(table: Mapping[str, Any]) -> dict[str, Any]:
+    """``table`` (a scenario's nested keys) over the defaults of its ``world.kind``.
+
+    Args:
+        table: nested scenario keys (a file, with any overrides merged in).
+
+    Returns:
+        A new nested dict: :data:`KIND_DEFAULTS` of the kind, then ``table`` on top.
+    """
+    world = table.get("world")
+    kind = world.get("kind", WorldConfig.kind) if isinstance(world, Mapping) else None
+    return deep_merge(KIND_DEFAULTS.get(kind, {}) if isinstance(kind, str) else {}, table)
+
+
 def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
     """Load and validate a scenario.
 
@@ -119,13 +141,13 @@ def load_scenario(name_or_path: str | Path, **overrides: Any) -> Scenario:
     path = resolve_scenario_path(name_or_path)
     table = read_toml(path, ScenarioError)
     try:
-        base = _build(Scenario, table, "")
+        base = _build(Scenario, with_kind_defaults(table), "")
     except ScenarioError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     if overrides:
         try:
             merged = deep_merge(table, nest_overrides(overrides))
-            base = _build(Scenario, merged, "")
+            base = _build(Scenario, with_kind_defaults(merged), "")
         except ScenarioError as exc:
             raise ScenarioError(f"{path} (with overrides): {exc}") from None
     scn = dataclasses.replace(base, source_file=str(path))

@@ -409,7 +409,10 @@ class CostConfig:
         sample_cells: the cost is evaluated at most at this many used cells of the
             grid (stride-subsampled in raster order); 0 uses every used cell.
         backend: virtual depth backend: ``"pyrender"`` (the reference: renders the
-            grid) or ``"fast"`` (Embree ray casting at the sampled cells only).
+            grid) or ``"fast"`` (Embree ray casting or point splats at the sampled
+            cells only). The default is ``"pyrender"``, except in scenarios with
+            ``world.kind = "log"``, where it is ``"fast"``
+            (:data:`stereoloc_gym.config.loading.KIND_DEFAULTS`).
         point_size_px: splat size of point maps in the virtual depth, cost-grid
             pixels (the nearest splat wins, so big splats pull the virtual depth of
             receding surfaces such as the road towards the camera).

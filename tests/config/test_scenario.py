@@ -497,3 +497,31 @@ def test_deprecated_scenario_module_keeps_the_01_names():
     here = Path(s.source_file).parent
     assert old.resolve_calibration_path(s) == here / "c.json"
     assert old.resolve_mesh_path(s) == here / "m.glb"
+
+
+# ------------------------------------------------------------ defaults by world kind
+
+
+def test_log_scenarios_score_with_the_fast_backend_unless_they_say_otherwise(tmp_path):
+    """``cost.backend`` defaults to ``"fast"`` for every ``world.kind = "log"`` scenario
+    (shipped or not); the file or an override can still pick the reference."""
+    assert load_scenario("kitti06_clip").cost.backend == "fast"
+    assert load_scenario("kitti06_clip", cost__backend="pyrender").cost.backend == "pyrender"
+    for name in scenario_names():
+        scn = load_scenario(name)
+        if scn.world.kind == "log":
+            assert scn.cost.backend == "fast", name
+        else:  # the other kinds keep the reference as their default
+            text = (REPO / "scenarios" / f"{name}.toml").read_text()
+            if not re.search(r"^backend\s*=", text, re.M):
+                assert scn.cost.backend == "pyrender", name
+    # a log scenario of the user's own, with and without the key
+    data = (REPO / "scenarios" / "data" / "kitti_odometry" / "sequences" / "06").as_posix()
+    text = (
+        'name = "mine"\n[world]\nkind = "log"\n[log]\nformat = "kitti_odometry"\n'
+        f'path = "{data}"\nposes_file = "{data}/poses_0000-0020.txt"\n[map]\nkind = "stereo"\n'
+    )
+    (tmp_path / "mine.toml").write_text(text)
+    assert load_scenario(tmp_path / "mine.toml").cost.backend == "fast"
+    (tmp_path / "ref.toml").write_text(text + '[cost]\nbackend = "pyrender"\n')
+    assert load_scenario(tmp_path / "ref.toml").cost.backend == "pyrender"
