@@ -12,10 +12,18 @@ b. scaling of the fast backend with the number of sampled cells (256/1024/4096),
    cloud sampled on the same surfaces, with the resident memory they take.
 
 c. the mesh tracer alone on the same rays of one frame: embreex's ``rtcIntersect1``
-   per ray against the packet tracer on 1 and 2 threads, with their equality.
+   per ray against the packet tracer on 1 and 2 threads, with their equality;
+
+d. ``agreement``: the fast backend against the reference on 250 candidates per frame
+   (:mod:`stereoloc_gym.bench.cost_agreement`): share of sampled cells within 1 cm or
+   0.5 %, Spearman of the cost; on the scenario's own map and, for a mesh scenario,
+   on the point cloud of the map-size table.
 
 ``--quick`` runs fewer frames and leaves out the 1M maps and the reference on the
-map-size table; ``--parts`` picks parts (``mpml,cells,candidates,maps,tracer``).
+map-size table; ``--parts`` picks parts (``mpml,cells,candidates,maps,tracer,
+agreement``); ``--scenario`` takes the frames from another scenario (``maps`` and
+``tracer`` need a mesh map): ``--scenario kitti06_clip --parts mpml,agreement``
+measures the point backend on the real clip.
 """
 
 from __future__ import annotations
@@ -34,6 +42,13 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
+from stereoloc_gym.bench.cost_agreement import (
+    Agreement,
+    agreement,
+    map_backends,
+    problem_backends,
+)
+from stereoloc_gym.config.loading import load_scenario
 from stereoloc_gym.core.geometry import perturb
 from stereoloc_gym.errors import StateError
 from stereoloc_gym.fast import embree
@@ -45,7 +60,9 @@ from stereoloc_gym.render.renderer import MapRenderer
 from stereoloc_gym.tracking.task import make_frame_task
 from stereoloc_gym.tracking.tracker import Tracker
 
-PARTS = ("mpml", "cells", "candidates", "maps", "tracer")
+PARTS = ("mpml", "cells", "candidates", "maps", "tracer", "agreement")
+#: Parts that build on the scenario's mesh.
+MESH_PARTS = ("maps", "tracer")
 
 
 @dataclass
@@ -67,9 +84,12 @@ def rss_mb() -> float:
     raise StateError("/proc/self/status has no VmRSS line")
 
 
-def collect_frames(n_frames: int, seed: int = 0) -> tuple[gym.Env, list[Frame]]:
-    """Run MPML (fast backend) on urban_grid and keep ``n_frames`` tracked frames."""
-    env = gym.make("stereoloc_gym:StereoLoc-v0", scenario="urban_grid", backend="fast")
+def collect_frames(
+    n_frames: int, seed: int = 0, scenario: str = "urban_grid"
+) -> tuple[gym.Env, list[Frame]]:
+    """Run MPML (fast backend) on ``scenario`` and keep ``n_frames`` tracked frames (or
+    as many as its episode has)."""
+    env = gym.make("stereoloc_gym:StereoLoc-v0", scenario=scenario, backend="fast")
     env.reset(seed=seed)
     u = env.unwrapped
     tracker = Tracker("mpml", u.scenario.tracker, np.random.default_rng(seed))
@@ -82,8 +102,12 @@ def collect_frames(n_frames: int, seed: int = 0) -> tuple[gym.Env, list[Frame]]:
         step = tracker.step(p)
         if step.mode == "track" and not step.reinitialized and history is not None:
             frames.append(Frame(k, p, history, truth[k]))
-        env.step(u.encode_pose(step.estimate))
+        _, _, terminated, truncated, _ = env.step(u.encode_pose(step.estimate))
         k += 1
+        if terminated or truncated:
+            break
+    if not frames:
+        raise StateError(f"{scenario}: no tracked frame to benchmark")
     return env, frames
 
 
@@ -304,6 +328,32 @@ def bench_maps(env: gym.Env, frames: Sequence[Frame], quick: bool, reference: bo
     return rows
 
 
+def bench_agreement(
+    env: gym.Env, frames: Sequence[Frame], quick: bool, n: int = 250
+) -> list[Agreement]:
+    """Fast against reference on ``n`` candidates per frame (sigma 0.3 m, 0.01 rad):
+    the scenario's own map, and the point cloud of (b3) when the map is a mesh."""
+    u = env.unwrapped
+    poses = []
+    for f in frames:
+        rng = np.random.default_rng([3, f.k])
+        d = np.concatenate([rng.normal(0, 0.3, (n, 3)), rng.normal(0, 0.01, (n, 3))], axis=1)
+        poses.append(perturb(f.history[-1], d))
+    problems = [f.problem for f in frames]
+    kind = u.source.map_model.kind
+    name = f"{u.scenario.name} ({kind}, the scenario's map)"
+    rows = [agreement(name, [problem_backends(p) for p in problems], poses)]
+    if kind == "mesh":
+        mm = dict(map_variants(u, frames, quick=True))["points urban_grid"]
+        backends, close = map_backends(mm, problems)
+        try:
+            label = f"{u.scenario.name} ({len(mm.points_m):,} points on its surfaces)"
+            rows.append(agreement(label, backends, poses))
+        finally:
+            close()
+    return rows
+
+
 def _threading_layer() -> str:
     """numba's threading layer (``omp`` where libgomp is installed, else ``workqueue``)."""
     try:
@@ -323,16 +373,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--parts", default=",".join(PARTS), help=f"comma list of {PARTS}")
     ap.add_argument("--frames", type=int, default=None, help="tracked frames (default 10, quick 4)")
     ap.add_argument("--no-reference", action="store_true", help="fast backend only in (b)")
+    ap.add_argument(
+        "--scenario", default="urban_grid", help="scenario of the frames (default urban_grid)"
+    )
     args = ap.parse_args(argv)
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
     bad = [p for p in parts if p not in PARTS]
     if bad:
         ap.error(f"unknown part(s) {bad}; choose from {PARTS}")
     n = args.frames or (4 if args.quick else 10)
-    env, frames = collect_frames(n)
+    map_kind = load_scenario(args.scenario).map.kind
+    if map_kind != "mesh" and any(p in MESH_PARTS for p in parts):
+        ap.error(f"parts {MESH_PARTS} need a mesh map; {args.scenario}'s map.kind is {map_kind!r}")
+    env, frames = collect_frames(n, scenario=args.scenario)
+    kind = env.unwrapped.source.map_model.kind
     cores = len(os.sched_getaffinity(0))
     cells = len(frames[0].problem.cells)
-    print(f"# cost backends on urban_grid: {len(frames)} tracked frames, {cells} sampled cells, "
+    print(f"# cost backends on {args.scenario} ({kind} map): {len(frames)} tracked frames, "
+          f"{cells} sampled cells, "
           f"{cores} CPU cores, load average {os.getloadavg()[0]:.1f}, "
           f"numba threading layer {_threading_layer()}; reference rendered by "
           f"{env.unwrapped.map_renderer.gl_renderer()}\n")  # fmt: skip
@@ -376,6 +434,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("| tracer | ms | ns per ray | equal to embreex |\n|---|---:|---:|---|")
         for name, ms, ns, same in bench_tracer(env, frames):
             print(f"| {name} | {ms:.1f} | {ns:.0f} | {'yes' if same else 'NO'} |")
+        print()
+    if "agreement" in parts:
+        print("## (d) agreement with the reference (250 candidates per frame)\n")
+        print("| map | frames | cells within 1 cm / 0.5 % | reference covers | "
+              "Spearman of the cost (median, min) |\n|---|---:|---:|---:|---|")  # fmt: skip
+        for a in bench_agreement(env, frames, args.quick):
+            print(f"| {a.map} | {a.frames} | {100 * a.within:.2f} % | {100 * a.covered:.1f} % "
+                  f"| {a.spearman_median:.5f}, {a.spearman_min:.5f} |")  # fmt: skip
         print()
     env.close()
     return 0

@@ -204,7 +204,9 @@ class PointCaster:
         self._cells: NDArray[np.int64] | None = None
         self._side = int(math.ceil(self.point_size_px))
         self._blocks: tuple[NDArray[np.int32], NDArray[np.int32], int] | None = None
-        self._cell_index: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None = None
+        self._cell_index: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None = (
+            None
+        )
 
     @property
     def culled_points(self) -> int:

@@ -334,7 +334,12 @@ def splat_clusters(
                     k = block_cells[j]
                     if z < zbuf[k]:
                         row, col = cells[k, 0], cells[k, 1]
-                        if u - half <= col and col < u + half and v - half < row and row <= v + half:
+                        if (
+                            u - half <= col
+                            and col < u + half
+                            and v - half < row
+                            and row <= v + half
+                        ):
                             zbuf[k] = z
             node += 1
         work[c, 0] = done
