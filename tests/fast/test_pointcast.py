@@ -140,3 +140,45 @@ def test_point_cells_edited_in_place_are_seen(world):
     assert np.array_equal(
         got, PointCaster(pmap, ref.small_rig, threads=1).depth_at_cells(cams, mine)
     )
+
+
+def _every_point_splat(pts, cam, caster, cells):
+    """The splat rule of the module doc applied to every point (numpy, no culling),
+    with the kernel's arithmetic in the kernel's order."""
+    r, (fx, fy, cx, cy, half, znear, zfar, cull) = caster.rig, caster._intr[:8]
+    u_lo, u_hi, v_lo, v_hi = caster._intr[8:]
+    T = np.linalg.inv(cam)
+    px, py, pz = (pts[:, i].astype(np.float64) for i in range(3))
+    z = T[2, 0] * px + T[2, 1] * py + T[2, 2] * pz + T[2, 3]
+    inv = 1.0 / np.where(z > 0, z, 1.0)
+    u = fx * (T[0, 0] * px + T[0, 1] * py + T[0, 2] * pz + T[0, 3]) * inv + cx
+    v = fy * (T[1, 0] * px + T[1, 1] * py + T[1, 2] * pz + T[1, 3]) * inv + cy
+    wx, wy = cam[0, 3], cam[1, 3]
+    ok = (z > znear) & (z <= zfar) & (u >= u_lo) & (u <= u_hi) & (v >= v_lo) & (v <= v_hi)
+    ok &= (px - wx) ** 2 + (py - wy) ** 2 <= cull * cull
+    z, u, v = z[ok], u[ok], v[ok]
+    grid = np.full((r.height + 4, r.width + 4), np.inf)
+    side = caster._side
+    for dr in range(side):
+        for dc in range(side):
+            col = np.ceil(u - half).astype(int) + dc
+            row = np.floor(v - half).astype(int) + 1 + dr
+            cover = (u - half <= col) & (col < u + half) & (v - half < row) & (row <= v + half)
+            np.minimum.at(grid, (row[cover] + 2, col[cover] + 2), z[cover])
+    zc = grid[cells[:, 0] + 2, cells[:, 1] + 2]
+    return np.where(np.isfinite(zc), zc, 0).astype(np.float32)
+
+
+def test_cluster_culling_changes_no_cell(world):
+    """The clusters skipped (beyond the far plane, outside the view, occluded) change
+    nothing: the z-buffer equals the rule applied to every point, bit for bit."""
+    u, pmap, ref, truth, cells = world
+    fast = PointCaster(pmap, ref.small_rig, threads=1)
+    for k in (3, 17):
+        cams = _candidates(truth[k], 3, 40 + k) @ u.rig.vehicle_T_camera
+        got = fast.depth_at_cells(cams, cells)
+        assert fast.splatted_points < 0.5 * fast.culled_points  # clusters were skipped
+        for c, cam in enumerate(cams):
+            want = _every_point_splat(pmap.points_m, cam, fast, cells)
+            assert (want > 0).mean() > 0.5
+            assert np.array_equal(got[c], want), (k, c, int((got[c] != want).sum()))
