@@ -297,6 +297,6 @@ class PointCaster:
             *self._clusters.arrays(), inv, start, members, cells,
             *self._cell_index, self.rig.width, w_keys, self._side, self._intr, self.min_test,
         )  # fmt: skip
-        self.splatted_points = float(work[:, 0].mean())
-        self.tested_clusters = float(work[:, 1].mean())
+        self.splatted_points = int(work[:, 0].sum()) / n
+        self.tested_clusters = int(work[:, 1].sum()) / n
         return out
