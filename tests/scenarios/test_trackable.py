@@ -1,0 +1,85 @@
+"""Every shipped scenario can be tracked: with the default tracker and with ``pf``, on
+three seeds, no episode ends at a bootstrap frame and every one reaches tracked frames.
+
+The scenarios are discovered (``scenarios/*.toml``), so a scenario added later is
+covered without editing this file. Each runs its real configuration (stereo mode, map,
+cost backend, tracker) for its first :data:`FRAMES` frames, or the whole clip when it is
+shorter; nothing is overridden but the episode length.
+
+Cost (this machine, 2 shared CPU cores, Mesa llvmpipe): about 3-6 s per rendered SGBM
+frame with the pyrender cost, so one 100-frame synthetic episode takes 5-10 min and the
+whole set hours; a single episode is selected with ``-k``, e.g.
+``-k "urban_canyon and pf and seed0"``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+
+from stereoloc_gym.config.loading import load_scenario
+from stereoloc_gym.envs.episode import run_episode
+
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+SCENARIOS = sorted(SCENARIO_DIR.glob("*.toml"))
+#: Frames played per episode (fewer when the scenario is shorter).
+FRAMES = 100
+SEEDS = (0, 1, 2)
+#: ``None``: the scenario's own ``tracker.optimizer``.
+TRACKERS = (None, "pf")
+ENV_ID = "stereoloc_gym:StereoLoc-v0"
+
+
+def _episode_env(path: Path) -> gym.Env:
+    """The scenario's env, cut to :data:`FRAMES` frames when it is longer."""
+    s = load_scenario(path)
+    if s.world.kind != "log":
+        n = s.episode_frames if s.episode_frames > 0 else FRAMES
+        return gym.make(ENV_ID, scenario=str(path), episode_frames=min(n, FRAMES))
+    env = gym.make(ENV_ID, scenario=str(path))  # a log's length is known once it is read
+    if env.unwrapped.source.num_frames <= FRAMES:
+        return env
+    env.close()
+    return gym.make(ENV_ID, scenario=str(path), episode_frames=FRAMES)
+
+
+def test_the_shipped_scenarios_are_discovered():
+    names = {p.stem for p in SCENARIOS}
+    assert {"urban_grid", "urban_canyon", "kitti06_clip"} <= names
+
+
+@pytest.mark.slow  # rendered episodes of the real configurations: minutes each
+@pytest.mark.parametrize("seed", SEEDS, ids=lambda s: f"seed{s}")
+@pytest.mark.parametrize("tracker", TRACKERS, ids=lambda t: t or "default")
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_every_shipped_scenario_can_be_tracked(path: Path, tracker: str | None, seed: int):
+    env = _episode_env(path)
+    try:
+        res = run_episode(env, optimizer=tracker, seed=seed)
+        scheduled = env.unwrapped.source.num_frames
+    finally:
+        env.close()
+    d = res.to_json_dict()
+    modes = {r.frame: r.mode for r in res.records}
+    where = f"{path.stem}, tracker {tracker or 'default'}, seed {seed}"
+    boot = [f for f, m in modes.items() if m == "bootstrap"]
+    # the bootstrap's own estimate stays inside the divergence threshold ...
+    assert d["terminated_at"] is None or modes[d["terminated_at"]] != "bootstrap", (
+        f"{where}: the env terminated at bootstrap frame {d['terminated_at']} (bootstrap "
+        f"errors {[round(r.translation_m, 1) for r in res.records if r.mode == 'bootstrap']} m, "
+        f"divergence_m {d['divergence_m']})"
+    )
+    # ... the tracker plays past it ...
+    assert d["stopped_at_frame"] is None or d["stopped_at_frame"] > max(boot), (
+        f"{where}: play stopped at frame {d['stopped_at_frame']}: {d['stop_reason']}"
+    )
+    # ... and tracks: tracked frames were played, the first of them within the threshold
+    tracked = [r for r in res.records if r.mode == "track"]
+    assert tracked, f"{where}: no frame of {len(res.records)} was tracked"
+    assert tracked[0].translation_m <= d["divergence_m"], (
+        f"{where}: the first tracked frame ({tracked[0].frame}) starts "
+        f"{tracked[0].translation_m:.1f} m from the truth"
+    )
+    assert scheduled <= FRAMES
