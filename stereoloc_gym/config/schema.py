@@ -332,8 +332,8 @@ class GnssConfig:
     street (the seed paper bootstraps its tracker from such a unit): 0.15 m white
     noise and a 0.3 m slowly drifting bias in open sky, both scaled by
     ``1 + canyon_gain * (1 - sky_openness)`` where buildings block the sky
-    (about 1.5x in ``urban_grid``). ``urban_canyon`` degrades it to a consumer-grade
-    receiver.
+    (about 1.5x in ``urban_grid``). ``urban_canyon`` has an automotive receiver
+    (1.3 m in open sky) degraded about 2x by its towers, to about 2.8 m.
 
     Attributes:
         rate_hz: fix rate; between fixes the reading holds the last fix.

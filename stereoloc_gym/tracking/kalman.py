@@ -129,6 +129,19 @@ class PoseKalman:
         """``(8, 8)`` copy of the state covariance."""
         return np.array(self.kf.P, dtype=np.float64)
 
+    def predicted_heading(self) -> tuple[float, float]:
+        """The yaw one step of ``dt_s`` ahead and its 1-sigma, rad (the filter is unchanged).
+
+        Returns:
+            ``(yaw, sigma)``: the predicted state's yaw (wrapped) and the square root of
+            its predicted variance ``(F P F^T + Q)[3, 3]``.
+        """
+        self._need()
+        kf = self.kf
+        x = kf.F @ np.asarray(kf.x, dtype=np.float64).reshape(8)
+        P = kf.F @ np.asarray(kf.P, dtype=np.float64) @ kf.F.T + kf.Q
+        return float(wrap_angle(x[3])), float(math.sqrt(max(P[3, 3], 0.0)))
+
     def pose(self, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> FloatArray:
         """The ``(4, 4)`` pose of the state, with roll and pitch given (from the INS)."""
         x = self.state
@@ -144,4 +157,3 @@ class PoseKalman:
     def _need(self) -> None:
         if not self.initialized:
             raise StateError("PoseKalman used before reset()")
-

@@ -64,6 +64,7 @@ def make_frame_task(
     box_factor: float = 1.0,
     budget: int | None = None,
     reinitialized: bool = False,
+    rotation_interval: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> FrameTask:
     """The frame's search task around the previous estimate.
 
@@ -84,6 +85,11 @@ def make_frame_task(
         box_factor: extra scale of the box (> 0).
         budget: evaluations; default ``problem.max_evaluations`` else ``cfg.budget``.
         reinitialized: first tracked frame after (re)initialisation.
+        rotation_interval: ``(offsets, half_widths)``, each ``(3,)`` rad (roll, pitch,
+            yaw): the rotation search is narrowed to ``offsets +- half_widths`` inside
+            the box (:func:`narrow_rotation`; the hand-over frame passes the Kalman
+            filter's prediction and uncertainty, see
+            :class:`~stereoloc_gym.tracking.tracker.Tracker`). ``None``: the box.
 
     Returns:
         The :class:`~stereoloc_gym.optimizers.base.FrameTask`.
@@ -119,7 +125,7 @@ def make_frame_task(
     def from_pose(T: FloatArray) -> FloatArray:
         return relative_delta(centre, np.asarray(T, dtype=np.float64).reshape(-1, 4, 4))
 
-    return offset_task(
+    task = offset_task(
         cost,
         half,
         budget,
@@ -131,6 +137,40 @@ def make_frame_task(
         to_pose=to_pose,
         from_pose=from_pose,
     )
+    if rotation_interval is not None:
+        narrow_rotation(task, *rotation_interval)
+    return task
+
+
+def narrow_rotation(task: FrameTask, offset_rad: ArrayLike, half_width_rad: ArrayLike) -> None:
+    """Narrow a pose task's rotation ranges (indices 3-5: roll, pitch, yaw) to
+    ``offset +- half_width`` inside its box, in place; the anchors are clipped into the
+    new box.
+
+    Args:
+        task: a pose task (``d = 6``).
+        offset_rad: ``(3,)`` centres of the roll, pitch and yaw ranges, rad.
+        half_width_rad: ``(3,)`` half-widths, rad (>= 0).
+
+    Raises:
+        InvalidValueError: a malformed or non-finite offset, or a negative half-width.
+    """
+    c = np.asarray(offset_rad, dtype=np.float64)
+    w = np.asarray(half_width_rad, dtype=np.float64)
+    if c.shape != (3,) or w.shape != (3,) or not np.isfinite(c).all() or not np.isfinite(w).all():
+        raise InvalidValueError(
+            f"rotation interval must be (3,) finite offsets and half-widths, got "
+            f"{offset_rad!r}, {half_width_rad!r}"
+        )
+    if (w < 0).any():
+        raise InvalidValueError(f"rotation half-widths must be >= 0, got {half_width_rad!r}")
+    lo, hi = task.low[3:6].copy(), task.high[3:6].copy()
+    c = np.clip(c, lo, hi)
+    task.low = task.low.copy()
+    task.high = task.high.copy()
+    task.low[3:6] = np.maximum(lo, c - w)
+    task.high[3:6] = np.minimum(hi, c + w)
+    task.anchors = {k: np.clip(v, task.low, task.high) for k, v in task.anchors.items()}
 
 
 def offset_task(

@@ -27,7 +27,15 @@ Pieces, each usable alone:
    pose ``T1`` and ``T0``, that pose moved back one frame by the Kalman velocity and
    yaw rate, so the constant-velocity prediction ``T1 @ inv(T0) @ T1`` carries the
    filter's motion; the optimizer is ``reset()`` and the task has
-   ``reinitialized=True``. These frames are :attr:`Tracker.init_frames`.
+   ``reinitialized=True``. These frames are :attr:`Tracker.init_frames`. The
+   hand-over keeps the filter's attitude: that frame's rotation search is narrowed to
+   the filter's one-step prediction (its heading turned by its yaw rate; roll and
+   pitch of the last INS reading) +- :data:`HANDOVER_SIGMAS` of the predicted heading
+   1-sigma on each axis (inside the usual box), and its position is searched as usual.
+   In the usual box (+-3 deg yaw, +-1 deg roll and pitch around the last Kalman pose)
+   one frame of depth alone set the attitude, trading it against the bootstrap's
+   position error (0.5-1 m of GNSS bias): the rotation error of the first tracked
+   frame was about twice that of the last bootstrap frame, and more in turns.
 3. *Track* frames: the optimizer searches the depth cost around the previous estimate;
    GNSS is ignored even while it stays valid.
 4. With ``reinit_on_gnss_return`` (default), each valid GNSS frame that follows an
@@ -58,6 +66,7 @@ from stereoloc_gym.config.validation import check_tracker_config  # re-exported
 from stereoloc_gym.core.geometry import (
     matrix_to_xyzrpy,
     perturb,
+    wrap_angle,
 )
 from stereoloc_gym.localization.problem import LocalizationProblem, Prior
 from stereoloc_gym.optimizers import checked_reset, checked_solve, make_optimizer
@@ -66,6 +75,11 @@ from stereoloc_gym.tracking.policy import BootstrapPolicy, Mode
 from stereoloc_gym.tracking.task import make_frame_task
 
 FloatArray = NDArray[np.float64]
+
+#: Half-width of the hand-over frame's rotation search, in 1-sigmas of the Kalman
+#: filter's predicted heading (also taken for roll and pitch: the INS reads its
+#: attitude at least as well as its heading).
+HANDOVER_SIGMAS = 1.0
 
 
 # --------------------------------------------------------------------------- tracker
@@ -194,6 +208,7 @@ class Tracker:
             box_factor=box_factor,
             budget=budget,
             reinitialized=initialize,
+            rotation_interval=self._handover_rotation() if initialize else None,
         )
         t0 = time.perf_counter()
         res = checked_solve(self.optimizer, task)
@@ -203,6 +218,16 @@ class Tracker:
             prior.frame, "track", est.copy(), int(res.evaluations), ms, float(res.cost),
             initialize, task.budget,
         )  # fmt: skip
+
+    def _handover_rotation(self) -> tuple[FloatArray, FloatArray] | None:
+        """``(offsets, half_widths)`` ``(3,)`` rad of the hand-over frame's roll, pitch and
+        yaw search around the last Kalman pose: the filter's one-step heading prediction,
+        +- ``HANDOVER_SIGMAS`` predicted heading 1-sigmas (``None`` without a filter)."""
+        if self.kalman is None:
+            return None
+        yaw_pred, sigma = self.kalman.predicted_heading()
+        offset = float(wrap_angle(yaw_pred - self.kalman.state[3]))
+        return np.array([0.0, 0.0, offset]), np.full(3, HANDOVER_SIGMAS * sigma)
 
     def _bootstrap(self, prior: Prior, new_run: bool) -> FloatArray:
         cfg = self.cfg
