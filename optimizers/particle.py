@@ -1,8 +1,12 @@
 """Particle filters as per-frame optimizers: ``pf`` (SIR) and ``apf`` (annealed).
 
 Both are stateful across frames. On a frame with ``reinitialized=True`` (or with no
-state) the particles are drawn from a Gaussian around ``anchors["previous"]`` with
-``sigma = init_sigma_frac * (high - low)`` (1/4 of the box by default). Otherwise the
+state) the particles are drawn from a Gaussian around ``anchors["predicted"]`` (the
+previous estimate moved by the frame's predicted motion; ``anchors["previous"]`` when
+the task has no prediction) with ``sigma = init_sigma_frac * (high - low)`` (1/4 of
+the box by default). Drawn around the previous estimate, the cloud of a tracker's
+hand-over frame missed that frame's motion: in a 21 deg/s turn its estimate lagged
+by up to a frame of yaw (2.4 deg on urban_grid). Otherwise the
 posterior particles of the previous frame are propagated by the motion model:
 ``x = prev + task.motion + N(0, task.motion_sigma^2)``. When the task provides
 ``to_pose``/``from_pose`` the particles are carried as poses (``prev =
@@ -142,7 +146,8 @@ class _ParticleOptimizer(Optimizer):
         if task.reinitialized or self._state is None or self._state_is_pose != uses_pose:
             self.reset()
             sigma = self.params["init_sigma_frac"] * (high - low)
-            x = task_anchor(task, "previous") + sigma * self.rng.standard_normal((n, task.dim))
+            x = task_anchor(task, "predicted", "previous")
+            x = x + sigma * self.rng.standard_normal((n, task.dim))
             return np.clip(x, low, high)
         if uses_pose:
             base = np.asarray(task.from_pose(self._state), dtype=np.float64)  # type: ignore[misc]
