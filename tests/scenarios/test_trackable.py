@@ -6,10 +6,11 @@ covered without editing this file. Each runs its real configuration (stereo mode
 cost backend, tracker) for its first :data:`FRAMES` frames, or the whole clip when it is
 shorter; nothing is overridden but the episode length.
 
-Cost (this machine, 2 shared CPU cores, Mesa llvmpipe): about 3-6 s per rendered SGBM
-frame with the pyrender cost, so one 100-frame synthetic episode takes 5-10 min and the
-whole set hours; a single episode is selected with ``-k``, e.g.
-``-k "urban_canyon and pf and seed0"``.
+Cost, measured on 2 shared CPU cores with Mesa llvmpipe: a 100-frame ``urban_canyon``
+episode (SGBM, pyrender cost) 786 s with the default tracker and 697 s with ``pf``; a
+21-frame ``kitti06_clip`` episode 115-185 s (default) and 79-80 s (``pf``). The whole
+set (7 scenarios x 2 trackers x 3 seeds) is hours there; one episode is selected with
+``-k``, e.g. ``-k "urban_canyon and pf and seed0"``.
 """
 
 from __future__ import annotations
