@@ -3,14 +3,17 @@ three seeds, no episode ends at a bootstrap frame and every one reaches tracked 
 
 The scenarios are discovered (``scenarios/*.toml``), so a scenario added later is
 covered without editing this file. Each runs its real configuration (stereo mode, map,
-cost backend, tracker) for its first :data:`FRAMES` frames, or the whole clip when it is
-shorter; nothing is overridden but the episode length.
+tracker) for its first :data:`FRAMES` frames, or the whole clip when it is shorter; the
+episode length and the cost backend are the only overrides: candidates are scored with
+the fast backend (the reference's agreement is tested in ``tests/fast`` and
+``tests/bench/test_cost_agreement.py``), as every log scenario and suite does, because
+the pyrender reference's ~0.6 s per tracked frame on CPU would put this set past CI's
+time. What is tested, the bootstrap and the start of tracking, is the scenario's.
 
-Cost, measured on 2 shared CPU cores with Mesa llvmpipe: a 100-frame ``urban_canyon``
-episode (SGBM, pyrender cost) 786 s with the default tracker and 697 s with ``pf``; a
-21-frame ``kitti06_clip`` episode 115-185 s (default) and 79-80 s (``pf``). The whole
-set (7 scenarios x 2 trackers x 3 seeds) is hours there; one episode is selected with
-``-k``, e.g. ``-k "urban_canyon and pf and seed0"``.
+Each (scenario, seed) is rendered once, through the benchmark's replay cache
+(:func:`~stereoloc_gym.bench.replay_cache.replay_env`, bit for bit the live episode),
+and both trackers run from it, so the set costs 3 renderings per scenario. One episode
+is selected with ``-k``, e.g. ``-k "urban_canyon and pf and seed0"``.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 
+from stereoloc_gym.bench.replay_cache import replay_env
 from stereoloc_gym.config.loading import load_scenario
 from stereoloc_gym.envs.episode import run_episode
 
@@ -33,12 +37,20 @@ TRACKERS = (None, "pf")
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
 
 
-def _episode_env(path: Path) -> gym.Env:
-    """The scenario's env, cut to :data:`FRAMES` frames when it is longer."""
+@pytest.fixture(scope="module")
+def replay_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One replay cache for the module: both trackers of a (scenario, seed) share it."""
+    return tmp_path_factory.mktemp("replay")
+
+
+def _episode_env(path: Path, seed: int, cache: Path) -> gym.Env:
+    """The scenario's env, cut to :data:`FRAMES` frames when it is longer; synthetic
+    scenarios replay their cached rendering of ``seed``."""
     s = load_scenario(path)
     if s.world.kind != "log":
         n = s.episode_frames if s.episode_frames > 0 else FRAMES
-        return gym.make(ENV_ID, scenario=str(path), episode_frames=min(n, FRAMES))
+        overrides = {"episode_frames": min(n, FRAMES), "cost__backend": "fast"}
+        return replay_env(str(path), overrides, seed, cache)
     env = gym.make(ENV_ID, scenario=str(path))  # a log's length is known once it is read
     if env.unwrapped.source.num_frames <= FRAMES:
         return env
@@ -52,11 +64,13 @@ def test_the_shipped_scenarios_are_discovered():
 
 
 @pytest.mark.slow  # rendered episodes of the real configurations: minutes each
-@pytest.mark.parametrize("seed", SEEDS, ids=lambda s: f"seed{s}")
 @pytest.mark.parametrize("tracker", TRACKERS, ids=lambda t: t or "default")
+@pytest.mark.parametrize("seed", SEEDS, ids=lambda s: f"seed{s}")
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
-def test_every_shipped_scenario_can_be_tracked(path: Path, tracker: str | None, seed: int):
-    env = _episode_env(path)
+def test_every_shipped_scenario_can_be_tracked(
+    path: Path, seed: int, tracker: str | None, replay_dir: Path
+):
+    env = _episode_env(path, seed, replay_dir)
     try:
         res = run_episode(env, optimizer=tracker, seed=seed)
         scheduled = env.unwrapped.source.num_frames
