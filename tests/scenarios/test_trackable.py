@@ -13,7 +13,7 @@ time. What is tested, the bootstrap and the start of tracking, is the scenario's
 Each (scenario, seed) is rendered once, through the benchmark's replay cache
 (:func:`~stereoloc_gym.bench.replay_cache.replay_env`, bit for bit the live episode),
 and both trackers run from it, so the set costs 3 renderings per scenario. One episode
-is selected with ``-k``, e.g. ``-k "urban_canyon and pf and seed0"``.
+is selected with ``-k``, e.g. ``-k "urban_canyon and seed0"``.
 """
 
 from __future__ import annotations
@@ -37,12 +37,6 @@ TRACKERS = (None, "pf")
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
 
 
-@pytest.fixture(scope="module")
-def replay_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One replay cache for the module: both trackers of a (scenario, seed) share it."""
-    return tmp_path_factory.mktemp("replay")
-
-
 def _episode_env(path: Path, seed: int, cache: Path) -> gym.Env:
     """The scenario's env, cut to :data:`FRAMES` frames when it is longer; synthetic
     scenarios replay their cached rendering of ``seed``."""
@@ -63,14 +57,9 @@ def test_the_shipped_scenarios_are_discovered():
     assert {"urban_grid", "urban_canyon", "kitti06_clip"} <= names
 
 
-@pytest.mark.slow  # rendered episodes of the real configurations: minutes each
-@pytest.mark.parametrize("tracker", TRACKERS, ids=lambda t: t or "default")
-@pytest.mark.parametrize("seed", SEEDS, ids=lambda s: f"seed{s}")
-@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
-def test_every_shipped_scenario_can_be_tracked(
-    path: Path, seed: int, tracker: str | None, replay_dir: Path
-):
-    env = _episode_env(path, seed, replay_dir)
+def _trackability_defects(path: Path, seed: int, tracker: str | None, cache: Path) -> list[str]:
+    """What keeps one episode from being tracked; empty when it is."""
+    env = _episode_env(path, seed, cache)
     try:
         res = run_episode(env, optimizer=tracker, seed=seed)
         scheduled = env.unwrapped.source.num_frames
@@ -80,21 +69,36 @@ def test_every_shipped_scenario_can_be_tracked(
     modes = {r.frame: r.mode for r in res.records}
     where = f"{path.stem}, tracker {tracker or 'default'}, seed {seed}"
     boot = [f for f, m in modes.items() if m == "bootstrap"]
-    # the bootstrap's own estimate stays inside the divergence threshold ...
-    assert d["terminated_at"] is None or modes[d["terminated_at"]] != "bootstrap", (
-        f"{where}: the env terminated at bootstrap frame {d['terminated_at']} (bootstrap "
-        f"errors {[round(r.translation_m, 1) for r in res.records if r.mode == 'bootstrap']} m, "
-        f"divergence_m {d['divergence_m']})"
-    )
-    # ... the tracker plays past it ...
-    assert d["stopped_at_frame"] is None or d["stopped_at_frame"] > max(boot), (
-        f"{where}: play stopped at frame {d['stopped_at_frame']}: {d['stop_reason']}"
-    )
-    # ... and tracks: tracked frames were played, the first of them within the threshold
     tracked = [r for r in res.records if r.mode == "track"]
-    assert tracked, f"{where}: no frame of {len(res.records)} was tracked"
-    assert tracked[0].translation_m <= d["divergence_m"], (
-        f"{where}: the first tracked frame ({tracked[0].frame}) starts "
-        f"{tracked[0].translation_m:.1f} m from the truth"
-    )
-    assert scheduled <= FRAMES
+    defects = []
+    # the bootstrap's own estimate stays inside the divergence threshold ...
+    if d["terminated_at"] is not None and modes[d["terminated_at"]] == "bootstrap":
+        errs = [round(r.translation_m, 1) for r in res.records if r.mode == "bootstrap"]
+        defects.append(
+            f"{where}: the env terminated at bootstrap frame {d['terminated_at']} "
+            f"(bootstrap errors {errs} m, divergence_m {d['divergence_m']})"
+        )
+    # ... the tracker plays past it ...
+    if d["stopped_at_frame"] is not None and d["stopped_at_frame"] <= max(boot, default=-1):
+        stop = f"frame {d['stopped_at_frame']}: {d['stop_reason']}"
+        defects.append(f"{where}: play stopped at {stop}")
+    # ... and tracks: tracked frames were played, the first of them within the threshold
+    if not tracked:
+        defects.append(f"{where}: no frame of {len(res.records)} was tracked")
+    elif tracked[0].translation_m > d["divergence_m"]:
+        defects.append(
+            f"{where}: the first tracked frame ({tracked[0].frame}) starts "
+            f"{tracked[0].translation_m:.1f} m from the truth"
+        )
+    if scheduled > FRAMES:
+        defects.append(f"{where}: {scheduled} frames scheduled, more than {FRAMES}")
+    return defects
+
+
+@pytest.mark.slow  # rendered episodes of the real configurations: a minute or more each
+@pytest.mark.parametrize("seed", SEEDS, ids=lambda s: f"seed{s}")
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_every_shipped_scenario_can_be_tracked(path: Path, seed: int, tmp_path: Path):
+    """The default tracker and ``pf`` on one (scenario, seed), from one rendering."""
+    defects = [m for t in TRACKERS for m in _trackability_defects(path, seed, t, tmp_path)]
+    assert not defects, "\n".join(defects)
