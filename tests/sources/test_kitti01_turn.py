@@ -129,8 +129,9 @@ def test_pf_tracks_the_whole_turn_against_the_even_frames_map():
     res = run_episode(ID, scenario="kitti01_turn", optimizer="pf", seed=0)
     assert len(res.records) == 25 and not res.terminated
     assert [r.mode for r in res.records[:6]] == ["bootstrap"] * 5 + ["track"]
-    # measured (seed 0): mean 2.84 m over the 25 frames, 3.33 m over the 20 depth-only
-    # ones, max 7.59 m; dead reckoning on the same odometry: 0.56 m (the open road
-    # constrains height, roll and pitch, hardly yaw or the along-track position)
+    # measured (seed 0, fast backend): mean 1.33 m over the 25 frames, max 2.20 m (seeds
+    # 0-4 of the real leaderboard: mean 0.66-3.59 m, max 1.46-7.02 m); dead reckoning on
+    # the same odometry: 0.62 m (the open road constrains height, roll and pitch, hardly
+    # yaw or the along-track position)
     assert res.summary.mean_translation_m < 4.0
     assert max(r.translation_m for r in res.records) < 10.0  # never past divergence_m
