@@ -16,4 +16,4 @@ python3 -m venv "$venv"
 "$venv/bin/python" scripts/write_constraints.py --check --subset \
   || echo "ci_newest: (the versions above differ from constraints/ci.txt: the tests below try them)"
 echo "ci_newest: tests ($(date +%T))"
-"$venv/bin/python" -m pytest -q "$@"
+"$venv/bin/python" -m pytest -q -n 2 --dist loadfile "$@"

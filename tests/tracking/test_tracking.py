@@ -282,6 +282,7 @@ HEADER = "opt    mean_m rmse_m rot_deg  ms/frame  evals track   div wall_s"
 MPML_SEEDS = (0, 1, 2, 3)
 
 
+@pytest.mark.slow  # several rendered SGBM episodes (100-140 s on 2 cores)
 def test_mpml_tracks_urban_grid_with_sgbm():
     """The brief's target: mean tracked translation error < 0.5 m, nothing diverges.
 
@@ -299,6 +300,7 @@ def test_mpml_tracks_urban_grid_with_sgbm():
     assert np.mean([d["mean_translation_m_tracked"] for d in rows]) < 0.5
 
 
+@pytest.mark.slow  # several rendered SGBM episodes (100-140 s on 2 cores)
 def test_mpml_with_the_papers_constant_velocity_anchor_diverges():
     """Why the tracker's default prediction is odometry: with the seed paper's
     x(t-1) + (x(t-1) - x(t-2)) anchor MPML diverges on the same frames."""
@@ -309,6 +311,7 @@ def test_mpml_with_the_papers_constant_velocity_anchor_diverges():
     assert d["diverged"]
 
 
+@pytest.mark.slow  # several rendered SGBM episodes (100-140 s on 2 cores)
 def test_pf_tracks_urban_grid_with_sgbm_from_an_accurate_bootstrap():
     """The loop holds 0.5 m once bootstrapped accurately (pf: 0.17 m measured, ~30 s)."""
     d = _tracked_table("pf", **RTK_GNSS)
