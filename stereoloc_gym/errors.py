@@ -30,6 +30,7 @@ __all__ = [
     "InvalidValueError",
     "MissingDependencyError",
     "MissingFileError",
+    "ServiceUnavailableError",
     "StateError",
     "StereoLocError",
 ]
@@ -67,6 +68,12 @@ class InvalidTypeError(StereoLocError, TypeError):
 class StateError(StereoLocError, RuntimeError):
     """A method was called when its object cannot serve it (before ``reset()``, after
     ``close()`` or the episode's end); the message says which."""
+
+
+class ServiceUnavailableError(StereoLocError, LookupError):
+    """A tracker asked for a service the scenario cannot give (images on a depth-only
+    log, a laser on a log without one, a mapping drive of a recording); the message
+    names the service, the tracker and the scenario."""
 
 
 class FrameIndexError(StereoLocError, IndexError):

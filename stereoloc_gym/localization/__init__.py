@@ -9,6 +9,7 @@ from stereoloc_gym.localization.cost import (
 from stereoloc_gym.localization.problem import (
     COST_BACKENDS,
     BudgetExceededError,
+    FrameSensors,
     LocalizationProblem,
     Prior,
     make_problem,
@@ -19,6 +20,7 @@ __all__ = [
     "COST_BACKENDS",
     "BudgetExceededError",
     "CostError",
+    "FrameSensors",
     "LocalizationProblem",
     "ObservedGrid",
     "Prior",

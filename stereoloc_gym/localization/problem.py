@@ -21,11 +21,12 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.config.schema import CostConfig
 from stereoloc_gym.core.rig import StereoRig
-from stereoloc_gym.errors import InvalidValueError, StereoLocError
+from stereoloc_gym.errors import InvalidValueError, ServiceUnavailableError, StereoLocError
 from stereoloc_gym.localization.cost import ObservedGrid, depth_cost, pool_observation
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.render.renderer import CameraView, MapRenderer
 from stereoloc_gym.sensing.frames import SensorFrame
+from stereoloc_gym.sensing.laser import LaserScan
 from stereoloc_gym.sensing.pipeline import ProcessedStereo
 
 #: Virtual depth backends of the cost.
@@ -101,9 +102,7 @@ def _pose_defects(T: NDArray[np.float64]) -> NDArray[np.int8]:  # pragma: no cov
     return out
 
 
-def _check_poses(
-    world_T_vehicle: NDArray[np.float64], what: str = "cost()"
-) -> NDArray[np.float64]:
+def _check_poses(world_T_vehicle: NDArray[np.float64], what: str = "cost()") -> NDArray[np.float64]:
     """``(N, 4, 4) float64`` validated rigid poses (a single ``(4, 4)`` is ``N = 1``)."""
     T = np.asarray(world_T_vehicle, dtype=np.float64)
     if T.ndim == 2:
@@ -167,6 +166,24 @@ def _read_only(a: NDArray[Any]) -> NDArray[Any]:
     return v
 
 
+@dataclass(frozen=True)
+class FrameSensors:
+    """The frame's raw sensor data beyond depth, for whole-approach trackers.
+
+    Attributes:
+        scenario: the scenario's name (named in the errors of missing services).
+        left, right: ``(H, W, 3) uint8`` rectified camera images, or ``None`` where
+            the source has none (a depth-only log).
+        laser: builds the frame's 2D laser scan on first use (``None``: the scenario
+            has no laser).
+    """
+
+    scenario: str
+    left: NDArray[np.uint8] | None = None
+    right: NDArray[np.uint8] | None = None
+    laser: Callable[[], LaserScan] | None = None
+
+
 class _Counter:
     """Evaluations spent on one frame's problem, shared by its variants."""
 
@@ -212,6 +229,8 @@ class LocalizationProblem:
             :class:`~stereoloc_gym.fast.raycast.RayCaster` or
             :class:`~stereoloc_gym.fast.pointcast.PointCaster`); ``None``: no fast
             backend.
+        sensors: the frame's camera images and laser scan (:attr:`left_image`,
+            :attr:`right_image`, :attr:`laser_scan`); ``None``: neither.
 
     Raises:
         ValueError: an unknown backend or a negative budget.
@@ -219,7 +238,7 @@ class LocalizationProblem:
 
     __slots__ = (
         "_backend", "_caster_factory", "_cost_config", "_counter", "_depth_m", "_mask",
-        "_max_evaluations", "_observed", "_prior", "_renderer", "_rig",
+        "_max_evaluations", "_observed", "_prior", "_renderer", "_rig", "_scan", "_sensors",
     )  # fmt: skip
 
     def __init__(
@@ -235,6 +254,7 @@ class LocalizationProblem:
         max_evaluations: int | None = None,
         backend: str = "pyrender",
         caster_factory: Callable[[], Any] | None = None,
+        sensors: FrameSensors | None = None,
     ) -> None:
         check_backend(backend)
         if max_evaluations is not None and max_evaluations < 0:
@@ -252,6 +272,8 @@ class LocalizationProblem:
         self._backend = backend
         self._caster_factory = caster_factory
         self._counter = _Counter()
+        self._sensors = sensors
+        self._scan: list[LaserScan] = []
 
     def __repr__(self) -> str:
         return (
@@ -306,6 +328,51 @@ class LocalizationProblem:
     def map(self) -> MapModel:
         """The prior map (mesh or point cloud) for trackers that work on geometry."""
         return self._renderer.map
+
+    def _need(self, service: str, present: bool) -> None:
+        if not present:
+            scen = self._sensors.scenario if self._sensors is not None else "this problem"
+            raise ServiceUnavailableError(
+                f"frame {self._prior.frame}: {scen} gives no {service!r} service"
+            )
+
+    @property
+    def left_image(self) -> NDArray[np.uint8]:
+        """``(H, W, 3) uint8`` rectified left camera image (read-only).
+
+        Raises:
+            ServiceUnavailableError: the source has no images (a depth-only log).
+        """
+        s = self._sensors
+        self._need("images", s is not None and s.left is not None)
+        assert s is not None and s.left is not None
+        return _read_only(s.left)
+
+    @property
+    def right_image(self) -> NDArray[np.uint8]:
+        """``(H, W, 3) uint8`` rectified right camera image (read-only).
+
+        Raises:
+            ServiceUnavailableError: the source has no right image.
+        """
+        s = self._sensors
+        self._need("images", s is not None and s.right is not None)
+        assert s is not None and s.right is not None
+        return _read_only(s.right)
+
+    @property
+    def laser_scan(self) -> LaserScan:
+        """The frame's horizontal 2D laser scan (simulated once, on first use).
+
+        Raises:
+            ServiceUnavailableError: the scenario has no laser.
+        """
+        s = self._sensors
+        self._need("laser", s is not None and s.laser is not None)
+        assert s is not None and s.laser is not None
+        if not self._scan:
+            self._scan.append(s.laser())
+        return self._scan[0]
 
     # ------------------------------------------------------------------ budget
     @property
@@ -470,6 +537,7 @@ def make_problem(
     max_evaluations: int | None = None,
     backend: str = "pyrender",
     caster_factory: Callable[[], Any] | None = None,
+    sensors: FrameSensors | None = None,
 ) -> LocalizationProblem:
     """One frame's problem from its sensor data: pool the observation, build the prior.
 
@@ -488,6 +556,7 @@ def make_problem(
         max_evaluations: the frame's budget, ``None`` for unlimited.
         backend: ``"pyrender"`` or ``"fast"``.
         caster_factory: builds the fast backend (needed for ``backend="fast"``).
+        sensors: the frame's images and laser for whole-approach trackers.
 
     Returns:
         The frame's :class:`LocalizationProblem`.
@@ -526,4 +595,5 @@ def make_problem(
         max_evaluations=max_evaluations,
         backend=backend,
         caster_factory=caster_factory,
+        sensors=sensors,
     )

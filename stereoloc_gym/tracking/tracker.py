@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -98,6 +98,8 @@ class TrackStep:
         cost: cost of the estimate, ``None`` on bootstrap/reinit frames.
         reinitialized: the tracker was (re)initialised from the Kalman state here.
         budget: the frame's evaluation budget (0 on bootstrap/reinit frames).
+        info: what the tracker reports about the frame (whole-approach trackers:
+            matches, inliers, iterations, ...); JSON-friendly values.
     """
 
     frame: int
@@ -108,6 +110,7 @@ class TrackStep:
     cost: float | None
     reinitialized: bool
     budget: int = 0
+    info: dict[str, Any] = field(default_factory=dict)
 
 
 class Tracker:
