@@ -266,5 +266,3 @@ def _check_calibration_matrix(p: Path, m: Any, xyzrpy: tuple[float, ...]) -> Non
             f"{p}: key {key!r} disagrees with key {CALIBRATION_KEY!r} "
             f"(rotation entries differ by up to {dr:.3g}, translation by up to {dt:.3g} m)"
         )
-
-

@@ -36,6 +36,7 @@ from stereoloc_gym.envs.frame_view import FrameSnapshot, FrameView
 from stereoloc_gym.errors import InvalidValueError, StateError
 from stereoloc_gym.localization.problem import (
     COST_BACKENDS,
+    FrameSensors,
     LocalizationProblem,
     make_problem,
     resolve_backend,
@@ -82,6 +83,10 @@ def _pose_box(
     half = np.array([(hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, 0.0]) + _POS_MARGIN_M
     half[2] = (z_hi - z_lo) / 2 + _Z_MARGIN_M
     return centre, half
+
+
+#: Stream of the episode seed the mapping drive draws from (no other draw shifts).
+MAPPING_DRIVE_STREAM = 0x6D6170
 
 
 class StereoLocEnv(gym.Env):
@@ -364,8 +369,70 @@ class StereoLocEnv(gym.Env):
             max_evaluations=max_evaluations,
             backend=self.cost_backend,
             caster_factory=lambda: self.ray_caster,
+            sensors=self._frame_sensors(),
         )
         return self._problem
+
+    # ------------------------------------------------------------------ services
+    def services(self) -> frozenset[str]:
+        """The tracker services this env's source gives (see
+        :data:`stereoloc_gym.trackers.protocol.SERVICES`): ``virtual_view`` always;
+        ``images`` where every frame has both camera images; ``mapping_drive`` for a
+        synthetic world."""
+        from stereoloc_gym.sources.synthetic import SyntheticSource
+
+        out = {"virtual_view"}
+        if isinstance(self.source, SyntheticSource):
+            out |= {"images", "mapping_drive"}
+        else:
+            rec = getattr(self.source, "recording", None)
+            if rec is not None and all(
+                f.left is not None and f.right is not None for f in rec.frames
+            ):
+                out.add("images")
+        return frozenset(out)
+
+    def _frame_sensors(self) -> FrameSensors:
+        f = self._frame
+        assert f is not None
+        has = self.services()
+        left = f.left if "images" in has else None
+        right = f.right if "images" in has else None
+        return FrameSensors(self.scenario.name, left, right, None)
+
+    def tracker_context(self) -> Any:
+        """What a tracker knows before the drive: a
+        :class:`~stereoloc_gym.trackers.protocol.TrackerContext` (rig, rate, tracking
+        configuration, map services). Its mapping drive follows the episode's route, so
+        ask for it after :meth:`reset`; it is drawn from the episode seed and recorded
+        once per episode."""
+        from stereoloc_gym.trackers.protocol import MapServices, TrackerContext
+
+        services = MapServices(
+            scenario=self.scenario.name,
+            map_model=self.source.map_model,
+            available=self.services(),
+            view=lambda T, full: self.map_renderer.view(T, full_resolution=full),
+            vehicle_T_camera=self.tracker_rig.vehicle_T_camera,
+            mapping_drive=self._mapping_drive,
+        )
+        return TrackerContext(
+            scenario=self.scenario.name,
+            rig=self.tracker_rig,
+            rate_hz=float(self.source.rate_hz),
+            config=self.scenario.tracker,
+            services=services,
+            frames=int(self.source.num_frames),
+        )
+
+    def _mapping_drive(self) -> Any:
+        from stereoloc_gym.sources.mapping import record_mapping_drive
+
+        if self._frame is None:
+            raise StateError("the mapping drive follows the episode's route: call reset() first")
+        seed = self.np_random_seed
+        rng = np.random.default_rng([int(seed) % 2**63, MAPPING_DRIVE_STREAM])
+        return record_mapping_drive(self.scenario, self.source.trajectory, rng)
 
     @property
     def ray_caster(self):

@@ -31,4 +31,3 @@ def check_cells(rig: StereoRig, cells: NDArray[np.int64]) -> None:
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise InvalidValueError(f"cell {i} {tuple(cells[i])} is outside the {h}x{w} cost grid")
-

@@ -209,5 +209,3 @@ class RayCaster:
         return embree.trace_z_depth(
             self._scene, poses, self._rays_of(cells), self.range_m, self._buffers, threads
         )
-
-

@@ -32,4 +32,3 @@ def fast_backend_for(
             tile_m=tile_m,
         )
     return RayCaster(renderer.map, renderer.small_rig, threads=threads, tile_m=tile_m)
-

@@ -26,4 +26,3 @@ class MapModel:
     mesh: trimesh.Trimesh | None = None
     points_m: NDArray[np.float32] | None = None
     parts: tuple[MeshPart, ...] = ()
-

@@ -19,4 +19,3 @@ def voxel_thin(p: NDArray[np.float32], voxel_m: float) -> NDArray[np.float32]:
         return p
     _, first = np.unique(voxel_keys(p, voxel_m), return_index=True)
     return p[first]
-

@@ -56,4 +56,3 @@ class FrameFiles:
     depth: Path | None = None
     lidar: Path | None = None
     disparity: Path | None = None
-

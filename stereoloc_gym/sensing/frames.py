@@ -107,4 +107,3 @@ class SensorFrame:
     true_depth_m: NDArray[np.float32] | None = None
     labels: NDArray[np.uint8] | None = None
     disparity_px: NDArray[np.float32] | None = None
-

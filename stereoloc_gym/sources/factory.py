@@ -19,4 +19,3 @@ def make_source(scenario: Scenario, backend: str = "pyrender") -> EpisodeSource:
     if scenario.world.kind == "log":
         return RecordedSource(scenario_recording(scenario), scenario)
     return SyntheticSource(scenario, backend)
-

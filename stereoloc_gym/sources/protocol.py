@@ -34,4 +34,3 @@ class EpisodeSource(Protocol):
 
     def close(self) -> None:
         """Release resources (renderers, files)."""
-

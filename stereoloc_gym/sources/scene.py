@@ -70,4 +70,3 @@ def scenario_world_and_map(scenario: Scenario) -> tuple[World, MapModel]:
     map_file = str(resolve_relative(scenario, scenario.map.file)) if scenario.map.file else ""
     world = build_world(scenario.world, mesh)
     return world, build_map(scenario.world, scenario.map, mesh, map_file)
-

@@ -45,16 +45,24 @@ class SyntheticSource:
         self.trajectory: Trajectory | None = None
         self.actors: tuple[Actor, ...] = ()
 
-    def reset(self, rng: np.random.Generator) -> None:
+    def reset(self, rng: np.random.Generator, *, trajectory: Trajectory | None = None) -> None:
+        """Draw an episode: route, clutter, sensor noise.
+
+        Args:
+            rng: the episode's generator.
+            trajectory: drive this route instead of drawing one (the mapping drive);
+                the route's generator is drawn all the same, so the other draws do not
+                shift.
+        """
         from stereoloc_gym.sensing import sensors
         from stereoloc_gym.world.clutter import generate_clutter
         from stereoloc_gym.world.route import generate_route
 
         s = self.scenario
         r_route, r_clutter, r_gnss, r_odo, self._r_stereo = child_rngs(rng, 5)
-        self.trajectory = traj = generate_route(
-            self.world, s.route, s.rate_hz, s.episode_frames, r_route
-        )
+        if trajectory is None:
+            trajectory = generate_route(self.world, s.route, s.rate_hz, s.episode_frames, r_route)
+        self.trajectory = traj = trajectory
         self.actors = generate_clutter(self.world, traj, s.clutter, r_clutter)
         xy = traj.world_T_vehicle[:, :2, 3]
         self.outage = sensors.outage_mask(traj.t_s, xy, s.outages, self.world.zones)
@@ -130,5 +138,3 @@ class SyntheticSource:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-

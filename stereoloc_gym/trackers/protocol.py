@@ -56,8 +56,8 @@ from stereoloc_gym.errors import InvalidValueError, ServiceUnavailableError, Sta
 from stereoloc_gym.localization.problem import LocalizationProblem
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.render.renderer import CameraView
-from stereoloc_gym.sensing.frames import GnssSample
 from stereoloc_gym.sensing.laser import LaserConfig, LaserScan
+from stereoloc_gym.sources.mapping import MappingDrive, MappingFrame
 from stereoloc_gym.tracking.task import odometry_delta
 from stereoloc_gym.tracking.tracker import Tracker, TrackStep
 
@@ -65,44 +65,6 @@ FloatArray = NDArray[np.float64]
 
 #: The services a scenario may give a tracker (see the module docstring).
 SERVICES = ("images", "laser", "virtual_view", "virtual_scan", "mapping_drive")
-
-
-@dataclass(frozen=True)
-class MappingFrame:
-    """One frame of the mapping drive: what the car recorded, without the truth.
-
-    Attributes:
-        index: frame index in the mapping drive.
-        t_s: timestamp, seconds from the drive's start.
-        left, right: ``(H, W, 3) uint8`` rectified images.
-        depth_m: ``(H, W) float32`` stereo depth (the scenario's matcher), 0 = invalid.
-        gnss: the GNSS-INS reading (valid on every frame of a mapping drive).
-        speed_mps, yaw_rate_rps: odometry.
-    """
-
-    index: int
-    t_s: float
-    left: NDArray[np.uint8]
-    right: NDArray[np.uint8]
-    depth_m: NDArray[np.float32]
-    gnss: GnssSample
-    speed_mps: float
-    yaw_rate_rps: float
-
-
-@dataclass(frozen=True)
-class MappingDrive:
-    """A second pass through the episode's streets, recorded before the episode.
-
-    Attributes:
-        frames: the drive's frames, in order.
-        rate_hz: frame rate.
-        description: how the drive differs from the episode (route, clutter, noise).
-    """
-
-    frames: tuple[MappingFrame, ...]
-    rate_hz: float
-    description: str
 
 
 class MapServices:

@@ -80,4 +80,3 @@ class BootstrapPolicy:
         self._in_run = 0
         init, self._pending = self._pending, False
         return PolicyDecision("track", initialize=init)
-

@@ -78,5 +78,3 @@ def load_mesh_world(path: Path, up: Literal["z", "y"] = "z") -> World:
         bounds_xy=np.array([lo[:2], hi[:2]], dtype=np.float64),
         name=f"mesh {path}",
     )
-
-
