@@ -8,6 +8,7 @@ Commands (``stereoloc [--debug] COMMAND ...``; ``--debug`` may also follow the c
                     [--cell-timeout SECONDS|none]
     stereoloc leaderboard RESULTS [--out DIR]
     stereoloc episode --scenario S --optimizer O --seed K [--frames N] [--budget B]
+    stereoloc episode --scenario S --tracker T --seed K [--frames N]
                       [--set KEY=VALUE ...] [--json] [--gif PATH]
     stereoloc calibrate --scenario S --optimizer O [--budget B] [--seed K]
                         [--training-seed K] [--frames N] [--no-prune]
@@ -270,7 +271,12 @@ def cmd_episode(args: argparse.Namespace) -> int:
     if args.budget is not None:
         overrides["tracker__budget"] = args.budget
     load_scenario(args.scenario, **overrides)
-    check_optimizer_name(args.optimizer)
+    if args.tracker:
+        from stereoloc_gym.trackers.registry import check_tracker_name
+
+        check_tracker_name(args.tracker)
+    else:
+        check_optimizer_name(args.optimizer)
     if args.gif:
         _output(args.gif, "--gif", "file")
     render_mode = "rgb_array" if args.gif else None
@@ -278,8 +284,9 @@ def cmd_episode(args: argparse.Namespace) -> int:
                    render_mode=render_mode, **overrides)  # fmt: skip
     grab = _frame_grabber(env) if args.gif else None
     try:
-        result = run_episode(grab if grab is not None else env, optimizer=args.optimizer,
-                             seed=args.seed, tracker_errors="raise")  # fmt: skip
+        who = {"tracker": args.tracker} if args.tracker else {"optimizer": args.optimizer}
+        result = run_episode(grab if grab is not None else env, seed=args.seed,
+                             tracker_errors="raise", **who)  # fmt: skip
     finally:
         env.close()
     d = result.to_json_dict()
@@ -501,12 +508,14 @@ def cmd_list(args: argparse.Namespace) -> int:
     from stereoloc_gym import optimizers
     from stereoloc_gym.bench.suites import suite_names
     from stereoloc_gym.config.paths import scenario_names
+    from stereoloc_gym.trackers.registry import available_trackers
 
     names = {
         "scenarios": scenario_names(),
         "suites": suite_names(),
         "optimizers": optimizers.available(),
         "optimizer_families": [f"{p}:<Name>" for p in optimizers.prefixes()],
+        "trackers": available_trackers(),
     }
     if args.json:
         print(json.dumps(names))
@@ -596,7 +605,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = add_parser("episode", help="run one tracked episode and print its metrics")
     e.add_argument("--scenario", required=True)
-    e.add_argument("--optimizer", required=True)
+    who = e.add_mutually_exclusive_group(required=True)
+    who.add_argument("--optimizer", help="the depth tracker with this optimizer")
+    who.add_argument("--tracker", help="a tracker by name (stereoloc list: trackers)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--frames", type=_positive_int, help="episode_frames override")
     e.add_argument("--budget", type=_positive_int, help="tracker.budget override")

@@ -22,9 +22,12 @@ def check_optimizer_name(name: str) -> None:
         OptimizerError: a third-party family factory raised while building it.
     """
     from stereoloc_gym import optimizers
-    from stereoloc_gym.tracking.baselines import BASELINE_TRACKERS
+    from stereoloc_gym.trackers.registry import is_tracker
 
-    if name in BASELINE_TRACKERS:
+    if is_tracker(name):
+        from stereoloc_gym.trackers.registry import check_tracker_name
+
+        check_tracker_name(name)  # a plugin that fails to load is refused here
         return
     prefix, sep, _ = name.partition(":")
     if sep:

@@ -58,6 +58,10 @@ def _error_text(exc: BaseException) -> str:
     return text[-6000:]
 
 
+#: Services only a live synthetic episode gives (not a replayed log).
+LIVE_SERVICES = frozenset({"laser", "mapping_drive"})
+
+
 def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
     """Run one cell (in any process); never raises for the cell's own errors.
 
@@ -102,7 +106,13 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         from stereoloc_gym.sources.log_maps import map_info
 
         check_optimizer_name(spec["optimizer"])
-        if spec.get("replay_dir"):
+        from stereoloc_gym.trackers.registry import tracker_requires
+
+        # the laser and the mapping drive are simulated in the synthetic world, which a
+        # replayed log does not carry: such trackers play the episode live (the same
+        # sensor data bit for bit, only slower)
+        live = bool(tracker_requires(spec["optimizer"]) & LIVE_SERVICES)
+        if spec.get("replay_dir") and not live:
             from stereoloc_gym.bench.replay_cache import replay_env
 
             env = replay_env(spec["scenario_ref"], spec["overrides"], int(spec["seed"]),

@@ -12,7 +12,7 @@ import numpy as np
 from stereoloc_gym.core.metrics import EpisodeSummary, StepErrorsBatch, summarize
 from stereoloc_gym.core.scoring import EpisodeScore, path_length_m, score_episode
 from stereoloc_gym.errors import InvalidTypeError, InvalidValueError, StateError, StereoLocError
-from stereoloc_gym.tracking.baselines import make_tracker
+from stereoloc_gym.trackers.registry import make_tracker
 from stereoloc_gym.tracking.policy import BootstrapError, Mode
 from stereoloc_gym.tracking.tracker import FloatArray, Tracker
 
@@ -127,6 +127,8 @@ def run_episode(
     *,
     optimizer_params: dict[str, Any] | None = None,
     tracker_errors: str = "miss",
+    tracker: str | None = None,
+    tracker_params: dict[str, Any] | None = None,
     **overrides: Any,
 ) -> EpisodeResult:
     """Run one ``StereoLoc-v0`` episode with the :class:`Tracker`.
@@ -141,6 +143,11 @@ def run_episode(
             scenario's ``tracker.optimizer``.
         seed: episode seed; the optimizer's Generator is spawned from ``env.np_random``.
         optimizer_params: the optimizer's parameters.
+        tracker: a whole-approach tracker or baseline by name
+            (:func:`~stereoloc_gym.trackers.registry.available_trackers`: ``citygps``,
+            ``dead_reckoning``, a plugin, ...) instead of ``optimizer``; an optimizer
+            name here is the depth tracker with it.
+        tracker_params: the tracker's parameters (with ``tracker``).
         tracker_errors: ``"miss"`` (the benchmark's rule): a tracker that raises a
             :class:`~stereoloc_gym.errors.StereoLocError` stops, its remaining frames
             are misses and ``stop_reason`` says why; ``"raise"``: the error propagates
@@ -158,6 +165,16 @@ def run_episode(
 
     if tracker_errors not in ("miss", "raise"):
         raise InvalidValueError(f"tracker_errors must be 'miss' or 'raise', got {tracker_errors!r}")
+    if tracker is not None and optimizer is not None:
+        raise InvalidValueError(
+            f"give a tracker ({tracker!r}) or an optimizer ({optimizer!r}), not both"
+        )
+    if tracker_params and tracker is None:
+        raise InvalidValueError("tracker_params need tracker=NAME")
+    if optimizer_params and tracker is not None:
+        raise InvalidValueError("optimizer_params go with optimizer=NAME; use tracker_params")
+    name = tracker if tracker is not None else optimizer
+    params = dict((tracker_params if tracker is not None else optimizer_params) or {})
     own = isinstance(env, str)
     if own:
         env = gym.make(env, scenario=scenario, **overrides)
@@ -170,7 +187,8 @@ def run_episode(
             raise InvalidTypeError(f"run_episode drives StereoLoc-v0 envs, got {type(u).__name__}")
         env.reset(seed=seed)
         cfg = u.scenario.tracker
-        tracker = make_tracker(optimizer, cfg, u.np_random.spawn(1)[0], **(optimizer_params or {}))
+        rng = u.np_random.spawn(1)[0]
+        trk = make_tracker(name, u.tracker_context(), rng, **params)
         scheduled = int(u.source.num_frames)
         records: list[StepRecord] = []
         estimates: list[FloatArray] = []
@@ -178,7 +196,7 @@ def run_episode(
         stop_reason: str | None = None
         for k in range(scheduled):
             try:
-                ts = tracker.step(u.problem(max_evaluations=cfg.budget))
+                ts = trk.step(u.problem(max_evaluations=cfg.budget))
             except BootstrapError:
                 raise
             except StereoLocError as exc:
@@ -217,7 +235,7 @@ def run_episode(
             raise StateError(f"{u.scenario.name} seed {seed}: no frame played ({stop_reason})")
         truth = u.source.true_trajectory()
         return summarize_records(
-            records, np.array(estimates), u.scenario.name, tracker, seed,
+            records, np.array(estimates), u.scenario.name, trk, seed,
             u.scenario.divergence_m, terminated_at is not None,
             frames_scheduled=scheduled, world_T_true=truth, stop_reason=stop_reason,
             terminated_at=terminated_at,

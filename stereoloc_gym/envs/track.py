@@ -6,6 +6,12 @@ filter, then the optimizer on the depth cost) and scores the estimate there::
 
     env = gymnasium.make("stereoloc_gym:StereoLocTrack-v0", scenario="urban_grid",
                          optimizer="mpml", tracker__budget=100)
+    env = gymnasium.make("stereoloc_gym:StereoLocTrack-v0", tracker="citymodel_laser")
+
+``tracker=NAME`` runs a whole-approach tracker or a baseline
+(:mod:`stereoloc_gym.trackers`) instead of the depth tracker; ``optimizer=O`` (or
+``tracker=O``) is the depth tracker with optimizer ``O``. A whole-approach tracker has
+no search box: the action is ignored, and its budget is its own.
 
 **Action** ``Box(0, 1, (2,))``: ``a[0]`` scales the search box log-linearly,
 ``4 ** (2 a0 - 1)`` (0 -> 0.25x, 0.5 -> 1x, 1 -> 4x of ``search_limits * box_scale``);
@@ -39,6 +45,7 @@ from stereoloc_gym.config.schema import Scenario
 from stereoloc_gym.envs.stereoloc import StereoLocEnv
 from stereoloc_gym.errors import InvalidValueError, StateError
 from stereoloc_gym.sources.protocol import EpisodeSource
+from stereoloc_gym.trackers.registry import check_tracker, make_tracker
 from stereoloc_gym.tracking.policy import MODES
 from stereoloc_gym.tracking.tracker import Tracker, check_tracker_config
 
@@ -54,6 +61,10 @@ class StereoLocTrackEnv(gym.Env):
         scenario: a shipped scenario name, a path or a :class:`Scenario`.
         optimizer: registry name; ``None`` takes the scenario's ``tracker.optimizer``.
         optimizer_params: the optimizer's parameters (not in the scenario schema).
+        tracker: a tracker by name (:func:`~stereoloc_gym.trackers.registry.available_trackers`)
+            instead of ``optimizer``; it fails here if it needs a service the scenario
+            cannot give.
+        tracker_params: the tracker's parameters.
         backend: virtual depth backend of the cost, ``"pyrender"`` or ``"fast"``;
             ``None`` takes the scenario's ``cost.backend``, exactly as
             :class:`StereoLocEnv` (one rule:
@@ -79,8 +90,14 @@ class StereoLocTrackEnv(gym.Env):
         images: bool = False,
         source: EpisodeSource | None = None,
         budget_penalty_m: float = 0.0,
+        tracker: str | None = None,
+        tracker_params: dict[str, Any] | None = None,
         **overrides: Any,
     ) -> None:
+        if tracker is not None and optimizer is not None:
+            raise InvalidValueError(
+                f"give a tracker ({tracker!r}) or an optimizer ({optimizer!r}), not both"
+            )
         self.inner = StereoLocEnv(
             scenario, backend=backend, render_mode=render_mode, images=images,
             source=source, **overrides,
@@ -90,12 +107,11 @@ class StereoLocTrackEnv(gym.Env):
         self.cost_backend = self.inner.cost_backend
         self.tracker_config = self.scenario.tracker
         check_tracker_config(self.tracker_config)
-        self.optimizer_name = optimizer or self.tracker_config.optimizer
-        self.optimizer_params = dict(optimizer_params or {})
+        self.optimizer_name = tracker or optimizer or self.tracker_config.optimizer
+        self.optimizer_params = dict((tracker_params if tracker else optimizer_params) or {})
         self.budget_penalty_m = float(budget_penalty_m)
-        # fail fast on an unknown optimizer or parameter
-        Tracker(self.optimizer_name, self.tracker_config, np.random.default_rng(0),
-                **self.optimizer_params)  # fmt: skip
+        # fail fast on an unknown name or parameter, or a service the scenario lacks
+        check_tracker(self.optimizer_name, self.inner.tracker_context(), **self.optimizer_params)
         self.observation_space = spaces.Dict(
             {
                 **self.inner.observation_space.spaces,
@@ -104,7 +120,7 @@ class StereoLocTrackEnv(gym.Env):
             }
         )
         self.action_space = spaces.Box(0.0, 1.0, (2,), np.float64)
-        self.tracker: Tracker | None = None
+        self.tracker: Any = None
 
     # ------------------------------------------------------------------ action
     def decode_action(self, action: NDArray[np.float64]) -> tuple[float, int]:
@@ -124,8 +140,8 @@ class StereoLocTrackEnv(gym.Env):
         super().reset(seed=seed)
         obs, info = self.inner.reset(seed=seed, options=options)
         rng = self.inner.np_random.spawn(1)[0]  # as run_episode: same seed, same tracker
-        self.tracker = Tracker(
-            self.optimizer_name, self.tracker_config, rng, **self.optimizer_params
+        self.tracker = make_tracker(
+            self.optimizer_name, self.inner.tracker_context(), rng, **self.optimizer_params
         )
         return self._observation(obs, None, "none"), info
 
@@ -136,7 +152,10 @@ class StereoLocTrackEnv(gym.Env):
             raise StateError("step() called before reset()")
         box_factor, budget = self.decode_action(action)
         problem = self.inner.problem(max_evaluations=budget)
-        ts = self.tracker.step(problem, box_factor=box_factor, budget=budget)
+        if isinstance(self.tracker, Tracker) and type(self.tracker).step is Tracker.step:
+            ts = self.tracker.step(problem, box_factor=box_factor, budget=budget)
+        else:  # a plugin with step(problem) only
+            ts = self.tracker.step(problem)
         obs, reward, term, trunc, info = self.inner.step(self.inner.encode_pose(ts.estimate))
         if ts.budget:
             reward -= self.budget_penalty_m * ts.evaluations / self.tracker_config.budget
@@ -147,6 +166,7 @@ class StereoLocTrackEnv(gym.Env):
             search_ms=ts.search_ms,
             cost=ts.cost,
             reinitialized=ts.reinitialized,
+            tracker_info=dict(getattr(ts, "info", {}) or {}),
         )
         return self._observation(obs, ts.estimate, ts.mode), float(reward), term, trunc, info
 

@@ -50,11 +50,10 @@ Factory = Callable[..., Any]
 BUILTIN: dict[str, str] = {}
 
 
-class UnknownTrackerError(StereoLocError, KeyError, ValueError):
-    """No tracker or optimizer of that name; the message lists both."""
-
-    def __str__(self) -> str:
-        return str(self.args[0]) if self.args else ""
+class UnknownTrackerError(optimizer_registry.UnknownOptimizerError):
+    """No tracker or optimizer of that name; the message lists both (an
+    :class:`~stereoloc_gym.optimizers.registry.UnknownOptimizerError`, so code that
+    catches unknown optimizers catches it)."""
 
 
 class TrackerPluginError(StereoLocError, ImportError):
@@ -221,12 +220,61 @@ def check_tracker_name(name: str) -> None:
         _resolve(_REGISTRY[name])
         return
     try:
-        optimizer_registry.get_factory(name)
-    except optimizer_registry.UnknownOptimizerError:
-        raise UnknownTrackerError(
-            f"unknown tracker {name!r}; trackers: {', '.join(available_trackers())}; or an "
-            f"optimizer of the depth tracker: {', '.join(optimizer_registry.available())}"
-        ) from None
+        if ":" in name:  # a prefix family (ng:<Name>): built once to check the qualifier
+            optimizer_registry.make_optimizer(name, np.random.default_rng(0))
+        else:
+            optimizer_registry.get_factory(name)
+    except optimizer_registry.UnknownOptimizerError as exc:
+        raise _unknown(name, exc) from None
+
+
+def _unknown(name: str, exc: Exception) -> Exception:
+    if ":" in name:
+        return exc
+    return UnknownTrackerError(
+        f"unknown tracker {name!r}; trackers: {', '.join(available_trackers())}; or an "
+        f"optimizer of the depth tracker: {', '.join(optimizer_registry.available())}"
+    )
+
+
+def tracker_requires(name: str | None) -> frozenset[str]:
+    """The services the tracker ``name`` declares it needs (none for the depth tracker,
+    the baselines and plugin factories that are not :class:`WholeTracker` classes)."""
+    _scan_plugins()
+    if name is None or name not in _REGISTRY:
+        return frozenset()
+    factory = _resolve(_REGISTRY[name])
+    if isinstance(factory, type) and issubclass(factory, WholeTracker):
+        return frozenset(factory.requires)
+    return frozenset()
+
+
+def check_tracker(name: str | None, context: TrackerContext, **params: Any) -> None:
+    """Fail now, not at the first frame: an unknown name, unknown parameters of a
+    whole-approach tracker, or a service the scenario cannot give. Builds nothing of
+    a whole-approach tracker (its :meth:`~WholeTracker.reset` may need the episode);
+    a depth tracker or a baseline is built once and dropped.
+
+    Raises:
+        UnknownTrackerError, ServiceUnavailableError, InvalidValueError,
+        TrackerPluginError: as :func:`make_tracker`.
+    """
+    _scan_plugins()
+    if name is not None and name in _REGISTRY:
+        factory = _resolve(_REGISTRY[name])
+        if isinstance(factory, type) and issubclass(factory, WholeTracker):
+            unknown = sorted(set(params) - set(factory.defaults))
+            if unknown:
+                raise InvalidValueError(
+                    f"tracker {name!r}: unknown parameters {unknown}; known: "
+                    f"{sorted(factory.defaults) or 'none'}"
+                )
+            for service in sorted(factory.requires):
+                context.services.require(service, name)
+            return
+        if not (isinstance(factory, type) and issubclass(factory, Tracker)):
+            return  # a plugin factory: built with the episode
+    make_tracker(name, context, np.random.default_rng(0), **params)
 
 
 def make_tracker(
@@ -253,9 +301,12 @@ def make_tracker(
     """
     _scan_plugins()
     if name is None or name not in _REGISTRY:
-        if name is not None:
-            check_tracker_name(name)
-        return Tracker(name, context.config, rng, **params)
+        try:
+            return Tracker(name, context.config, rng, **params)
+        except optimizer_registry.UnknownOptimizerError as exc:
+            if name is None:
+                raise
+            raise _unknown(name, exc) from None
     entry = _REGISTRY[name]
     factory = _resolve(entry)
     if isinstance(factory, type) and issubclass(factory, WholeTracker):
@@ -284,10 +335,12 @@ __all__ = [
     "TrackerPluginError",
     "UnknownTrackerError",
     "available_trackers",
+    "check_tracker",
     "check_tracker_name",
     "is_tracker",
     "make_tracker",
     "refresh_plugins",
     "register_tracker",
+    "tracker_requires",
     "unregister_tracker",
 ]
