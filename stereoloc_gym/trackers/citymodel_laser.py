@@ -1,0 +1,226 @@
+"""``citymodel_laser``: the virtual-city-model tracker with a horizontal 2D laser.
+
+Per tracked frame (Dawood et al.'s laser variant):
+
+1. predict the pose by odometry from the previous estimate
+   (:meth:`~stereoloc_gym.trackers.protocol.WholeTracker.odometry_prediction`);
+2. take the map's virtual scan at the predicted pose
+   (:meth:`~stereoloc_gym.trackers.protocol.MapServices.virtual_scan`) and align the
+   frame's real scan (``problem.laser_scan``) to it with 2D ICP
+   (:func:`~stereoloc_gym.trackers.icp.icp_2d`): the alignment corrects x, y and yaw
+   in the laser's plane;
+3. search pitch, roll and elevation for roads that are not flat: the laser's plane at
+   the predicted attitude may cut the road ahead or pass over a low wall that the real
+   plane hits, so virtual scans at a small grid of candidate attitudes and heights are
+   aligned too and the best fit (:attr:`~stereoloc_gym.trackers.icp.Icp2dResult.fit_m`)
+   is kept, its attitude and height becoming the estimate's.
+
+The search is a coordinate search, not the full product: first the 3 x 3 pitch x roll
+grid (``pitch_deg`` x ``roll_deg``, default -1, 0, +1 deg) at the predicted height, then
+``dz_m`` (default -0.15, 0, +0.15 m) at the best attitude: 11 alignments a frame, not
+27. One degree is the step because a frame's attitude error after odometry prediction
+is a fraction of a degree on urban slopes of a few per cent, while a 1 deg tilt moves
+the point where the scanner's plane (0.6 m above the road) meets the road to 34 m, a
+change ICP sees; 0.15 m is a kerb's height. A candidate replaces the nominal
+(predicted) attitude and height only when its fit is better by ``min_gain_m``
+(default 1 cm, half the RMS of a good fit at the scanner's 2 cm noise): on flat roads
+with vertical walls all candidates fit alike, to a few millimetres, and a threshold
+relative to the fit let noise choose a tilt every few frames, which the next
+prediction inherits (mean rotation error 0.96 deg against 0.64 deg for dead reckoning
+on urban_grid seed 0 with a 5 % threshold); a tilt or a height that makes the plane
+cut the road or pass over a wall changes the fit by decimetres.
+
+An alignment that moves the pose by more than ``max_correction_m`` or
+``max_correction_deg``, or that keeps fewer than ``min_points`` pairs, is not trusted:
+the frame keeps the odometry prediction and ``info["fallback"]`` says why.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+
+from stereoloc_gym.core.geometry import perturb
+from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.localization.problem import LocalizationProblem
+from stereoloc_gym.trackers.icp import Icp2dResult, icp_2d
+from stereoloc_gym.trackers.protocol import FloatArray, TrackerContext, TrackOutput, WholeTracker
+
+
+def _lift(x: float, y: float, yaw: float) -> FloatArray:
+    """``(4, 4)`` a planar motion in the laser's x-y plane."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = [x, y]
+    return T
+
+
+def _grid(name: str, values: Any) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in values)
+    except TypeError:
+        raise InvalidValueError(f"citymodel_laser: {name} must be a list of numbers, got {values!r}") from None
+    if not out or 0.0 not in out or not all(math.isfinite(v) for v in out):
+        raise InvalidValueError(
+            f"citymodel_laser: {name} must be finite numbers including 0, got {values!r}"
+        )
+    return out
+
+
+class CityModelLaserTracker(WholeTracker):
+    """2D laser ICP against the map's virtual scan (see the module docstring).
+
+    Parameters (``defaults``): ``pitch_deg``, ``roll_deg``, ``dz_m`` (the search grids,
+    each including 0), ``min_gain_m`` (the fit improvement, metres, a tilted or
+    raised candidate needs), ``max_pair_m``, ``trim``, ``inlier_m``, ``max_iterations`` (the
+    ICP's, :func:`~stereoloc_gym.trackers.icp.icp_2d`), ``max_correction_m``,
+    ``max_correction_deg`` (largest trusted correction), ``min_points`` (fewest returns
+    or pairs trusted).
+    """
+
+    name: ClassVar[str] = "citymodel_laser"
+    requires: ClassVar[frozenset[str]] = frozenset({"laser", "virtual_scan"})
+    defaults: ClassVar[dict[str, Any]] = {
+        "pitch_deg": (-1.0, 0.0, 1.0),
+        "roll_deg": (-1.0, 0.0, 1.0),
+        "dz_m": (-0.15, 0.0, 0.15),
+        "min_gain_m": 0.01,
+        "max_pair_m": 2.0,
+        "trim": 0.8,
+        "inlier_m": 0.25,
+        "max_iterations": 30,
+        "max_correction_m": 2.0,
+        "max_correction_deg": 10.0,
+        "min_points": 30,
+    }
+
+    def reset(self, context: TrackerContext) -> None:
+        p = self.params
+        self._pitch = _grid("pitch_deg", p["pitch_deg"])
+        self._roll = _grid("roll_deg", p["roll_deg"])
+        self._dz = _grid("dz_m", p["dz_m"])
+        for key in ("min_gain_m", "max_pair_m", "max_correction_m", "max_correction_deg"):
+            v = p[key]
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InvalidValueError(f"citymodel_laser: {key} must be a number >= 0, got {v!r}")
+        if int(p["min_points"]) < 3:
+            raise InvalidValueError(f"citymodel_laser: min_points must be >= 3, got {p['min_points']!r}")
+        cfg = context.services.laser_config
+        assert cfg is not None  # the laser service comes with its configuration
+        self._vehicle_T_laser = np.asarray(cfg.vehicle_T_laser, dtype=np.float64)
+        self._laser_T_vehicle = np.linalg.inv(self._vehicle_T_laser)
+
+    # ------------------------------------------------------------------ search
+    def _candidate(self, pred: FloatArray, pitch_deg: float, roll_deg: float, dz: float) -> FloatArray:
+        T = perturb(pred, [0.0, 0.0, 0.0, math.radians(roll_deg), math.radians(pitch_deg), 0.0])
+        T[2, 3] += dz
+        return T
+
+    def _align(self, pose: FloatArray, scan_xy: FloatArray, start: FloatArray) -> Icp2dResult | None:
+        virtual = self.context.services.virtual_scan(pose).points_xy()
+        p = self.params
+        if len(virtual) < int(p["min_points"]):
+            return None
+        return icp_2d(
+            virtual,
+            scan_xy,
+            start,
+            max_iterations=int(p["max_iterations"]),
+            max_pair_m=float(p["max_pair_m"]),
+            trim=float(p["trim"]),
+            inlier_m=float(p["inlier_m"]),
+        )
+
+    def _search(
+        self, pred: FloatArray, scan_xy: FloatArray
+    ) -> tuple[tuple[float, float, float], Icp2dResult | None, int]:
+        gain_m = float(self.params["min_gain_m"])
+        best_key = (0.0, 0.0, 0.0)
+        best = self._align(pred, scan_xy, np.zeros(3))
+        tried = 1
+        if best is None:
+            return best_key, None, tried
+        if not best.converged:
+            # the candidates start where the nominal ended: let the nominal finish first,
+            # so that no candidate wins by its extra iterations alone
+            again = self._align(pred, scan_xy, best.pose)
+            tried += 1
+            if again is not None:
+                best = again
+        start = best.pose
+        nominal_fit = best.fit_m
+
+        def better(r: Icp2dResult | None, ref: Icp2dResult) -> bool:
+            return r is not None and r.fit_m < nominal_fit - gain_m and r.fit_m < ref.fit_m
+
+        for pitch in self._pitch:
+            for roll in self._roll:
+                if pitch == 0.0 and roll == 0.0:
+                    continue
+                r = self._align(self._candidate(pred, pitch, roll, 0.0), scan_xy, start)
+                tried += 1
+                if better(r, best):
+                    best, best_key = r, (pitch, roll, 0.0)
+        for dz in self._dz:
+            if dz == 0.0:
+                continue
+            r = self._align(self._candidate(pred, best_key[0], best_key[1], dz), scan_xy, start)
+            tried += 1
+            if better(r, best):
+                best, best_key = r, (best_key[0], best_key[1], dz)
+        return best_key, best, tried
+
+    # ------------------------------------------------------------------ frame
+    def track(self, problem: LocalizationProblem, initialize: bool) -> TrackOutput:
+        """One tracked frame: odometry prediction corrected by laser ICP (module docstring)."""
+        pred = self.odometry_prediction(problem)
+        p = self.params
+        scan_xy = problem.laser_scan.points_xy()
+        info: dict[str, Any] = {
+            "returns": int(len(scan_xy)),
+            "rmse_m": None,
+            "fit_m": None,
+            "inliers": 0,
+            "iterations": 0,
+            "converged": False,
+            "candidates": 0,
+            "pitch_deg": 0.0,
+            "roll_deg": 0.0,
+            "dz_m": 0.0,
+            "fallback": None,
+        }
+        if len(scan_xy) < int(p["min_points"]):
+            info["fallback"] = f"{len(scan_xy)} laser returns (< min_points {p['min_points']})"
+            return TrackOutput(pred, info)
+        (pitch, roll, dz), res, tried = self._search(pred, scan_xy)
+        info["candidates"] = tried
+        if res is None:
+            info["fallback"] = "the virtual scan at the prediction has too few returns"
+            return TrackOutput(pred, info)
+        info.update(
+            rmse_m=res.rmse_m,
+            fit_m=res.fit_m,
+            inliers=res.inliers,
+            iterations=res.iterations,
+            converged=res.converged,
+            pitch_deg=pitch,
+            roll_deg=roll,
+            dz_m=dz,
+        )
+        moved = math.hypot(res.x_m, res.y_m)
+        turned = abs(math.degrees(res.yaw_rad))
+        if moved > float(p["max_correction_m"]) or turned > float(p["max_correction_deg"]):
+            info["fallback"] = f"correction {moved:.2f} m / {turned:.1f} deg too large"
+            return TrackOutput(pred, info)
+        if res.inliers < int(p["min_points"]):
+            info["fallback"] = f"{res.inliers} ICP pairs (< min_points {p['min_points']})"
+            return TrackOutput(pred, info)
+        cand = self._candidate(pred, pitch, roll, dz)
+        world_T_laser = cand @ self._vehicle_T_laser @ _lift(res.x_m, res.y_m, res.yaw_rad)
+        return TrackOutput(world_T_laser @ self._laser_T_vehicle, info)
+
+
+__all__ = ["CityModelLaserTracker"]
