@@ -43,6 +43,7 @@ from stereoloc_gym.localization.problem import (
 )
 from stereoloc_gym.render.renderer import MapRenderer
 from stereoloc_gym.sensing.frames import SensorFrame
+from stereoloc_gym.sensing.laser import LaserConfig
 from stereoloc_gym.sensing.pipeline import ProcessedStereo, StereoPipeline
 from stereoloc_gym.sources.factory import make_source
 from stereoloc_gym.sources.protocol import EpisodeSource
@@ -85,8 +86,10 @@ def _pose_box(
     return centre, half
 
 
-#: Stream of the episode seed the mapping drive draws from (no other draw shifts).
+#: Streams of the episode seed the mapping drive and the laser's noise draw from (no
+#: other draw shifts).
 MAPPING_DRIVE_STREAM = 0x6D6170
+LASER_STREAM = 0x6C6173
 
 
 class StereoLocEnv(gym.Env):
@@ -208,6 +211,9 @@ class StereoLocEnv(gym.Env):
         self._problem: LocalizationProblem | None = None
         self._view: FrameView | None = None
         self._caster = None
+        #: the simulated 2D laser (synthetic worlds) and its virtual counterpart
+        self.laser_config = LaserConfig()
+        self._map_scanner: Any = None
         if self.cost_backend == "fast":
             _ = self.ray_caster  # fail at make() time if the map cannot be ray cast
 
@@ -377,13 +383,16 @@ class StereoLocEnv(gym.Env):
     def services(self) -> frozenset[str]:
         """The tracker services this env's source gives (see
         :data:`stereoloc_gym.trackers.protocol.SERVICES`): ``virtual_view`` always;
-        ``images`` where every frame has both camera images; ``mapping_drive`` for a
-        synthetic world."""
+        ``images`` where every frame has both camera images; ``laser`` (simulated in the
+        world) and ``mapping_drive`` for a synthetic world; ``virtual_scan`` for a mesh
+        map."""
         from stereoloc_gym.sources.synthetic import SyntheticSource
 
         out = {"virtual_view"}
+        if self.source.map_model.kind == "mesh":
+            out.add("virtual_scan")
         if isinstance(self.source, SyntheticSource):
-            out |= {"images", "mapping_drive"}
+            out |= {"images", "mapping_drive", "laser"}
         else:
             rec = getattr(self.source, "recording", None)
             if rec is not None and all(
@@ -398,7 +407,20 @@ class StereoLocEnv(gym.Env):
         has = self.services()
         left = f.left if "images" in has else None
         right = f.right if "images" in has else None
-        return FrameSensors(self.scenario.name, left, right, None)
+        laser = None
+        if "laser" in has:
+            from stereoloc_gym.sensing.laser_sim import scan_world
+
+            k, source = f.index, self.source
+            world_T_laser = f.world_T_vehicle_true @ self.laser_config.vehicle_T_laser
+            rng = np.random.default_rng([int(self.np_random_seed) % 2**63, LASER_STREAM, k])
+
+            def laser() -> Any:
+                return scan_world(
+                    source.world, source.actors, k, world_T_laser, self.laser_config, rng
+                )
+
+        return FrameSensors(self.scenario.name, left, right, laser)
 
     def tracker_context(self) -> Any:
         """What a tracker knows before the drive: a
@@ -414,6 +436,8 @@ class StereoLocEnv(gym.Env):
             available=self.services(),
             view=lambda T, full: self.map_renderer.view(T, full_resolution=full),
             vehicle_T_camera=self.tracker_rig.vehicle_T_camera,
+            laser_config=self.laser_config,
+            scan=self._virtual_scan,
             mapping_drive=self._mapping_drive,
         )
         return TrackerContext(
@@ -424,6 +448,13 @@ class StereoLocEnv(gym.Env):
             services=services,
             frames=int(self.source.num_frames),
         )
+
+    def _virtual_scan(self, world_T_laser: NDArray[np.float64]) -> Any:
+        if self._map_scanner is None:
+            from stereoloc_gym.sensing.laser_sim import map_scanner
+
+            self._map_scanner = map_scanner(self.source.map_model, self.laser_config)
+        return self._map_scanner.scan(world_T_laser)
 
     def _mapping_drive(self) -> Any:
         from stereoloc_gym.sources.mapping import record_mapping_drive
