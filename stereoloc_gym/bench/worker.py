@@ -58,8 +58,9 @@ def _error_text(exc: BaseException) -> str:
     return text[-6000:]
 
 
-#: Services only a live synthetic episode gives (not a replayed log).
-LIVE_SERVICES = frozenset({"laser", "mapping_drive"})
+#: Services only a live synthetic episode gives (not a replayed log: it has no world,
+#: and a noise-model episode's log has no right image).
+LIVE_SERVICES = frozenset({"images", "laser", "mapping_drive"})
 
 
 def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
@@ -108,9 +109,9 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         check_optimizer_name(spec["optimizer"])
         from stereoloc_gym.trackers.registry import tracker_requires
 
-        # the laser and the mapping drive are simulated in the synthetic world, which a
-        # replayed log does not carry: such trackers play the episode live (the same
-        # sensor data bit for bit, only slower)
+        # the laser, the mapping drive and on-demand images are made in the synthetic
+        # world, which a replayed log does not carry: such trackers play the episode
+        # live (the same sensor data bit for bit, only slower)
         live = bool(tracker_requires(spec["optimizer"]) & LIVE_SERVICES)
         if spec.get("replay_dir") and not live:
             from stereoloc_gym.bench.replay_cache import replay_env

@@ -406,7 +406,10 @@ class StereoLocEnv(gym.Env):
         assert f is not None
         has = self.services()
         left = f.left if "images" in has else None
-        right = f.right if "images" in has else None
+        right: Any = f.right if "images" in has else None
+        if right is None and "images" in has and hasattr(self.source, "right_image"):
+            k_img, src = f.index, self.source
+            right = lambda: src.right_image(k_img)  # noqa: E731 (noise-model depth)
         laser = None
         if "laser" in has:
             from stereoloc_gym.sensing.laser_sim import scan_world

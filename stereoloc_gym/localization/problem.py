@@ -172,15 +172,16 @@ class FrameSensors:
 
     Attributes:
         scenario: the scenario's name (named in the errors of missing services).
-        left, right: ``(H, W, 3) uint8`` rectified camera images, or ``None`` where
-            the source has none (a depth-only log).
+        left, right: ``(H, W, 3) uint8`` rectified camera images, a callable that
+            renders one on first use, or ``None`` where the source has none (a
+            depth-only log).
         laser: builds the frame's 2D laser scan on first use (``None``: the scenario
             has no laser).
     """
 
     scenario: str
-    left: NDArray[np.uint8] | None = None
-    right: NDArray[np.uint8] | None = None
+    left: NDArray[np.uint8] | Callable[[], NDArray[np.uint8]] | None = None
+    right: NDArray[np.uint8] | Callable[[], NDArray[np.uint8]] | None = None
     laser: Callable[[], LaserScan] | None = None
 
 
@@ -238,7 +239,7 @@ class LocalizationProblem:
 
     __slots__ = (
         "_backend", "_caster_factory", "_cost_config", "_counter", "_depth_m", "_mask",
-        "_max_evaluations", "_observed", "_prior", "_renderer", "_rig", "_scan", "_sensors",
+        "_max_evaluations", "_observed", "_prior", "_renderer", "_rig", "_cache", "_sensors",
     )  # fmt: skip
 
     def __init__(
@@ -273,7 +274,7 @@ class LocalizationProblem:
         self._caster_factory = caster_factory
         self._counter = _Counter()
         self._sensors = sensors
-        self._scan: list[LaserScan] = []
+        self._cache: dict[str, Any] = {}  # sensor data made on first use
 
     def __repr__(self) -> str:
         return (
@@ -346,6 +347,10 @@ class LocalizationProblem:
         s = self._sensors
         self._need("images", s is not None and s.left is not None)
         assert s is not None and s.left is not None
+        if callable(s.left):
+            if "left" not in self._cache:
+                self._cache["left"] = np.asarray(s.left())
+            return _read_only(self._cache["left"])
         return _read_only(s.left)
 
     @property
@@ -358,6 +363,10 @@ class LocalizationProblem:
         s = self._sensors
         self._need("images", s is not None and s.right is not None)
         assert s is not None and s.right is not None
+        if callable(s.right):
+            if "right" not in self._cache:
+                self._cache["right"] = np.asarray(s.right())
+            return _read_only(self._cache["right"])
         return _read_only(s.right)
 
     @property
@@ -370,9 +379,9 @@ class LocalizationProblem:
         s = self._sensors
         self._need("laser", s is not None and s.laser is not None)
         assert s is not None and s.laser is not None
-        if not self._scan:
-            self._scan.append(s.laser())
-        return self._scan[0]
+        if "laser" not in self._cache:
+            self._cache["laser"] = s.laser()
+        return self._cache["laser"]
 
     # ------------------------------------------------------------------ budget
     @property

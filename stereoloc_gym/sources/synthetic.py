@@ -127,6 +127,20 @@ class SyntheticSource:
             labels=left.labels,
         )
 
+    def right_image(self, k: int) -> NDArray[np.uint8]:
+        """``(H, W, 3) uint8`` the right camera's image of frame ``k``, rendered on
+        demand (the noise-model depth mode renders only the left one per frame)."""
+        traj = self._require_episode()
+        if not 0 <= k < len(traj):
+            raise FrameIndexError(f"frame {k} outside the episode of {len(traj)} frames")
+        if self._renderer is None:
+            raise StateError("SyntheticSource.right_image() called after close()")
+        self._renderer.set_frame(k)
+        world_T_left = traj.world_T_vehicle[k] @ self.rig.vehicle_T_camera
+        view = self._renderer.render(world_T_left @ self.rig.left_T_right, color=True)
+        assert view.color is not None
+        return view.color
+
     def true_trajectory(self) -> NDArray[np.float64]:
         return self._require_episode().world_T_vehicle.copy()
 
