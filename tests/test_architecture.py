@@ -203,6 +203,9 @@ DYNAMIC_IMPORTS = {
     ("stereoloc_gym/tracking/__init__.py", "import_module"),
     # the external optimizer libraries (nevergrad, cma), not the package
     ("optimizers/external.py", "__import__"),
+    # the built-in trackers, imported when their name is asked for: modules of the same
+    # package (stereoloc_gym.trackers), so no layer is crossed
+    ("stereoloc_gym/trackers/registry.py", "import_module"),
 }
 
 

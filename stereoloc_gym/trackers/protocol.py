@@ -274,7 +274,7 @@ class WholeTracker(Tracker):
         Returns:
             The :class:`TrackOutput`.
         """
-        raise NotImplementedError
+        raise StateError(f"{type(self).__name__} does not implement track()")
 
     # ------------------------------------------------------------------ helpers
     def odometry_prediction(self, problem: LocalizationProblem) -> FloatArray:

@@ -110,10 +110,9 @@ def test_whole_tracker_runs_by_name_through_the_env_and_run_episode(registered) 
 
 
 def test_a_missing_service_fails_at_construction(registered) -> None:
-    with pytest.raises(
-        ServiceUnavailableError, match=r"'needs_laser' needs the 'laser'.*'urban_grid'"
-    ):
-        gym.make("stereoloc_gym:StereoLocTrack-v0", scenario="urban_grid", tracker="needs_laser")
+    msg = r"'needs_laser' needs the 'laser'.*'kitti06_clip'"
+    with pytest.raises(ServiceUnavailableError, match=msg):  # a real log has no laser
+        gym.make("stereoloc_gym:StereoLocTrack-v0", scenario="kitti06_clip", tracker="needs_laser")
     with pytest.raises(InvalidValueError, match=r"'lateral_sweep': unknown parameters \['size'\]"):
         gym.make("stereoloc_gym:StereoLocTrack-v0", scenario="urban_grid",
                  tracker="lateral_sweep", tracker_params={"size": 1})  # fmt: skip
