@@ -49,6 +49,7 @@ Factory = Callable[..., Any]
 #: registry stays cheap to import and a tracker's heavy dependencies load only with it).
 BUILTIN: dict[str, str] = {
     "citymodel_vision": "stereoloc_gym.trackers.citymodel_vision:CityModelVisionTracker",
+    "imm_ukf": "stereoloc_gym.trackers.imm:ImmUkfTracker",
 }
 
 

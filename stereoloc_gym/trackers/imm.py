@@ -1,0 +1,246 @@
+"""``imm_ukf``: an IMM over two unscented Kalman filters (Dawood et al.'s fusion).
+
+State of both filters: ``[x, y, yaw]`` (ENU metres, radians; yaw kept unwrapped, so
+the IMM's linear mixing of the two filters' states is valid). Process model: the
+frame's wheel odometry and gyro (``speed_mps``, ``yaw_rate_rps``) drive a unicycle
+along the chord of its arc (:func:`motion_model`, the arc of
+:func:`~stereoloc_gym.tracking.task.odometry_delta`), with process noise ``q_pos_m``
+and ``q_yaw_deg`` per frame.
+
+Both filters see the same measurement, ``z = [gnss x, y, yaw, vision x, y, yaw]``:
+the GNSS-INS fix and the vision pose of :mod:`~stereoloc_gym.trackers.citymodel_vision`
+(computed at the odometry prediction). The modes differ in what they believe about
+the two sensors, i.e. in their measurement noise ``R``:
+
+* mode 0, **GNSS**: the fix is good (``gnss_sigma_m``: the fix's reported sigma, at
+  least ``gnss_sigma_floor_m``, which covers the receiver's bias), the vision pose is
+  degraded (``degraded_sigma_m``, ``degraded_yaw_deg``);
+* mode 1, **vision**: the vision pose is good (``vision_sigma_m``,
+  ``vision_yaw_deg``), the fix is degraded.
+
+A measurement that is absent this frame (GNSS outage, vision fallback) gets an
+uninformative block in both modes (``missing_sigma_m``: it is put at the prior mean
+with a sigma of 100 m, so it moves neither state nor mode probability). Hence the
+mode probability ``p_vision`` is the posterior probability that the vision pose, not
+the fix, explains the data: it rises while GNSS is out and vision keeps finding the
+map (the GNSS mode then sees only a vision pose it believes degraded), falls back when
+a consistent fix returns (the GNSS mode's noise is the smaller one), and rises when
+the fix jumps away from a consistent vision pose (multipath). When neither is present
+the Markov transition ``[[0.98, 0.02], [0.02, 0.98]]`` pulls it towards 0.5.
+Prior mode probabilities ``[0.9, 0.1]`` (GNSS, vision), as in the paper, at every
+(re)initialisation from the Kalman state.
+
+Elevation, roll and pitch are not in the filters: the output takes them from the vision
+pose when there is one, else from the fix, else from the odometry prediction.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+from filterpy.kalman import IMMEstimator, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from numpy.typing import NDArray
+
+from stereoloc_gym.core.geometry import matrix_to_xyzrpy, xyzrpy_to_matrix
+from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.localization.problem import LocalizationProblem
+from stereoloc_gym.trackers.citymodel_vision import DEFAULTS as VISION_DEFAULTS
+from stereoloc_gym.trackers.citymodel_vision import FEATURES, vision_pose
+from stereoloc_gym.trackers.protocol import TrackerContext, TrackOutput, WholeTracker
+
+FloatArray = NDArray[np.float64]
+
+#: Markov transition matrix of the modes (GNSS, vision), as in the paper.
+TRANSITION = np.array([[0.98, 0.02], [0.02, 0.98]])
+
+#: Prior mode probabilities (GNSS, vision), as in the paper.
+MODE_PRIOR = np.array([0.9, 0.1])
+
+#: The fusion's own parameters (the vision pipeline's are :data:`VISION_DEFAULTS`).
+IMM_DEFAULTS: dict[str, Any] = {
+    "gnss_sigma_floor_m": 0.3,
+    "gnss_yaw_deg": 1.0,
+    "vision_sigma_m": 1.0,
+    "vision_yaw_deg": 1.0,
+    "degraded_sigma_m": 5.0,
+    "degraded_yaw_deg": 5.0,
+    "missing_sigma_m": 100.0,
+    "q_pos_m": 0.1,
+    "q_yaw_deg": 0.3,
+    "init_sigma_m": 0.3,
+    "init_yaw_deg": 1.0,
+}
+
+
+def motion_model(x: FloatArray, dt: float, speed_mps: float, yaw_rate_rps: float) -> FloatArray:
+    """``[x, y, yaw]`` moved along the chord of the odometry arc over ``dt`` seconds."""
+    dyaw = yaw_rate_rps * dt
+    dist = speed_mps * dt
+    heading = x[2] + dyaw / 2.0
+    return np.array([x[0] + dist * math.cos(heading), x[1] + dist * math.sin(heading), x[2] + dyaw])
+
+
+def measurement_model(x: FloatArray) -> FloatArray:
+    """``z = h(x)``: the state seen by the fix and by the vision pose (``(6,)``)."""
+    return np.concatenate([x, x])
+
+
+def mode_noise(
+    gnss: tuple[float, float] | None, vision_present: bool, params: dict[str, Any]
+) -> tuple[FloatArray, FloatArray]:
+    """The measurement noise ``R`` (``(6, 6)``) of the GNSS mode and of the vision mode.
+
+    Args:
+        gnss: ``(sigma_m, yaw_sigma_deg)`` of the fix, ``None`` when there is none.
+        vision_present: the vision pipeline gave a pose this frame.
+        params: :data:`IMM_DEFAULTS` keys.
+
+    Returns:
+        ``(R_gnss_mode, R_vision_mode)`` diagonal matrices (variances, m^2 and rad^2).
+    """
+
+    def block(sigma_m: float, yaw_deg: float) -> list[float]:
+        return [sigma_m**2, sigma_m**2, math.radians(yaw_deg) ** 2]
+
+    missing = block(params["missing_sigma_m"], 180.0)
+    degraded = block(params["degraded_sigma_m"], params["degraded_yaw_deg"])
+    good_v = block(params["vision_sigma_m"], params["vision_yaw_deg"])
+    if gnss is None:
+        g0 = g1 = missing
+    else:
+        g0 = block(*gnss)
+        g1 = degraded
+    v0, v1 = (degraded, good_v) if vision_present else (missing, missing)
+    return np.diag(g0 + v0), np.diag(g1 + v1)
+
+
+def _unwrap_near(yaw: float, ref: float) -> float:
+    return ref + (yaw - ref + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class ImmUkfTracker(WholeTracker):
+    """``imm_ukf``: IMM of a GNSS-mode and a vision-mode UKF (module docstring).
+
+    Parameters: :data:`IMM_DEFAULTS` and the vision pipeline's :data:`VISION_DEFAULTS`.
+    Info per tracked frame: ``mode_probabilities`` ``[p_gnss, p_vision]``,
+    ``p_vision``, ``gnss_used``, the vision stage's counts (``vision_ok``,
+    ``fallback``, ``pnp_inliers``...).
+    """
+
+    name: ClassVar[str] = "imm_ukf"
+    requires: ClassVar[frozenset[str]] = frozenset({"images", "virtual_view"})
+    defaults: ClassVar[dict[str, Any]] = {**IMM_DEFAULTS, **VISION_DEFAULTS}
+
+    def reset(self, context: TrackerContext) -> None:
+        """Check the parameters; keep the intrinsics and the camera mount."""
+        for key in IMM_DEFAULTS:
+            v = self.params[key]
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise InvalidValueError(
+                    f"tracker {self.name!r}: parameter {key!r} must be a positive number, got {v!r}"
+                )
+        if self.params["feature"] not in FEATURES:
+            raise InvalidValueError(
+                f"tracker {self.name!r}: unknown feature {self.params['feature']!r}; "
+                f"expected one of {', '.join(FEATURES)}"
+            )
+        self._K = np.asarray(context.rig.K, dtype=np.float64)
+        self._vehicle_T_camera = np.asarray(context.rig.vehicle_T_camera, dtype=np.float64)
+        self._vision_params = {k: self.params[k] for k in VISION_DEFAULTS}
+        self._control = (0.0, 0.0, context.dt_s)
+        self.imm: IMMEstimator | None = None
+
+    # ------------------------------------------------------------------ filters
+    def _fx(self, x: FloatArray, dt: float) -> FloatArray:
+        # the frame's own dt comes with its odometry (the filters' dt is the nominal one)
+        speed, yaw_rate, frame_dt = self._control
+        return motion_model(x, frame_dt, speed, yaw_rate)
+
+    def _start(self, world_T_vehicle: FloatArray, dt_s: float) -> None:
+        """A new IMM at a pose: both filters there, mode probabilities :data:`MODE_PRIOR`."""
+        p = self.params
+        x0 = matrix_to_xyzrpy(world_T_vehicle)[[0, 1, 5]]
+        P0 = np.diag([p["init_sigma_m"] ** 2] * 2 + [math.radians(p["init_yaw_deg"]) ** 2])
+        Q = np.diag([p["q_pos_m"] ** 2] * 2 + [math.radians(p["q_yaw_deg"]) ** 2])
+        filters = []
+        for _ in range(2):
+            f = UnscentedKalmanFilter(
+                dim_x=3,
+                dim_z=6,
+                dt=dt_s,
+                hx=measurement_model,
+                fx=self._fx,
+                points=MerweScaledSigmaPoints(3, alpha=0.3, beta=2.0, kappa=0.0),
+            )
+            f.x = x0.copy()
+            f.P = P0.copy()
+            f.Q = Q.copy()
+            filters.append(f)
+        self.imm = IMMEstimator(filters, MODE_PRIOR.copy(), TRANSITION.copy())
+
+    def on_initialize(self, frame: int) -> None:
+        """Forget the filters: the next tracked frame starts them at the Kalman pose."""
+        self.imm = None
+
+    # ------------------------------------------------------------------ frame
+    def track(self, problem: LocalizationProblem, initialize: bool) -> TrackOutput:
+        """One tracked frame: predict with odometry, update with the fix and the vision pose."""
+        pr = problem.prior
+        pred = self.odometry_prediction(problem)
+        if self.imm is None:
+            self._start(self._history[-1], pr.dt_s)
+        imm = self.imm
+        assert imm is not None
+        self._control = (pr.speed_mps, pr.yaw_rate_rps, pr.dt_s)
+        imm.predict()
+        ref = float(imm.x[2])
+
+        T_vis, fix = vision_pose(
+            self.context.services, problem.left_image, pred, self._K, self._vehicle_T_camera,
+            self.rng, **self._vision_params,
+        )  # fmt: skip
+        z = np.concatenate([imm.x, imm.x])
+        gnss = None
+        if pr.gnss_valid:
+            g = matrix_to_xyzrpy(pr.gnss_world_T_vehicle)
+            z[:3] = [g[0], g[1], _unwrap_near(g[5], ref)]
+            sigma = max(pr.gnss_sigma_m, self.params["gnss_sigma_floor_m"])
+            gnss = (sigma, self.params["gnss_yaw_deg"])
+        if T_vis is not None:
+            v = matrix_to_xyzrpy(T_vis)
+            z[3:] = [v[0], v[1], _unwrap_near(v[5], ref)]
+        R0, R1 = mode_noise(gnss, T_vis is not None, self.params)
+        imm.filters[0].R = R0
+        imm.filters[1].R = R1
+        imm.update(z)
+
+        if T_vis is not None:
+            rest = matrix_to_xyzrpy(T_vis)
+        elif pr.gnss_valid:
+            rest = matrix_to_xyzrpy(pr.gnss_world_T_vehicle)
+        else:
+            rest = matrix_to_xyzrpy(pred)
+        x = imm.x
+        yaw = math.atan2(math.sin(x[2]), math.cos(x[2]))
+        T = xyzrpy_to_matrix([x[0], x[1], rest[2], rest[3], rest[4], yaw])
+        mu = [float(m) for m in imm.mu]
+        info = {
+            "mode_probabilities": mu,
+            "p_vision": mu[1],
+            "gnss_used": gnss is not None,
+            **fix.info(),
+        }
+        return TrackOutput(T, info)
+
+
+__all__ = [
+    "IMM_DEFAULTS",
+    "MODE_PRIOR",
+    "TRANSITION",
+    "ImmUkfTracker",
+    "measurement_model",
+    "mode_noise",
+    "motion_model",
+]
