@@ -93,7 +93,8 @@ def mode_noise(
     """The measurement noise ``R`` (``(6, 6)``) of the GNSS mode and of the vision mode.
 
     Args:
-        gnss: ``(sigma_m, yaw_sigma_deg)`` of the fix, ``None`` when there is none.
+        gnss: ``(sigma_m, yaw_sigma_deg)`` of the fix (``sigma_m`` raised to
+            ``gnss_sigma_floor_m``), ``None`` when there is none.
         vision_present: the vision pipeline gave a pose this frame.
         params: :data:`IMM_DEFAULTS` keys.
 
@@ -110,7 +111,7 @@ def mode_noise(
     if gnss is None:
         g0 = g1 = missing
     else:
-        g0 = block(*gnss)
+        g0 = block(max(gnss[0], params["gnss_sigma_floor_m"]), gnss[1])
         g1 = degraded
     v0, v1 = (degraded, good_v) if vision_present else (missing, missing)
     return np.diag(g0 + v0), np.diag(g1 + v1)
@@ -118,6 +119,133 @@ def mode_noise(
 
 def _unwrap_near(yaw: float, ref: float) -> float:
     return ref + (yaw - ref + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def check_params(params: dict[str, Any], who: str) -> None:
+    """Raise :class:`InvalidValueError` unless every :data:`IMM_DEFAULTS` key of
+    ``params`` is a positive finite number (naming ``who`` and the key)."""
+    for key in IMM_DEFAULTS:
+        v = params[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise InvalidValueError(
+                f"{who}: parameter {key!r} must be a positive number, got {v!r}"
+            )
+
+
+class ImmFusion:
+    """The IMM-UKF fusion itself, without images or map (module docstring).
+
+    Args:
+        x0: ``(3,)`` ``[x, y, yaw]`` start state (metres, radians).
+        dt_s: nominal frame period, seconds.
+        **params: :data:`IMM_DEFAULTS` keys.
+
+    Attributes:
+        imm: filterpy's :class:`~filterpy.kalman.IMMEstimator` over the GNSS-mode and
+            the vision-mode :class:`~filterpy.kalman.UnscentedKalmanFilter`.
+    """
+
+    def __init__(self, x0: FloatArray, dt_s: float, **params: Any) -> None:
+        unknown = sorted(set(params) - set(IMM_DEFAULTS))
+        if unknown:
+            raise InvalidValueError(
+                f"ImmFusion: unknown parameters {unknown}; known: {sorted(IMM_DEFAULTS)}"
+            )
+        p = {**IMM_DEFAULTS, **params}
+        check_params(p, "ImmFusion")
+        x = np.asarray(x0, dtype=np.float64)
+        if x.shape != (3,) or not np.isfinite(x).all():
+            raise InvalidValueError(f"ImmFusion: x0 must be a finite (3,) [x, y, yaw], got {x0!r}")
+        self.params = p
+        self._control = (0.0, 0.0, float(dt_s))
+        P0 = np.diag([p["init_sigma_m"] ** 2] * 2 + [math.radians(p["init_yaw_deg"]) ** 2])
+        Q = np.diag([p["q_pos_m"] ** 2] * 2 + [math.radians(p["q_yaw_deg"]) ** 2])
+        filters = []
+        for _ in range(2):
+            f = UnscentedKalmanFilter(
+                dim_x=3,
+                dim_z=6,
+                dt=dt_s,
+                hx=measurement_model,
+                fx=self._fx,
+                points=MerweScaledSigmaPoints(3, alpha=0.3, beta=2.0, kappa=0.0),
+            )
+            f.x = x.copy()
+            f.P = P0.copy()
+            f.Q = Q.copy()
+            filters.append(f)
+        self.imm = IMMEstimator(filters, MODE_PRIOR.copy(), TRANSITION.copy())
+
+    def _fx(self, x: FloatArray, dt: float) -> FloatArray:
+        # the frame's own dt comes with its odometry (the filters' dt is the nominal one)
+        speed, yaw_rate, frame_dt = self._control
+        return motion_model(x, frame_dt, speed, yaw_rate)
+
+    @property
+    def x(self) -> FloatArray:
+        """``(3,)`` the mixed state ``[x, y, yaw]`` (yaw wrapped to ``(-pi, pi]``)."""
+        x = self.imm.x.copy()
+        x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
+        return x
+
+    @property
+    def mode_probabilities(self) -> FloatArray:
+        """``(2,)`` ``[p_gnss, p_vision]``."""
+        return self.imm.mu.copy()
+
+    def step(
+        self,
+        speed_mps: float,
+        yaw_rate_rps: float,
+        dt_s: float,
+        gnss: tuple[FloatArray, float] | None,
+        vision: FloatArray | None,
+    ) -> FloatArray:
+        """One frame: predict with the odometry, update with the fix and the vision pose.
+
+        Args:
+            speed_mps, yaw_rate_rps: the frame's odometry.
+            dt_s: time since the previous frame, seconds.
+            gnss: ``([x, y, yaw], sigma_m)`` of the fix (its sigma is raised to
+                ``gnss_sigma_floor_m``), or ``None`` in an outage.
+            vision: ``(3,)`` ``[x, y, yaw]`` of the vision pose, or ``None`` on a
+                vision fallback.
+
+        Returns:
+            ``(2,)`` the mode probabilities ``[p_gnss, p_vision]`` after the update.
+        """
+        if not (math.isfinite(speed_mps) and math.isfinite(yaw_rate_rps) and dt_s > 0):
+            raise InvalidValueError(
+                f"ImmFusion.step: odometry must be finite and dt positive, got speed "
+                f"{speed_mps}, yaw rate {yaw_rate_rps}, dt {dt_s}"
+            )
+        self._control = (float(speed_mps), float(yaw_rate_rps), float(dt_s))
+        imm = self.imm
+        imm.predict()
+        ref = float(imm.x[2])
+        z = np.concatenate([imm.x, imm.x])
+        noise = None
+        if gnss is not None:
+            g = np.asarray(gnss[0], dtype=np.float64)
+            z[:3] = [g[0], g[1], _unwrap_near(float(g[2]), ref)]
+            noise = (
+                max(float(gnss[1]), self.params["gnss_sigma_floor_m"]),
+                self.params["gnss_yaw_deg"],
+            )
+        if vision is not None:
+            v = np.asarray(vision, dtype=np.float64)
+            z[3:] = [v[0], v[1], _unwrap_near(float(v[2]), ref)]
+        if not np.isfinite(z).all():
+            raise InvalidValueError(f"ImmFusion.step: non-finite measurement {z.tolist()}")
+        R0, R1 = mode_noise(noise, vision is not None, self.params)
+        imm.filters[0].R = R0
+        imm.filters[1].R = R1
+        imm.update(z)
+        return self.mode_probabilities
+
+
+def _xy_yaw(T: FloatArray) -> FloatArray:
+    return matrix_to_xyzrpy(T)[[0, 1, 5]]
 
 
 class ImmUkfTracker(WholeTracker):
@@ -135,12 +263,7 @@ class ImmUkfTracker(WholeTracker):
 
     def reset(self, context: TrackerContext) -> None:
         """Check the parameters; keep the intrinsics and the camera mount."""
-        for key in IMM_DEFAULTS:
-            v = self.params[key]
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise InvalidValueError(
-                    f"tracker {self.name!r}: parameter {key!r} must be a positive number, got {v!r}"
-                )
+        check_params(self.params, f"tracker {self.name!r}")
         if self.params["feature"] not in FEATURES:
             raise InvalidValueError(
                 f"tracker {self.name!r}: unknown feature {self.params['feature']!r}; "
@@ -149,86 +272,37 @@ class ImmUkfTracker(WholeTracker):
         self._K = np.asarray(context.rig.K, dtype=np.float64)
         self._vehicle_T_camera = np.asarray(context.rig.vehicle_T_camera, dtype=np.float64)
         self._vision_params = {k: self.params[k] for k in VISION_DEFAULTS}
-        self._control = (0.0, 0.0, context.dt_s)
-        self.imm: IMMEstimator | None = None
-
-    # ------------------------------------------------------------------ filters
-    def _fx(self, x: FloatArray, dt: float) -> FloatArray:
-        # the frame's own dt comes with its odometry (the filters' dt is the nominal one)
-        speed, yaw_rate, frame_dt = self._control
-        return motion_model(x, frame_dt, speed, yaw_rate)
-
-    def _start(self, world_T_vehicle: FloatArray, dt_s: float) -> None:
-        """A new IMM at a pose: both filters there, mode probabilities :data:`MODE_PRIOR`."""
-        p = self.params
-        x0 = matrix_to_xyzrpy(world_T_vehicle)[[0, 1, 5]]
-        P0 = np.diag([p["init_sigma_m"] ** 2] * 2 + [math.radians(p["init_yaw_deg"]) ** 2])
-        Q = np.diag([p["q_pos_m"] ** 2] * 2 + [math.radians(p["q_yaw_deg"]) ** 2])
-        filters = []
-        for _ in range(2):
-            f = UnscentedKalmanFilter(
-                dim_x=3,
-                dim_z=6,
-                dt=dt_s,
-                hx=measurement_model,
-                fx=self._fx,
-                points=MerweScaledSigmaPoints(3, alpha=0.3, beta=2.0, kappa=0.0),
-            )
-            f.x = x0.copy()
-            f.P = P0.copy()
-            f.Q = Q.copy()
-            filters.append(f)
-        self.imm = IMMEstimator(filters, MODE_PRIOR.copy(), TRANSITION.copy())
+        self._imm_params = {k: self.params[k] for k in IMM_DEFAULTS}
+        self.fusion: ImmFusion | None = None
 
     def on_initialize(self, frame: int) -> None:
-        """Forget the filters: the next tracked frame starts them at the Kalman pose."""
-        self.imm = None
+        """Forget the filters: this tracked frame starts them at the Kalman pose."""
+        self.fusion = None
 
-    # ------------------------------------------------------------------ frame
     def track(self, problem: LocalizationProblem, initialize: bool) -> TrackOutput:
         """One tracked frame: predict with odometry, update with the fix and the vision pose."""
         pr = problem.prior
         pred = self.odometry_prediction(problem)
-        if self.imm is None:
-            self._start(self._history[-1], pr.dt_s)
-        imm = self.imm
-        assert imm is not None
-        self._control = (pr.speed_mps, pr.yaw_rate_rps, pr.dt_s)
-        imm.predict()
-        ref = float(imm.x[2])
-
+        if self.fusion is None:
+            self.fusion = ImmFusion(_xy_yaw(self._history[-1]), pr.dt_s, **self._imm_params)
         T_vis, fix = vision_pose(
             self.context.services, problem.left_image, pred, self._K, self._vehicle_T_camera,
             self.rng, **self._vision_params,
         )  # fmt: skip
-        z = np.concatenate([imm.x, imm.x])
-        gnss = None
-        if pr.gnss_valid:
-            g = matrix_to_xyzrpy(pr.gnss_world_T_vehicle)
-            z[:3] = [g[0], g[1], _unwrap_near(g[5], ref)]
-            sigma = max(pr.gnss_sigma_m, self.params["gnss_sigma_floor_m"])
-            gnss = (sigma, self.params["gnss_yaw_deg"])
-        if T_vis is not None:
-            v = matrix_to_xyzrpy(T_vis)
-            z[3:] = [v[0], v[1], _unwrap_near(v[5], ref)]
-        R0, R1 = mode_noise(gnss, T_vis is not None, self.params)
-        imm.filters[0].R = R0
-        imm.filters[1].R = R1
-        imm.update(z)
-
+        gnss = (_xy_yaw(pr.gnss_world_T_vehicle), pr.gnss_sigma_m) if pr.gnss_valid else None
+        vision = _xy_yaw(T_vis) if T_vis is not None else None
+        mu = self.fusion.step(pr.speed_mps, pr.yaw_rate_rps, pr.dt_s, gnss, vision)
         if T_vis is not None:
             rest = matrix_to_xyzrpy(T_vis)
         elif pr.gnss_valid:
             rest = matrix_to_xyzrpy(pr.gnss_world_T_vehicle)
         else:
             rest = matrix_to_xyzrpy(pred)
-        x = imm.x
-        yaw = math.atan2(math.sin(x[2]), math.cos(x[2]))
-        T = xyzrpy_to_matrix([x[0], x[1], rest[2], rest[3], rest[4], yaw])
-        mu = [float(m) for m in imm.mu]
+        x = self.fusion.x
+        T = xyzrpy_to_matrix([x[0], x[1], rest[2], rest[3], rest[4], x[2]])
         info = {
-            "mode_probabilities": mu,
-            "p_vision": mu[1],
+            "mode_probabilities": [float(m) for m in mu],
+            "p_vision": float(mu[1]),
             "gnss_used": gnss is not None,
             **fix.info(),
         }
@@ -239,7 +313,9 @@ __all__ = [
     "IMM_DEFAULTS",
     "MODE_PRIOR",
     "TRANSITION",
+    "ImmFusion",
     "ImmUkfTracker",
+    "check_params",
     "measurement_model",
     "mode_noise",
     "motion_model",
