@@ -102,15 +102,23 @@ def main() -> None:
             dump[f"{name}/{seed}"] = recs
             tr = [r for r in recs if r["mode"] == "track"]
             rows += tr
-            print(f"  {name} seed {seed}: {len(tr)} tracked, mean {np.mean([r['t_m'] for r in tr]):.3f} m "
-                  f"/ {np.mean([r['r_deg'] for r in tr]):.3f} deg, max {np.max([r['t_m'] for r in tr]):.3f} m", flush=True)
+            t = [r["t_m"] for r in tr]
+            print(
+                f"  {name} seed {seed}: {len(tr)} tracked, mean {np.mean(t):.3f} m / "
+                f"{np.mean([r['r_deg'] for r in tr]):.3f} deg, max {np.max(t):.3f} m",
+                flush=True,
+            )
         t = np.array([r["t_m"] for r in rows])
         rd = np.array([r["r_deg"] for r in rows])
         ms = np.array([r["ms"] for r in rows])
         ok = [r["info"].get("vision_ok") for r in rows if "vision_ok" in r["info"]]
         share = f", vision fixes {np.mean(ok) * 100:.1f} %" if ok else ""
-        print(f"{name}: {len(rows)} tracked frames, mean {t.mean():.3f} m / {rd.mean():.3f} deg, "
-              f"RMSE {np.sqrt((t**2).mean()):.3f} m, max {t.max():.3f} m, {ms.mean():.1f} ms/frame{share}", flush=True)
+        print(
+            f"{name}: {len(rows)} tracked frames, mean {t.mean():.3f} m / {rd.mean():.3f} deg, "
+            f"RMSE {np.sqrt((t**2).mean()):.3f} m, max {t.max():.3f} m, "
+            f"{ms.mean():.1f} ms/frame{share}",
+            flush=True,
+        )
     if a.dump:
         with open(a.dump, "w") as fh:
             json.dump(dump, fh)

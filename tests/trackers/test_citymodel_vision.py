@@ -116,7 +116,7 @@ def test_registered_and_checked(vision_context, depth_only_context) -> None:
     assert {"citymodel_vision", "imm_ukf"} <= set(available_trackers())
     t = make_tracker("citymodel_vision", vision_context, np.random.default_rng(0))
     assert isinstance(t, CityModelVisionTracker) and t.counts_evaluations is False
-    with pytest.raises(ServiceUnavailableError, match="'images'.*citymodel_vision|citymodel_vision.*'images'"):
+    with pytest.raises(ServiceUnavailableError, match="citymodel_vision.*'images'"):
         make_tracker("citymodel_vision", depth_only_context, np.random.default_rng(0))
     with pytest.raises(ServiceUnavailableError, match="imm_ukf"):
         make_tracker("imm_ukf", depth_only_context, np.random.default_rng(0))
