@@ -34,8 +34,9 @@ The map of ``urban_grid`` is the world's own textured parts (``map.kind = "mesh"
 :func:`~stereoloc_gym.sources.scene.build_map` hands the world's ``MeshPart`` objects,
 visuals included, to the map), so the virtual image carries the same textures as the
 camera image; it lacks only the moving clutter (cars and pedestrians), which the ratio
-test and RANSAC treat as outliers. A point map renders grey splats, on which this
-tracker finds few matches and falls back (reported per frame).
+test and RANSAC treat as outliers. A point map renders untextured grey splats
+(:meth:`~stereoloc_gym.render.renderer.MapRenderer.view`), which share little texture
+with the camera image: expect fallbacks there (not measured; each is reported).
 """
 
 from __future__ import annotations
