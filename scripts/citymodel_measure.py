@@ -19,60 +19,22 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from stereoloc_gym.errors import ServiceUnavailableError
-from stereoloc_gym.localization.problem import FrameSensors, make_problem
-from stereoloc_gym.trackers.protocol import MapServices, TrackerContext
 from stereoloc_gym.trackers.registry import make_tracker
-
-
-def tracker_context(u: Any) -> TrackerContext:
-    """The env's tracker context, built here where the env does not give one yet."""
-    if hasattr(u, "tracker_context"):
-        return u.tracker_context()
-    services = MapServices(
-        scenario=u.scenario.name,
-        map_model=u.source.map_model,
-        available=("images", "virtual_view"),
-        view=lambda T, full: u.map_renderer.view(T, full_resolution=full),
-        vehicle_T_camera=u.tracker_rig.vehicle_T_camera,
-    )
-    return TrackerContext(
-        scenario=u.scenario.name, rig=u.tracker_rig, rate_hz=float(u.source.rate_hz),
-        config=u.scenario.tracker, services=services, frames=int(u.source.num_frames),
-    )  # fmt: skip
-
-
-def frame_problem(u: Any, budget: int | None) -> Any:
-    """The frame's problem with its camera images."""
-    p = u.problem(max_evaluations=budget)
-    try:
-        p.left_image  # noqa: B018 - the env already gives the images
-        return p
-    except ServiceUnavailableError:
-        pass
-    f = u._frame
-    return make_problem(
-        f, u._stereo, u.map_renderer, u.tracker_rig, u.scenario.cost,
-        dt_s=1.0 / u.source.rate_hz,
-        previous_estimates=np.array(u._estimates[-2:]).reshape(-1, 4, 4),
-        max_evaluations=budget, backend=u.cost_backend, caster_factory=lambda: u.ray_caster,
-        sensors=FrameSensors(u.scenario.name, left=f.left, right=f.right),
-    )  # fmt: skip
 
 
 def play(name: str, seed: int, frames: int, **overrides: Any) -> list[dict[str, Any]]:
     """One urban_grid episode with tracker ``name``: per-frame records."""
     env = gym.make(
         "stereoloc_gym:StereoLoc-v0", scenario="urban_grid", episode_frames=frames,
-        images=True, **overrides,
+        **overrides,
     )  # fmt: skip
     try:
         env.reset(seed=seed)
         u = env.unwrapped
-        tracker = make_tracker(name, tracker_context(u), u.np_random.spawn(1)[0])
+        tracker = make_tracker(name, u.tracker_context(), u.np_random.spawn(1)[0])
         out = []
         for _ in range(frames):
-            ts = tracker.step(frame_problem(u, u.scenario.tracker.budget))
+            ts = tracker.step(u.problem(max_evaluations=u.scenario.tracker.budget))
             _, _, _, _, info = env.step(u.encode_pose(ts.estimate))
             e = info["errors"]
             out.append({

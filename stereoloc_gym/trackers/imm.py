@@ -30,6 +30,15 @@ the Markov transition ``[[0.98, 0.02], [0.02, 0.98]]`` pulls it towards 0.5.
 Prior mode probabilities ``[0.9, 0.1]`` (GNSS, vision), as in the paper, at every
 (re)initialisation from the Kalman state.
 
+Measured on urban_grid (``scripts/citymodel_measure.py``, seeds 0-2, 60 frames, GNSS
+out from 1.5 s to 4.5 s): ``p_vision`` is 0.01-0.02 before the outage, 1.00 through
+it, 0.03-0.04 after; the error, at the fix's level before (0.47-0.74 m: this world's
+GNSS-INS has a 0.3 m bias sigma), falls to 0.04-0.09 m by the outage's end, and is
+back at the fix's level after. With GNSS the IMM follows the fix, by design: on this
+clean synthetic map the vision pose alone (``citymodel_vision``, 0.01 m) is better
+than the fix, the opposite of the paper's streets (1.91 m RMSE), where the GNSS mode
+pays.
+
 Elevation, roll and pitch are not in the filters: the output takes them from the vision
 pose when there is one, else from the fix, else from the odometry prediction.
 """
