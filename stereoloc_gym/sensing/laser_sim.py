@@ -184,7 +184,9 @@ class MeshScanner:
         """
         T = _check_pose(world_T_laser)
         if rng is not None and not isinstance(rng, np.random.Generator):
-            raise InvalidTypeError(f"rng must be a numpy Generator or None, got {type(rng).__name__}")
+            raise InvalidTypeError(
+                f"rng must be a numpy Generator or None, got {type(rng).__name__}"
+            )
         origin = T[:3, 3].copy()
         dirs = self._beams @ T[:3, :3].T
         dist = self._static.first_hits(origin, dirs)
@@ -217,7 +219,10 @@ def world_scanner(world: World, config: LaserConfig) -> MeshScanner:
     hit = _WORLD_SCANNERS.get(key)
     if hit is None or hit[0]() is not world:
         scanner = MeshScanner([p.mesh for p in world.parts], config)
-        _WORLD_SCANNERS[key] = (weakref.ref(world, lambda _r, k=key: _WORLD_SCANNERS.pop(k, None)), scanner)
+        _WORLD_SCANNERS[key] = (
+            weakref.ref(world, lambda _r, k=key: _WORLD_SCANNERS.pop(k, None)),
+            scanner,
+        )
         return scanner
     return hit[1] if hit[1].config is config else hit[1].with_config(config)
 
@@ -240,10 +245,14 @@ def posed_actors(
     out = []
     for a in actors:
         T = a.world_T_actor[min(k, len(a.world_T_actor) - 1)]
-        radius = float(np.linalg.norm(a.mesh.vertices, axis=1).max()) if len(a.mesh.vertices) else 0.0
+        radius = (
+            float(np.linalg.norm(a.mesh.vertices, axis=1).max()) if len(a.mesh.vertices) else 0.0
+        )
         if np.linalg.norm(T[:2, 3] - origin_xy) > reach_m + radius:
             continue
-        out.append(trimesh.Trimesh(a.mesh.vertices @ T[:3, :3].T + T[:3, 3], a.mesh.faces, process=False))
+        out.append(
+            trimesh.Trimesh(a.mesh.vertices @ T[:3, :3].T + T[:3, 3], a.mesh.faces, process=False)
+        )
     return out
 
 

@@ -7,10 +7,10 @@ axis of the reference point's nearest neighbours, so walls slide along themselve
 they should), and each iteration solves the linearised least squares for
 ``(dx, dy, dyaw)`` in closed form. Pairs farther apart than ``max_pair_m`` are dropped
 and of the others only the ``trim`` fraction with the smallest residuals is kept,
-plus any pair within ``inlier_m`` (trimmed ICP: clutter that is in the scan but not in the reference, and walls the
-reference sees but the scan does not, fall out). Where the reference has no line
-structure around a point (fewer than three neighbours within ``2 * max_pair_m``) the
-pair falls back to point-to-point.
+plus any pair within ``inlier_m`` (trimmed ICP: clutter that is in the scan but not in
+the reference, and walls the reference sees but the scan does not, fall out). Where
+the reference has no line structure around a point (fewer than three neighbours
+within ``2 * max_pair_m``) the pair falls back to point-to-point.
 
 The pose found maps the scan into the reference frame: ``reference ~ R(yaw) @ scan + t``.
 """
@@ -78,7 +78,9 @@ def _points(a: object, name: str) -> FloatArray:
     return p
 
 
-def _normals(ref: FloatArray, tree: cKDTree, radius_m: float) -> tuple[FloatArray, NDArray[np.bool_]]:
+def _normals(
+    ref: FloatArray, tree: cKDTree, radius_m: float
+) -> tuple[FloatArray, NDArray[np.bool_]]:
     """``(M, 2)`` unit normals of the reference's local lines and ``(M,)`` which have one."""
     k = min(_NORMAL_NEIGHBOURS, len(ref))
     d, idx = tree.query(ref, k=k)
@@ -162,10 +164,11 @@ def icp_2d(
 
     x, y, yaw = (float(v) for v in x0)
     converged = False
-    it = 0
+    iterations = 0
     keep = np.zeros(0, dtype=np.int64)
     res = np.zeros(0)
     for it in range(1, int(max_iterations) + 1):
+        iterations = it
         c, s = math.cos(yaw), math.sin(yaw)
         p = scan @ np.array([[c, s], [-s, c]]) + (x, y)
         d, j = tree.query(p, distance_upper_bound=max_pair_m)
@@ -227,7 +230,7 @@ def icp_2d(
         yaw_rad=float(yaw),
         rmse_m=rmse,
         inliers=int(len(keep)),
-        iterations=int(it),
+        iterations=int(iterations),
         converged=converged,
         fit_m=fit,
     )

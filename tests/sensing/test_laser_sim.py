@@ -33,7 +33,9 @@ def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> n
     return T
 
 
-def _box_ranges(angles: np.ndarray, x: float, y: float, yaw: float, hx: float, hy: float) -> np.ndarray:
+def _box_ranges(
+    angles: np.ndarray, x: float, y: float, yaw: float, hx: float, hy: float
+) -> np.ndarray:
     """Exact distance from (x, y) along world heading yaw + angle to the box's walls."""
     a = yaw + angles
     c, s = np.cos(a), np.sin(a)
@@ -60,7 +62,9 @@ def test_room_ranges_are_exact() -> None:
 def test_points_lie_on_the_walls() -> None:
     scan = MeshScanner([_room()], LaserConfig()).scan(_pose())
     p = scan.points_xy()
-    on_wall = np.isclose(np.abs(p[:, 0]), 5.0, atol=1e-6) | np.isclose(np.abs(p[:, 1]), 3.0, atol=1e-6)
+    on_x = np.isclose(np.abs(p[:, 0]), 5.0, atol=1e-6)
+    on_y = np.isclose(np.abs(p[:, 1]), 3.0, atol=1e-6)
+    on_wall = on_x | on_y
     assert on_wall.all()
 
 

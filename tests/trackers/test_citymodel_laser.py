@@ -66,6 +66,10 @@ def test_bad_parameters() -> None:
         make_tracker("citymodel_laser", ctx, rng, pitch_deg=(-1.0, 1.0))
     with pytest.raises(InvalidValueError, match="max_pair_m"):
         make_tracker("citymodel_laser", ctx, rng, max_pair_m=-1.0)
+    with pytest.raises(InvalidValueError, match="attitude must be 'road' or 'search'"):
+        make_tracker("citymodel_laser", ctx, rng, attitude="level")
+    with pytest.raises(InvalidValueError, match="ride_height_m"):
+        make_tracker("citymodel_laser", ctx, rng, ride_height_m=0.0)
 
 
 @pytest.mark.slow
@@ -83,27 +87,30 @@ def test_untrusted_alignments_fall_back_to_odometry(laser_env) -> None:
     np.testing.assert_allclose(laser.estimates, dead.estimates, atol=1e-9)
 
 
-def _errors(result, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Horizontal error (m) and |yaw error| (deg) of the tracked frames."""
+def _errors(result, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Horizontal error (m), |height error| (m) and |yaw error| (deg), tracked frames."""
     track = [i for i, r in enumerate(result.records) if r.mode == "track"]
     rel = [matrix_to_xyzrpy(np.linalg.inv(truth[i]) @ result.estimates[i]) for i in track]
     e = np.array(rel)
-    return np.hypot(e[:, 0], e[:, 1]), np.abs(np.degrees(e[:, 5]))
+    return np.hypot(e[:, 0], e[:, 1]), np.abs(e[:, 2]), np.abs(np.degrees(e[:, 5]))
 
 
 @pytest.mark.slow
 def test_tracks_a_30_frame_urban_grid_drive(laser_env) -> None:
-    """30 frames (25 tracked, no GNSS): mean horizontal error under 0.1 m and yaw error
-    under 0.2 deg, against dead reckoning's drift from the same hand-over."""
+    """30 frames (25 tracked, no GNSS): mean horizontal error under 0.05 m, height
+    error under 0.02 m (seated on the map's road), yaw error under 0.1 deg (measured on
+    seed 0: 0.004 m, 0.000 m, 0.005 deg over 55 frames), against dead reckoning's
+    0.5 m horizontal and 0.65 m height error from the same hand-over."""
     env = laser_env(episode_frames=30, **SHORT)
     res = run_episode(env, tracker="citymodel_laser", seed=0, tracker_errors="raise")
     truth = env.source.true_trajectory()
-    horiz, yaw = _errors(res, truth)
+    horiz, dz, yaw = _errors(res, truth)
     assert len(horiz) == 25
-    assert horiz.mean() < 0.1 and horiz.max() < 0.3
-    assert yaw.mean() < 0.2
+    assert horiz.mean() < 0.05 and horiz.max() < 0.2
+    assert dz.mean() < 0.02
+    assert yaw.mean() < 0.1
     assert res.summary_tracked is not None and math.isfinite(res.ms_per_frame)
     env2 = laser_env(episode_frames=30, **SHORT)
     dead = run_episode(env2, tracker="dead_reckoning", seed=0, tracker_errors="raise")
-    d_horiz, _ = _errors(dead, env2.source.true_trajectory())
-    assert horiz.mean() < 0.5 * d_horiz.mean()
+    d_horiz, d_dz, _ = _errors(dead, env2.source.true_trajectory())
+    assert horiz.mean() < 0.2 * d_horiz.mean() and dz.mean() < 0.2 * d_dz.mean()
