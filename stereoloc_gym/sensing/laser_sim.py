@@ -89,6 +89,27 @@ class _Scene:
         return out
 
 
+def _small_mesh_hits(mesh: trimesh.Trimesh, origin: FloatArray, dirs: FloatArray) -> FloatArray:
+    """``(K,)`` first-hit distances into a small mesh (an actor of the clutter) by
+    Moller-Trumbore on every ray-triangle pair, ``inf`` where none: building an Embree
+    scene per frame costs more than this for the few beams that pass an actor."""
+    tri = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces, dtype=np.int64)]
+    v0 = tri[:, 0] - origin
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    pvec = np.cross(dirs[:, None, :], e2[None])  # (K, F, 3)
+    det = np.einsum("kfi,fi->kf", pvec, e1)
+    ok = np.abs(det) > 1e-12
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tvec = -v0  # origin - v0
+    u = np.einsum("kfi,fi->kf", pvec, tvec) * inv
+    qvec = np.cross(tvec, e1)  # (F, 3)
+    v = np.einsum("ki,fi->kf", dirs, qvec) * inv
+    t = np.einsum("fi,fi->f", e2, qvec)[None] * inv
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    return np.where(hit, t, np.inf).min(axis=1) if len(tri) else np.full(len(dirs), np.inf)
+
+
 def _concatenate(meshes: Sequence[trimesh.Trimesh], what: str) -> trimesh.Trimesh | None:
     plain = []
     for i, m in enumerate(meshes):
@@ -190,9 +211,22 @@ class MeshScanner:
         origin = T[:3, 3].copy()
         dirs = self._beams @ T[:3, :3].T
         dist = self._static.first_hits(origin, dirs)
-        extra = _concatenate(list(extra_meshes), "extra_meshes")
-        if extra is not None:
-            dist = np.minimum(dist, _Scene(extra).first_hits(origin, dirs))
+        for i, m in enumerate(extra_meshes):
+            if not isinstance(m, trimesh.Trimesh):
+                raise InvalidTypeError(
+                    f"extra_meshes[{i}] must be a trimesh.Trimesh, got {type(m).__name__}"
+                )
+            if not len(m.faces):
+                continue
+            # only the beams that pass the mesh's bounding sphere
+            v = np.asarray(m.vertices, dtype=np.float64)
+            centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+            radius = float(np.linalg.norm(v - centre, axis=1).max())
+            w = centre - origin
+            along = dirs @ w
+            near = (along > -radius) & (w @ w - along**2 < radius**2)
+            if near.any():
+                dist[near] = np.minimum(dist[near], _small_mesh_hits(m, origin, dirs[near]))
         cfg = self.config
         hit = dist <= cfg.max_range_m
         ranges = np.where(hit, dist, 0.0)

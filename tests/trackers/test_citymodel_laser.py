@@ -73,15 +73,15 @@ def test_bad_parameters() -> None:
 
 
 @pytest.mark.slow
-def test_untrusted_alignments_fall_back_to_odometry(laser_env) -> None:
+def test_untrusted_alignments_fall_back_to_odometry(make_env) -> None:
     """With more returns required than the scanner has beams, every tracked frame is
     the odometry prediction, exactly dead reckoning's estimate."""
     laser = run_episode(
-        laser_env(episode_frames=9, **SHORT), tracker="citymodel_laser", seed=0,
+        make_env(scenario="urban_grid", episode_frames=9, **SHORT), tracker="citymodel_laser", seed=0,
         tracker_params={"min_points": 10_000}, tracker_errors="raise",
     )  # fmt: skip
     dead = run_episode(
-        laser_env(episode_frames=9, **SHORT), tracker="dead_reckoning", seed=0,
+        make_env(scenario="urban_grid", episode_frames=9, **SHORT), tracker="dead_reckoning", seed=0,
         tracker_errors="raise",
     )  # fmt: skip
     np.testing.assert_allclose(laser.estimates, dead.estimates, atol=1e-9)
@@ -96,21 +96,21 @@ def _errors(result, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 @pytest.mark.slow
-def test_tracks_a_30_frame_urban_grid_drive(laser_env) -> None:
+def test_tracks_a_30_frame_urban_grid_drive(make_env) -> None:
     """30 frames (25 tracked, no GNSS): mean horizontal error under 0.05 m, height
     error under 0.02 m (seated on the map's road), yaw error under 0.1 deg (measured on
     seed 0: 0.004 m, 0.000 m, 0.005 deg over 55 frames), against dead reckoning's
     0.5 m horizontal and 0.65 m height error from the same hand-over."""
-    env = laser_env(episode_frames=30, **SHORT)
+    env = make_env(scenario="urban_grid", episode_frames=30, **SHORT)
     res = run_episode(env, tracker="citymodel_laser", seed=0, tracker_errors="raise")
-    truth = env.source.true_trajectory()
+    truth = env.unwrapped.source.true_trajectory()
     horiz, dz, yaw = _errors(res, truth)
     assert len(horiz) == 25
     assert horiz.mean() < 0.05 and horiz.max() < 0.2
     assert dz.mean() < 0.02
     assert yaw.mean() < 0.1
     assert res.summary_tracked is not None and math.isfinite(res.ms_per_frame)
-    env2 = laser_env(episode_frames=30, **SHORT)
+    env2 = make_env(scenario="urban_grid", episode_frames=30, **SHORT)
     dead = run_episode(env2, tracker="dead_reckoning", seed=0, tracker_errors="raise")
-    d_horiz, d_dz, _ = _errors(dead, env2.source.true_trajectory())
+    d_horiz, d_dz, _ = _errors(dead, env2.unwrapped.source.true_trajectory())
     assert horiz.mean() < 0.2 * d_horiz.mean() and dz.mean() < 0.2 * d_dz.mean()
