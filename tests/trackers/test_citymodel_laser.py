@@ -77,13 +77,18 @@ def test_untrusted_alignments_fall_back_to_odometry(make_env) -> None:
     """With more returns required than the scanner has beams, every tracked frame is
     the odometry prediction, exactly dead reckoning's estimate."""
     laser = run_episode(
-        make_env(scenario="urban_grid", episode_frames=9, **SHORT), tracker="citymodel_laser", seed=0,
-        tracker_params={"min_points": 10_000}, tracker_errors="raise",
-    )  # fmt: skip
-    dead = run_episode(
-        make_env(scenario="urban_grid", episode_frames=9, **SHORT), tracker="dead_reckoning", seed=0,
+        make_env(scenario="urban_grid", episode_frames=9, **SHORT),
+        tracker="citymodel_laser",
+        seed=0,
+        tracker_params={"min_points": 10_000},
         tracker_errors="raise",
-    )  # fmt: skip
+    )
+    dead = run_episode(
+        make_env(scenario="urban_grid", episode_frames=9, **SHORT),
+        tracker="dead_reckoning",
+        seed=0,
+        tracker_errors="raise",
+    )
     np.testing.assert_allclose(laser.estimates, dead.estimates, atol=1e-9)
 
 
