@@ -41,10 +41,12 @@ pitch or roll; two ways to get them (parameter ``attitude``):
   route's wobble, braking, cornering) are not seen this way, nor by the search on
   flat roads with a scanner above the cars: they are the rotation error left.
 
-Measured on urban_grid (60 frames, seeds 0, 1, 4, the quick suite's outage from
-0.5 s, 55 tracked frames each; laser 2.3 m above the road): ``road`` 0.017 m / 0.45 deg
-mean error, the search (``attitude="search"``) 0.24 m / 1.34 deg, dead reckoning
-0.84 m / 0.64 deg on seed 0 (see the README's tracker notes for the command).
+Measured on urban_grid (60 frames, seeds 0, 1, 4, noise-model depth, the quick
+suite's outage from 0.5 s: 55 tracked frames each; ``stereoloc episode --tracker``):
+``road`` 0.017 m / 0.45 deg mean error over the tracked frames, ``search`` 0.24 m /
+1.34 deg (height and tilt barely observed on flat streets), dead reckoning 1.08 m /
+0.81 deg. The map is the world's own static geometry: the laser's floor on a perfect
+map.
 
 An alignment that moves the pose by more than ``max_correction_m`` or
 ``max_correction_deg``, or that keeps fewer than ``min_points`` pairs, is not trusted:
