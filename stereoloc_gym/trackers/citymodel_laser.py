@@ -35,7 +35,11 @@ pitch or roll; two ways to get them (parameter ``attitude``):
   within ``road_radius_m``; a plane fitted to them
   (:func:`~stereoloc_gym.trackers.road.fit_road_plane`, a kerb left out) gives the
   height (``ride_height_m`` above it) and the road's slope, and the pose is seated on
-  it (:func:`~stereoloc_gym.trackers.road.seat_on_road`) before the ICP. Where the
+  it (:func:`~stereoloc_gym.trackers.road.seat_on_road`) before the ICP: pitch from
+  the road's slope along the heading, and roll from its crossfall only with
+  ``road_roll`` (default off: the simulated car follows the ground's slope along its
+  path, not across it, and the crossfall of delft's road surfaces cost 1.1 deg of
+  mean roll error against 0.2 deg without it on seed 0). Where the
   map has no road around the car the frame falls back to the search
   (``info["road"]`` is False). The body's own pitch and roll on its suspension (the
   route's wobble, braking, cornering) are not seen this way, nor by the search on
@@ -45,8 +49,9 @@ Measured on urban_grid (60 frames, seeds 0, 1, 4, noise-model depth, the quick
 suite's outage from 0.5 s: 55 tracked frames each; ``stereoloc episode --tracker``):
 ``road`` 0.017 m / 0.45 deg mean error over the tracked frames, ``search`` 0.24 m /
 1.34 deg (height and tilt barely observed on flat streets), dead reckoning 1.08 m /
-0.81 deg. The map is the world's own static geometry: the laser's floor on a perfect
-map.
+0.81 deg; on delft (its city model's sloped roads, seed 0, same settings) 0.023 m /
+0.23 deg against dead reckoning's 0.73 m / 0.41 deg. The map is the world's own static
+geometry: the laser's floor on a perfect map.
 
 An alignment that moves the pose by more than ``max_correction_m`` or
 ``max_correction_deg``, or that keeps fewer than ``min_points`` pairs, is not trusted:
@@ -116,7 +121,8 @@ class CityModelLaserTracker(WholeTracker):
     ICP's, :func:`~stereoloc_gym.trackers.icp.icp_2d`), ``max_correction_m``,
     ``max_correction_deg`` (largest trusted correction), ``min_points`` (fewest returns
     or pairs trusted), ``attitude`` (``"road"`` or ``"search"``), ``ride_height_m``
-    (the vehicle origin's height above the road), ``road_radius_m``.
+    (the vehicle origin's height above the road), ``road_radius_m``, ``road_roll``
+    (seat the roll on the road's crossfall too).
 
     ``info`` of a tracked frame: ``returns`` (real scan returns), ``rmse_m``, ``fit_m``,
     ``inliers``, ``iterations``, ``converged`` (the chosen ICP), ``candidates``
@@ -142,6 +148,7 @@ class CityModelLaserTracker(WholeTracker):
         "attitude": "road",
         "ride_height_m": ANTENNA_HEIGHT_M,
         "road_radius_m": 3.0,
+        "road_roll": False,
     }
 
     def reset(self, context: TrackerContext) -> None:
@@ -280,7 +287,7 @@ class CityModelLaserTracker(WholeTracker):
         base = pred
         plane = self._road(pred) if p["attitude"] == "road" else None
         if plane is not None:
-            base = seat_on_road(pred, plane, float(p["ride_height_m"]))
+            base = seat_on_road(pred, plane, float(p["ride_height_m"]), roll=bool(p["road_roll"]))
         info["road"] = plane is not None
         (pitch, roll, dz), res, tried = self._search(base, scan_xy, grid=plane is None)
         info["candidates"] = tried

@@ -107,7 +107,9 @@ def fit_road_plane(
     )
 
 
-def seat_on_road(world_T_vehicle: FloatArray, plane: RoadPlane, ride_height_m: float) -> FloatArray:
+def seat_on_road(
+    world_T_vehicle: FloatArray, plane: RoadPlane, ride_height_m: float, *, roll: bool = True
+) -> FloatArray:
     """The pose on the road: height above it, z along its normal, heading kept.
 
     Args:
@@ -115,6 +117,8 @@ def seat_on_road(world_T_vehicle: FloatArray, plane: RoadPlane, ride_height_m: f
         plane: the road under it.
         ride_height_m: height of the vehicle frame's origin above the road (world
             vertical), metres.
+        roll: follow the road's crossfall too; ``False``: only its slope along the
+            heading (pitch), the pose level sideways.
 
     Returns:
         ``(4, 4)`` the seated pose (a new array).
@@ -127,6 +131,12 @@ def seat_on_road(world_T_vehicle: FloatArray, plane: RoadPlane, ride_height_m: f
             f"seat_on_road: ride_height_m must be finite, got {ride_height_m!r}"
         )
     n = plane.normal
+    if not roll:
+        # keep only the slope along the heading: the normal of the line of steepest
+        # climb along x, level across it
+        hx = T[:2, 0] / max(float(np.linalg.norm(T[:2, 0])), 1e-12)
+        g = float(plane.gradient @ hx)
+        n = np.array([-g * hx[0], -g * hx[1], 1.0]) / math.sqrt(1.0 + g * g)
     heading = T[:3, 0] - np.dot(T[:3, 0], n) * n
     if np.linalg.norm(heading) < 1e-9:
         raise InvalidValueError("seat_on_road: the pose's x axis is normal to the road")

@@ -54,6 +54,18 @@ def test_seat_keeps_xy_and_heading_and_sits_on_the_road() -> None:
     np.testing.assert_allclose(S[:3, :3] @ S[:3, :3].T, np.eye(3), atol=1e-12)
 
 
+def test_seat_without_roll_follows_the_slope_along_the_heading_only() -> None:
+    plane = fit_road_plane(_slope_points(np.random.default_rng(3), 0.05, 0.03, 0.0), [10, -4])
+    assert plane is not None
+    T = xyzrpy_to_matrix([10.0, -4.0, 5.0, 0.0, 0.0, 0.0])  # heading along +x
+    level = seat_on_road(T, plane, 1.7, roll=False)
+    assert level[2, 1] == pytest.approx(0.0, abs=1e-12)  # y axis horizontal: no roll
+    assert level[2, 0] / math.hypot(level[0, 0], level[1, 0]) == pytest.approx(0.05)
+    tilted = seat_on_road(T, plane, 1.7)
+    np.testing.assert_allclose(tilted[:3, 2], plane.normal, atol=1e-12)
+    assert level[2, 3] == tilted[2, 3] == pytest.approx(1.7)
+
+
 def test_bad_input() -> None:
     with pytest.raises(InvalidValueError, match=r"points_m must be finite \(N, 3\)"):
         fit_road_plane(np.zeros((5, 2)), np.zeros(2))
