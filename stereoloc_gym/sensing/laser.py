@@ -21,7 +21,9 @@ from stereoloc_gym.errors import InvalidValueError
 
 def _default_mount() -> NDArray[np.float64]:
     T = np.eye(4)
-    T[:3, 3] = [1.5, 0.0, 0.6]  # front bumper height, 1.5 m ahead of the antenna
+    # the front bumper, 1.5 m ahead of the antenna and 1.1 m below it (the antenna is
+    # 1.7 m above the road, so the scanner sweeps 0.6 m above it)
+    T[:3, 3] = [1.5, 0.0, -1.1]
     return T
 
 
