@@ -47,7 +47,9 @@ Factory = Callable[..., Any]
 
 #: Built-in trackers: name -> "module:attribute" (imported on first use, so that the
 #: registry stays cheap to import and a tracker's heavy dependencies load only with it).
-BUILTIN: dict[str, str] = {}
+BUILTIN: dict[str, str] = {
+    "citygps": "stereoloc_gym.trackers.citygps:CityGpsTracker",
+}
 
 
 class UnknownTrackerError(StereoLocError, KeyError, ValueError):
