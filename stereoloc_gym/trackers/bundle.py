@@ -210,6 +210,65 @@ def solve(
     return T, X, cost, it
 
 
+def refine_pose(
+    world_T_vehicle: FloatArray,
+    points: FloatArray,
+    uvd: FloatArray,
+    rig: StereoRig,
+    *,
+    huber_px: float = 1.0,
+    max_iterations: int = 20,
+) -> tuple[FloatArray, FloatArray]:
+    """One vehicle pose from landmarks and their stereo measurements: robust
+    Levenberg-Marquardt (Huber loss by reweighting) on the ``(u, v, disparity)``
+    reprojection error, the pose updated on the manifold.
+
+    Args:
+        world_T_vehicle: ``(4, 4)`` starting pose.
+        points: ``(K, 3)`` landmarks, world metres.
+        uvd: ``(K, 3)`` their measured ``(u, v, disparity)``, pixels.
+        rig: the stereo rig (``vehicle_T_camera`` mounts the camera).
+        huber_px: the Huber loss's threshold on a residual's norm, pixels.
+        max_iterations: most iterations.
+
+    Returns:
+        ``(pose (4, 4), residual norms (K,) px)``.
+    """
+    k = len(points)
+    tr = Tracks(np.zeros(k, dtype=np.intp), np.arange(k, dtype=np.intp),
+                np.asarray(uvd, dtype=np.float64), np.zeros((k, 0)), "patch", 1)  # fmt: skip
+    T = np.asarray(world_T_vehicle, dtype=np.float64)[None].copy()
+    X = np.asarray(points, dtype=np.float64)
+
+    def cost(T_):
+        r = _observations(T_, X, tr, rig)[0]
+        return float(_huber(np.linalg.norm(r, axis=1), huber_px)[0].sum())
+
+    c = cost(T)
+    lam = 1e-3
+    for _ in range(max_iterations):
+        r, J, _ = _observations(T, X, tr, rig)
+        _, w = _huber(np.linalg.norm(r, axis=1), huber_px)
+        wJ = J * w[:, None, None]
+        H = np.einsum("kri,krj->ij", wJ, J)
+        g = np.einsum("kri,kr->i", wJ, r)
+        H[np.arange(6), np.arange(6)] *= 1.0 + lam
+        step = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
+        T1 = perturb(T[0], step)[None]
+        c1 = cost(T1)
+        if c1 < c:
+            done = c - c1 < 1e-9 * max(c, 1e-12) or np.linalg.norm(step) < 1e-7
+            T, c, lam = T1, c1, max(lam / 3.0, 1e-9)
+            if done:
+                break
+        else:
+            lam *= 8.0
+            if lam > 1e6:
+                break
+    r = _observations(T, X, tr, rig)[0]
+    return T[0], np.linalg.norm(r, axis=1)
+
+
 def point_errors(
     world_T_vehicle: FloatArray, points: FloatArray, tr: Tracks, rig: StereoRig
 ) -> tuple[FloatArray, FloatArray]:
@@ -287,4 +346,11 @@ def bundle_adjust(
                         costs)  # fmt: skip
 
 
-__all__ = ["BundleResult", "bundle_adjust", "point_errors", "select_landmarks", "solve"]
+__all__ = [
+    "BundleResult",
+    "bundle_adjust",
+    "point_errors",
+    "refine_pose",
+    "select_landmarks",
+    "solve",
+]

@@ -14,7 +14,7 @@ may be saved and loaded (``map_path``; :mod:`~stereoloc_gym.trackers.landmark_ma
 ``neighbours`` nearest mapping poses; the landmarks they saw are projected into the
 predicted camera and matched, by descriptor within ``search_radius_px``, to the
 frame's stereo features; a RANSAC PnP rejects outliers and Levenberg-Marquardt with a
-robust (soft-L1) loss on the stereo reprojection error ``(u, v, disparity)`` gives the
+robust (Huber) loss on the stereo reprojection error ``(u, v, disparity)`` gives the
 6-DoF pose. No GNSS is read after the bootstrap.
 
 **Fallback**: with fewer than ``min_inliers`` inliers, or a correction of the
@@ -38,14 +38,13 @@ from typing import Any, ClassVar
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
-from stereoloc_gym.core.geometry import invert, perturb, relative_delta
+from stereoloc_gym.core.geometry import invert, relative_delta
 from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.localization.problem import LocalizationProblem
 from stereoloc_gym.sources.mapping import MappingDrive
-from stereoloc_gym.trackers.bundle import bundle_adjust
+from stereoloc_gym.trackers.bundle import bundle_adjust, refine_pose
 from stereoloc_gym.trackers.features import (
     DESCRIPTORS,
     StereoFeatures,
@@ -76,7 +75,7 @@ def build_map(drive: MappingDrive, rig: StereoRig, params: dict[str, Any]) -> La
     """
     if params["descriptor"] not in DESCRIPTORS:
         raise InvalidValueError(
-            f"citygps: unknown descriptor {params['descriptor']!r}; known: {DESCRIPTORS}"
+            f"citygps: unknown descriptor {params['descriptor']!r}; known: {', '.join(DESCRIPTORS)}"
         )
     if not drive.frames:
         raise InvalidValueError("citygps: the mapping drive has no frames")
@@ -126,7 +125,9 @@ class CityGpsTracker(WholeTracker):
     Attributes:
         landmark_map: the episode's :class:`LandmarkMap`.
         map_build_s: seconds spent building (or loading) it, the mapping drive's
-            recording included.
+            recording included (also in the first tracked frame's info and, for a
+            built map, in its ``build_info``: ``mapping_drive_s``, ``features_s``,
+            ``bundle_s``, ``build_s``).
     """
 
     name = "citygps"
@@ -154,15 +155,35 @@ class CityGpsTracker(WholeTracker):
     }
 
     def reset(self, context: TrackerContext) -> None:
-        """Build (or load) the episode's landmark map."""
-        t0 = time.perf_counter()
+        """Check the parameters, then build (or load) the episode's landmark map."""
         p = self.params
+        if p["descriptor"] not in DESCRIPTORS:
+            raise InvalidValueError(
+                f"citygps: unknown descriptor {p['descriptor']!r}; known: {', '.join(DESCRIPTORS)}"
+            )
+        if not 0.0 <= float(p["bootstrap_weight"]) <= 1.0:
+            raise InvalidValueError(
+                f"citygps: bootstrap_weight must be in [0, 1], got {p['bootstrap_weight']!r}"
+            )
+        for key in ("neighbours", "min_inliers", "max_points", "min_views"):
+            if int(p[key]) < 1:
+                raise InvalidValueError(f"citygps: {key} must be at least 1, got {p[key]!r}")
+        t0 = time.perf_counter()
         path = Path(p["map_path"]) if p["map_path"] is not None else None
         if path is not None and path.exists():
             m = load_map(path)
             m.check_rig(context.rig, str(path))
+            if m.descriptor != p["descriptor"]:
+                raise InvalidValueError(
+                    f"{path}: landmark map of {m.descriptor!r} descriptors, the tracker's "
+                    f"descriptor is {p['descriptor']!r}"
+                )
         else:
-            m = build_map(context.services.mapping_drive(), context.rig, p)
+            drive = context.services.mapping_drive()
+            t1 = time.perf_counter()
+            m = build_map(drive, context.rig, p)
+            m.build_info["mapping_drive_s"] = t1 - t0
+            m.build_info["build_s"] = time.perf_counter() - t0
             if path is not None:
                 save_map(m, path)
         self.landmark_map = m
@@ -190,12 +211,6 @@ class CityGpsTracker(WholeTracker):
         _, first = np.unique(m.obs_landmark[obs], return_index=True)
         obs = obs[first]
         return obs, m.obs_landmark[obs], near
-
-    def _stereo_residual(self, delta, base, X, uvd, rig):
-        c_T_w = invert(perturb(base, delta) @ self._v_T_c)
-        Pc = X @ c_T_w[:3, :3].T + c_T_w[:3, 3]
-        Pc[:, 2] = np.maximum(Pc[:, 2], 1e-3)
-        return (stereo_project(Pc, rig) - uvd).ravel()
 
     def localize(
         self,
@@ -246,14 +261,8 @@ class CityGpsTracker(WholeTracker):
         )  # fmt: skip
         sel = inl.ravel() if ok and inl is not None and len(inl) >= 6 else np.arange(len(q))
         info["ransac_inliers"] = int(len(sel)) if ok and inl is not None else 0
-        res = least_squares(
-            self._stereo_residual, np.zeros(6), args=(predicted, X[sel], uvd[sel], rig),
-            method="trf", loss="soft_l1", f_scale=1.0, x_scale=np.array([1, 1, 1, .02, .02, .02]),
-            max_nfev=50,
-        )  # fmt: skip
-        pose = perturb(predicted, res.x)
-        r = self._stereo_residual(np.zeros(6), pose, X, uvd, rig).reshape(-1, 3)
-        e = np.linalg.norm(r, axis=1)
+        pose, _ = refine_pose(predicted, X[sel], uvd[sel], rig, huber_px=1.0)
+        _, e = refine_pose(pose, X, uvd, rig, max_iterations=0)
         inliers = e < p["inlier_px"]
         info["inliers"] = int(inliers.sum())
         info["rms_px"] = float(np.sqrt(np.mean(e[inliers] ** 2))) if inliers.any() else None

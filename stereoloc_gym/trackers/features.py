@@ -241,25 +241,34 @@ def match_guided(
     Returns:
         ``(query_index, train_index)`` of the matches.
     """
+    empty = np.zeros(0, dtype=np.intp)
     if len(query_uv) == 0 or len(train_uv) == 0:
-        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
-    dist = descriptor_distance(query_des, train_des, kind)
-    far = np.linalg.norm(query_uv[:, None, :] - train_uv[None, :, :], axis=2) > radius_px
-    dist[far] = np.inf
-    order = np.argsort(dist, axis=1)
-    best = order[:, 0]
-    d1 = dist[np.arange(len(dist)), best]
-    d2 = dist[np.arange(len(dist)), order[:, 1]] if dist.shape[1] > 1 else np.full(len(d1), np.inf)
+        return empty, empty
+    near = np.linalg.norm(query_uv[:, None, :] - train_uv[None, :, :], axis=2) <= radius_px
+    qi, ti = np.nonzero(near)
+    if len(qi) == 0:
+        return empty, empty
+    if kind == "patch":
+        d = np.maximum(2.0 - 2.0 * np.einsum("ij,ij->i", query_des[qi], train_des[ti]), 0.0)
+    elif kind == "orb":
+        d = np.unpackbits(query_des[qi] ^ train_des[ti], axis=1).sum(axis=1).astype(np.float64)
+    else:
+        raise InvalidValueError(f"unknown descriptor {kind!r}; known: {', '.join(DESCRIPTORS)}")
+    order = np.lexsort((d, qi))
+    qi, ti, d = qi[order], ti[order], d[order]
+    start = np.flatnonzero(np.r_[True, qi[1:] != qi[:-1]])
+    end = np.r_[start[1:], len(qi)]
+    d1 = d[start]
+    d2 = np.where(end - start > 1, d[np.minimum(start + 1, len(d) - 1)], np.inf)
     ok = (d1 < MAX_DISTANCE[kind]) & (d1 < ratio * d2)
-    q = np.flatnonzero(ok)
-    t = best[ok]
-    keep = np.ones(len(q), dtype=bool)
-    for j in np.unique(t):  # a train point goes to its nearest query only
-        idx = np.flatnonzero(t == j)
-        if len(idx) > 1:
-            keep[idx] = False
-            keep[idx[np.argmin(d1[q[idx]])]] = True
-    return q[keep], t[keep]
+    q, t, dq = qi[start][ok], ti[start][ok], d1[ok]
+    if len(q) == 0:
+        return empty, empty
+    # a train point goes to its nearest query only
+    o = np.lexsort((dq, t))
+    q, t = q[o], t[o]
+    first = np.r_[True, t[1:] != t[:-1]]
+    return q[first].astype(np.intp), t[first].astype(np.intp)
 
 
 __all__ = [

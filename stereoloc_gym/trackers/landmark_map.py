@@ -156,7 +156,8 @@ def load_map(path: str | Path) -> LandmarkMap:
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
         if isinstance(exc, MapFileError):
             raise
-        raise MapFileError(f"{path}: unreadable landmark map ({type(exc).__name__}: {exc})") from None
+        why = f"{type(exc).__name__}: {exc}"
+        raise MapFileError(f"{path}: unreadable landmark map ({why})") from None
     return _validated(a, descriptor, info, path)
 
 

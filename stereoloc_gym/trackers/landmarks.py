@@ -78,7 +78,10 @@ def _frame_features(drive: MappingDrive, rig: StereoRig, params: dict[str, Any])
     max_d = rig.fx * rig.baseline_m / params["min_depth_m"]
     return [
         stereo_features(
-            f.left, f.right, max_points=params["max_points"], max_disparity=max_d,
+            f.left,
+            f.right,
+            max_points=params["max_points"],
+            max_disparity=max_d,
             kind=params["descriptor"],
         )  # fmt: skip
         for f in drive.frames
