@@ -19,7 +19,9 @@ robust (Huber) loss on the stereo reprojection error ``(u, v, disparity)`` gives
 
 **Fallback**: with fewer than ``min_inliers`` inliers, or a correction of the
 prediction over ``max_correction_m`` / ``max_correction_deg`` (a wrong match set), the
-frame keeps the odometry prediction and its info says why (``"fallback"``).
+frame keeps the odometry prediction and its info says why (``"fallback"``, else
+``None``); each fallback in a row widens the next frame's search radius and accepted
+correction by one more step (up to ``init_radius_px``), as the odometry drifts on.
 
 **Map frame**: the map lies where the mapping drive's GNSS put it, so it carries that
 drive's slowly drifting GNSS bias; the bootstrap's Kalman pose carries the episode's
@@ -191,6 +193,7 @@ class CityGpsTracker(WholeTracker):
         self._offsets: list[FloatArray] = []
         self._shift = np.zeros(3)
         self._reported_build = False
+        self._misses = 0
         self._v_T_c = np.array(context.rig.vehicle_T_camera, dtype=np.float64)
 
     # ------------------------------------------------------------------ localization
@@ -286,8 +289,13 @@ class CityGpsTracker(WholeTracker):
         p = self.params
         # at a (re)initialisation the map's offset from the Kalman frame is not known
         # yet: a wider search, and a correction up to the bootstrap's GNSS error
-        radius = p["init_radius_px"] if initialize else p["search_radius_px"]
-        limit = max(p["max_correction_m"], 3.0) if initialize else p["max_correction_m"]
+        # after a fallback the odometry drifts on: widen the search, frame by frame
+        grow = 1 + self._misses
+        radius = min(p["search_radius_px"] * grow, max(p["init_radius_px"], p["search_radius_px"]))
+        limit = p["max_correction_m"] * grow
+        if initialize:
+            radius = max(radius, p["init_radius_px"])
+            limit = max(limit, 3.0)
         pose, info = self.localize(problem.left_image, problem.right_image, pred_map, radius, limit)
         if pose is not None and initialize:
             self._offsets.append(pose[:3, 3] - pred[:3, 3])
@@ -298,7 +306,10 @@ class CityGpsTracker(WholeTracker):
             info["map"] = dict(self.landmark_map.build_info)
             self._reported_build = True
         if pose is None:
+            self._misses += 1
+            info["fallbacks_in_a_row"] = self._misses
             return TrackOutput(pred, info)
+        self._misses = 0
         out = pose.copy()
         out[:3, 3] += self._shift
         info["fallback"] = None

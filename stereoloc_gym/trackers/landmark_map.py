@@ -104,6 +104,9 @@ def save_map(m: LandmarkMap, path: str | Path) -> Path:
     arrays = {k: np.asarray(getattr(m, k)) for k in _FIELDS}
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # the mode open() would give, not mkstemp's 0600
         with os.fdopen(fd, "wb") as fh:
             np.savez_compressed(
                 fh, format=np.array(MAP_FORMAT), version=np.array(MAP_VERSION),
