@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.linalg import spsolve
 from scipy.spatial.transform import Rotation
 
@@ -130,6 +130,13 @@ def _cost(T, X, tr, rig, g_T, pos_sig, att_sig, k) -> float:
     return float(0.5 * (_huber(np.linalg.norm(r, axis=1), k)[0].sum() + (rp * rp).sum()))
 
 
+def _segment_sum(index: IntArray, values: FloatArray, n: int) -> FloatArray:
+    """``(n, ...)`` sums of ``values`` (``(K, ...)``) grouped by ``index`` (``(K,)``)."""
+    k = len(index)
+    S = csr_matrix((np.ones(k), (index, np.arange(k))), shape=(n, k))
+    return np.asarray(S @ values.reshape(k, -1)).reshape((n,) + values.shape[1:])
+
+
 def _lm_step(T, X, tr, rig, g_T, pos_sig, att_sig, k, lam):
     n, m = len(T), len(X)
     r, Jc, Jl = _observations(T, X, tr, rig)
@@ -137,16 +144,12 @@ def _lm_step(T, X, tr, rig, g_T, pos_sig, att_sig, k, lam):
     rp, Jpr = _priors(T, g_T, pos_sig, att_sig)
     wJc = Jc * w[:, None, None]
     wJl = Jl * w[:, None, None]
-    Hpp = np.zeros((n, 6, 6))
-    np.add.at(Hpp, tr.frame, np.swapaxes(wJc, 1, 2) @ Jc)
+    Hpp = _segment_sum(tr.frame, np.swapaxes(wJc, 1, 2) @ Jc, n)
     Hpp += np.swapaxes(Jpr, 1, 2) @ Jpr
-    gp = np.zeros((n, 6))
-    np.add.at(gp, tr.frame, np.einsum("kji,kj->ki", wJc, r))
+    gp = _segment_sum(tr.frame, np.einsum("kji,kj->ki", wJc, r), n)
     gp += np.einsum("nji,nj->ni", Jpr, rp)
-    Hll = np.zeros((m, 3, 3))
-    np.add.at(Hll, tr.landmark, np.swapaxes(wJl, 1, 2) @ Jl)
-    gl = np.zeros((m, 3))
-    np.add.at(gl, tr.landmark, np.einsum("kji,kj->ki", wJl, r))
+    Hll = _segment_sum(tr.landmark, np.swapaxes(wJl, 1, 2) @ Jl, m)
+    gl = _segment_sum(tr.landmark, np.einsum("kji,kj->ki", wJl, r), m)
     Hpl = np.swapaxes(wJc, 1, 2) @ Jl  # (K, 6, 3)
     # Marquardt damping
     ip, il = np.arange(6), np.arange(3)

@@ -93,3 +93,18 @@ def test_citygps_tracks_30_frames_without_gnss_under_half_a_metre(tmp_path, rig)
     back = load_map(save_map(m, tmp_path / "copy.npz"))
     np.testing.assert_array_equal(back.points, m.points)
     np.testing.assert_array_equal(back.obs_descriptors, m.obs_descriptors)
+
+
+def test_tracked_frames_never_read_gnss():
+    """The localization reads images and odometry only: no ``gnss`` attribute is
+    touched in the tracked-frame code (the bootstrap's Kalman pose comes from the
+    protocol, through the history)."""
+    import ast
+    import inspect
+    import textwrap
+
+    for fn in (CityGpsTracker.track, CityGpsTracker.localize, CityGpsTracker._candidates):
+        tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
+        names = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+        names |= {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+        assert not {n for n in names if "gnss" in n.lower()}, fn.__name__
