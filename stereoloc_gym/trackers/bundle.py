@@ -17,7 +17,8 @@ and each step's normal equations reduced to the poses by the Schur complement of
 measured on a 40-frame ``urban_grid`` mapping drive (4342 observations, 1459
 landmarks): without priors it took 17 s (``x_scale="jac"``) to 74 s (not converged in
 50 evaluations); with the GNSS priors and the Huber loss it stopped on ``xtol``
-without moving. gtsam would add a compiled dependency for a solver of the same kind.
+without moving; this solver takes 1.6 s there (two rounds, 33 iterations). gtsam
+would add a compiled dependency for a solver of the same kind.
 
 A landmark's *back-projection error* is the mean over its observations of the norm of
 the ``(u, v, disparity)`` residual, pixels. After a solve, landmarks over ``prune_px``
