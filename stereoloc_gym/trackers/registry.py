@@ -48,6 +48,7 @@ Factory = Callable[..., Any]
 #: Built-in trackers: name -> "module:attribute" (imported on first use, so that the
 #: registry stays cheap to import and a tracker's heavy dependencies load only with it).
 BUILTIN: dict[str, str] = {
+    "citygps": "stereoloc_gym.trackers.citygps:CityGpsTracker",
     "citymodel_laser": "stereoloc_gym.trackers.citymodel_laser:CityModelLaserTracker",
     "citymodel_vision": "stereoloc_gym.trackers.citymodel_vision:CityModelVisionTracker",
     "imm_ukf": "stereoloc_gym.trackers.imm:ImmUkfTracker",
