@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -127,7 +128,7 @@ def run_episode(
     *,
     optimizer_params: dict[str, Any] | None = None,
     tracker_errors: str = "miss",
-    tracker: str | None = None,
+    tracker: str | Mapping[str, Any] | None = None,
     tracker_params: dict[str, Any] | None = None,
     **overrides: Any,
 ) -> EpisodeResult:
@@ -146,7 +147,8 @@ def run_episode(
         tracker: a whole-approach tracker or baseline by name
             (:func:`~stereoloc_gym.trackers.registry.available_trackers`: ``citygps``,
             ``dead_reckoning``, a plugin, ...) instead of ``optimizer``; an optimizer
-            name here is the depth tracker with it.
+            name here is the depth tracker with it. A mapping is the scenario override
+            of the ``[tracker]`` section (``tracker={"budget": 50}``), as before.
         tracker_params: the tracker's parameters (with ``tracker``).
         tracker_errors: ``"miss"`` (the benchmark's rule): a tracker that raises a
             :class:`~stereoloc_gym.errors.StereoLocError` stops, its remaining frames
@@ -165,6 +167,9 @@ def run_episode(
 
     if tracker_errors not in ("miss", "raise"):
         raise InvalidValueError(f"tracker_errors must be 'miss' or 'raise', got {tracker_errors!r}")
+    if isinstance(tracker, Mapping):  # the scenario's [tracker] section as an override
+        overrides["tracker"] = tracker
+        tracker = None
     if tracker is not None and optimizer is not None:
         raise InvalidValueError(
             f"give a tracker ({tracker!r}) or an optimizer ({optimizer!r}), not both"

@@ -34,6 +34,7 @@ share of the budget spent. Termination and truncation: StereoLoc-v0's.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -63,7 +64,8 @@ class StereoLocTrackEnv(gym.Env):
         optimizer_params: the optimizer's parameters (not in the scenario schema).
         tracker: a tracker by name (:func:`~stereoloc_gym.trackers.registry.available_trackers`)
             instead of ``optimizer``; it fails here if it needs a service the scenario
-            cannot give.
+            cannot give. A mapping is the scenario override of the ``[tracker]`` section
+            (``tracker={"budget": 50}``), as before.
         tracker_params: the tracker's parameters.
         backend: virtual depth backend of the cost, ``"pyrender"`` or ``"fast"``;
             ``None`` takes the scenario's ``cost.backend``, exactly as
@@ -90,10 +92,13 @@ class StereoLocTrackEnv(gym.Env):
         images: bool = False,
         source: EpisodeSource | None = None,
         budget_penalty_m: float = 0.0,
-        tracker: str | None = None,
+        tracker: str | Mapping[str, Any] | None = None,
         tracker_params: dict[str, Any] | None = None,
         **overrides: Any,
     ) -> None:
+        if isinstance(tracker, Mapping):  # the [tracker] section as a scenario override
+            overrides["tracker"] = tracker
+            tracker = None
         if tracker is not None and optimizer is not None:
             raise InvalidValueError(
                 f"give a tracker ({tracker!r}) or an optimizer ({optimizer!r}), not both"

@@ -183,3 +183,14 @@ def test_an_installed_plugin_runs_by_name_in_gym_make_and_the_cli(installed_trac
     assert d["mean_translation_m"] == pytest.approx(
         np.mean([i["errors"]["translation_m"] for i in infos]), abs=1e-12
     )
+
+
+def test_a_tracker_mapping_is_still_the_scenario_override() -> None:
+    """``tracker={...}`` keeps meaning the scenario's [tracker] section (an override)."""
+    env = gym.make("stereoloc_gym:StereoLocTrack-v0", scenario="urban_grid",
+                   tracker={"budget": 17}, optimizer="pf")  # fmt: skip
+    try:
+        assert env.unwrapped.tracker_config.budget == 17
+        assert env.unwrapped.optimizer_name == "pf"
+    finally:
+        env.close()
