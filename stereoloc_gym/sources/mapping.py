@@ -109,7 +109,8 @@ def record_mapping_drive(
         for k in range(n):
             f = source.frame(k)
             st = pipeline.process(f)
-            right = f.right if f.right is not None else f.left
+            # the noise-model depth mode renders only the left image per frame
+            right = f.right if f.right is not None else source.right_image(k)
             out.append(
                 MappingFrame(
                     k,

@@ -43,7 +43,7 @@ import numpy as np
 
 from stereoloc_gym.core.geometry import invert, relative_delta
 from stereoloc_gym.core.rig import StereoRig
-from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.errors import InvalidValueError, StateError
 from stereoloc_gym.localization.problem import LocalizationProblem
 from stereoloc_gym.sources.mapping import MappingDrive
 from stereoloc_gym.trackers.bundle import bundle_adjust, refine_pose
@@ -62,6 +62,11 @@ MAPPING_KEYS = (
     "descriptor", "max_points", "min_depth_m", "match_radius_px", "min_views",
     "attitude_sigma_deg", "huber_px", "max_iterations", "prune_px", "max_rounds",
 )  # fmt: skip
+
+
+#: Fewest landmarks a map may have: a drive that gives fewer is an error, not a map
+#: that silently falls back to dead reckoning on every frame.
+MIN_MAP_LANDMARKS = 20
 
 
 def build_map(drive: MappingDrive, rig: StereoRig, params: dict[str, Any]) -> LandmarkMap:
@@ -91,6 +96,13 @@ def build_map(drive: MappingDrive, rig: StereoRig, params: dict[str, Any]) -> La
     sigma = np.array([f.gnss.sigma_m for f in drive.frames])
     ba = bundle_adjust(tracks, gnss, sigma, rig, params)
     t2 = time.perf_counter()
+    if len(ba.points) < MIN_MAP_LANDMARKS:
+        raise StateError(
+            f"citygps: the mapping drive of {len(drive.frames)} frames gave "
+            f"{len(ba.points)} landmarks ({tracks.n_landmarks} tracked, {ba.pruned} pruned), "
+            f"fewer than {MIN_MAP_LANDMARKS}: no map to localize in (are its right images "
+            "the right camera's?)"
+        )
     tr = ba.tracks
     info = {
         "frames": len(drive.frames),

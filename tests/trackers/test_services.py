@@ -50,6 +50,8 @@ def test_mapping_drive_is_another_pass_drawn_from_the_seed(env) -> None:
     # its own sensor noise: not the episode's GNSS
     assert not np.allclose(drive.frames[0].gnss.position_m, first_obs_gnss[:3, 3])
     assert drive.frames[2].right.shape == drive.frames[2].left.shape
+    # the right camera's image, rendered though the noise-model mode renders only the left
+    assert not np.array_equal(drive.frames[2].right, drive.frames[2].left)
     # the same seed gives the same drive; asking for it moved no episode draw
     again = gym.make("stereoloc_gym:StereoLoc-v0", scenario="urban_grid", episode_frames=FRAMES,
                      stereo__mode="noise_model")  # fmt: skip
