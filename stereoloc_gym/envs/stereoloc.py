@@ -214,6 +214,7 @@ class StereoLocEnv(gym.Env):
         #: the simulated 2D laser (synthetic worlds) and its virtual counterpart
         self.laser_config = LaserConfig()
         self._map_scanner: Any = None
+        self._services: frozenset[str] | None = None
         if self.cost_backend == "fast":
             _ = self.ray_caster  # fail at make() time if the map cannot be ray cast
 
@@ -386,6 +387,8 @@ class StereoLocEnv(gym.Env):
         ``images`` where every frame has both camera images; ``laser`` (simulated in the
         world) and ``mapping_drive`` for a synthetic world; ``virtual_scan`` for a mesh
         map."""
+        if self._services is not None:  # the source does not change: computed once
+            return self._services
         from stereoloc_gym.sources.synthetic import SyntheticSource
 
         out = {"virtual_view"}
@@ -399,7 +402,8 @@ class StereoLocEnv(gym.Env):
                 f.left is not None and f.right is not None for f in rec.frames
             ):
                 out.add("images")
-        return frozenset(out)
+        self._services = frozenset(out)
+        return self._services
 
     def _frame_sensors(self) -> FrameSensors:
         f = self._frame

@@ -240,14 +240,7 @@ class WholeTracker(Tracker):
     def __init__(self, context: TrackerContext, rng: np.random.Generator, **params: Any) -> None:
         if not self.name:
             raise StateError(f"{type(self).__name__} has no tracker name (set the class's name)")
-        unknown = sorted(set(params) - set(self.defaults))
-        if unknown:
-            raise InvalidValueError(
-                f"tracker {self.name!r}: unknown parameters {unknown}; known: "
-                f"{sorted(self.defaults) or 'none'}"
-            )
-        for service in sorted(self.requires):
-            context.services.require(service, self.name)
+        self.check(context, params, self.name)
         self._start_episode(context.config)
         self.optimizer_name = self.name
         self.optimizer = None
@@ -255,6 +248,24 @@ class WholeTracker(Tracker):
         self.rng = rng
         self.params = {**self.defaults, **params}
         self.reset(context)
+
+    @classmethod
+    def check(cls, context: TrackerContext, params: dict[str, Any], name: str) -> None:
+        """Refuse unknown parameters and services the scenario cannot give, without
+        building the tracker (its :meth:`reset` may need the episode).
+
+        Raises:
+            InvalidValueError: naming the tracker and the unknown parameters.
+            ServiceUnavailableError: naming the service, the tracker and the scenario.
+        """
+        unknown = sorted(set(params) - set(cls.defaults))
+        if unknown:
+            raise InvalidValueError(
+                f"tracker {name!r}: unknown parameters {unknown}; known: "
+                f"{sorted(cls.defaults) or 'none'}"
+            )
+        for service in sorted(cls.requires):
+            context.services.require(service, name)
 
     # ------------------------------------------------------------------ hooks
     def reset(self, context: TrackerContext) -> None:

@@ -33,6 +33,7 @@ import numpy as np
 
 from stereoloc_gym.errors import InvalidTypeError, InvalidValueError, StereoLocError
 from stereoloc_gym.optimizers import registry as optimizer_registry
+from stereoloc_gym.optimizers.registry import _dist_label, _origin_of  # the same labels
 from stereoloc_gym.trackers.protocol import TrackerContext, WholeTracker
 from stereoloc_gym.tracking.baselines import DeadReckoningTracker, GnssKalmanTracker
 from stereoloc_gym.tracking.tracker import Tracker
@@ -76,10 +77,6 @@ class _Entry:
 
 _REGISTRY: dict[str, _Entry] = {}
 _plugins_scanned = False
-
-
-def _origin_of(obj: object) -> str:
-    return f"{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', type(obj).__name__)}"
 
 
 def _check_name(name: object) -> str:
@@ -131,13 +128,6 @@ def register_tracker(name: str, factory: Factory) -> Factory:
 def unregister_tracker(name: str) -> None:
     """Remove ``name`` (for tests); unknown names are ignored."""
     _REGISTRY.pop(name, None)
-
-
-def _dist_label(ep: metadata.EntryPoint) -> str:
-    dist = getattr(ep, "dist", None)
-    if dist is None:
-        return "an unknown distribution"
-    return f"distribution {dist.metadata['Name'] or dist.name!r} {dist.version}"
 
 
 def _plugin_label(ep: metadata.EntryPoint) -> str:
@@ -268,14 +258,7 @@ def check_tracker(name: str | None, context: TrackerContext, **params: Any) -> N
     if name is not None and name in _REGISTRY:
         factory = _resolve(_REGISTRY[name])
         if isinstance(factory, type) and issubclass(factory, WholeTracker):
-            unknown = sorted(set(params) - set(factory.defaults))
-            if unknown:
-                raise InvalidValueError(
-                    f"tracker {name!r}: unknown parameters {unknown}; known: "
-                    f"{sorted(factory.defaults) or 'none'}"
-                )
-            for service in sorted(factory.requires):
-                context.services.require(service, name)
+            factory.check(context, params, name)
             return
         if not (isinstance(factory, type) and issubclass(factory, Tracker)):
             return  # a plugin factory: built with the episode

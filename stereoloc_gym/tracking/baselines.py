@@ -107,30 +107,10 @@ class GnssKalmanTracker(_NoOptimizerTracker):
         return TrackStep(p.frame, "track", est, 0, ms, None, initialize, 0)
 
 
-def make_tracker(
-    name: str | None, cfg: TrackerConfig, rng: np.random.Generator, **params: Any
-) -> Tracker:
-    """A baseline tracker by name, else the depth tracker with optimizer ``name``.
-
-    Args:
-        name: ``"dead_reckoning"``, ``"gnss_kf"``, or an optimizer name (``None``: the
-            scenario's ``tracker.optimizer``).
-        cfg: the scenario's tracker configuration.
-        rng: the tracker's only source of randomness.
-        **params: the optimizer's parameters (baselines take none).
-    """
-    if name == DeadReckoningTracker.name:
-        return DeadReckoningTracker(cfg, rng, **params)
-    if name == GnssKalmanTracker.name:
-        return GnssKalmanTracker(cfg, rng, **params)
-    return Tracker(name, cfg, rng, **params)
-
-
 __all__ = [
     "BASELINE_NAMES",
     "BASELINE_TRACKERS",
     "DeadReckoningTracker",
     "GnssKalmanTracker",
     "is_baseline",
-    "make_tracker",
 ]
