@@ -118,6 +118,24 @@ def scenario_files(scenario: Any) -> dict[str, Path]:
     return {k: resolve_relative(scenario, v) for k, v in named.items() if v}
 
 
+#: Fields added after the first committed results, as (path of keys, default): left out
+#: of the hash while at their default, so the cells of every committed results file
+#: keep their keys (a scenario that sets one hashes it).
+NEW_FIELDS: tuple[tuple[tuple[str, ...], Any], ...] = (
+    (("world", "city", "texture_contrast"), 1.0),
+)
+
+
+def _drop_new_defaults(d: dict[str, Any]) -> None:
+    """Remove the :data:`NEW_FIELDS` at their default from ``d`` (in place)."""
+    for keys, default in NEW_FIELDS:
+        node = d
+        for k in keys[:-1]:
+            node = node.get(k, {})
+        if keys[-1] in node and node[keys[-1]] == default:
+            del node[keys[-1]]
+
+
 def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
     """12 hex digits of the SHA-1 of a scenario's content (its path excluded), the
     bytes of every file it names (:func:`scenario_files`), the native log format
@@ -134,6 +152,7 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
 
     d = dataclasses.asdict(scenario)
     d.pop("source_file", None)
+    _drop_new_defaults(d)
     if sensors_only:
         d.pop("tracker", None)
     files = {k: path_digest(p) for k, p in scenario_files(scenario).items()}

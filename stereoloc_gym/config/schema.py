@@ -111,7 +111,13 @@ def field_range(f: dataclasses.Field[Any]) -> Range | None:
 
 @dataclass(frozen=True)
 class CityConfig:
-    """Parameters of the procedural city generator (``world.kind = "procedural"``)."""
+    """Parameters of the procedural city generator (``world.kind = "procedural"``).
+
+    ``texture_contrast`` scales every surface texture's grey-level variation about its
+    mean (1: the full texture; 0.1: a texture-poor street of near-uniform surfaces, as
+    for feature trackers and stereo matching a worst case). The other fields are the
+    street grid and its furniture.
+    """
 
     blocks_x: int = num(4, ge=1)
     blocks_y: int = num(3, ge=1)
@@ -125,6 +131,7 @@ class CityConfig:
     trees_per_100m: float = num(3.0, ge=0)
     parked_cars_per_100m: float = num(4.0, ge=0)
     tunnel_length_m: float = num(0.0, ge=0)
+    texture_contrast: float = num(1.0, gt=0, le=1)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ UVs in metres divided by the texture tile size.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from collections.abc import Callable
 
@@ -174,6 +175,24 @@ class Soup:
             return trimesh.Trimesh(v, f, visual=vis, process=False)
         c = np.concatenate(self.cols).reshape(-1, 4)
         return trimesh.Trimesh(v, f, vertex_colors=c, process=False)
+
+
+def _flattened(part: MeshPart, contrast: float) -> MeshPart:
+    """``part`` with its texture (or vertex colours) at ``contrast`` (see
+    :func:`textures.with_contrast`)."""
+    m = part.mesh
+    if isinstance(m.visual, trimesh.visual.TextureVisuals):
+        img = np.asarray(m.visual.material.image.convert("RGB"))
+        vis = trimesh.visual.TextureVisuals(
+            uv=m.visual.uv, image=Image.fromarray(tex.with_contrast(img, contrast))
+        )
+        mesh = trimesh.Trimesh(m.vertices, m.faces, visual=vis, process=False)
+    else:
+        c = np.asarray(m.visual.vertex_colors)
+        rgb = tex.with_contrast(c[None, :, :3], contrast)[0]
+        cols = np.concatenate([rgb, c[:, 3:]], axis=1)
+        mesh = trimesh.Trimesh(m.vertices, m.faces, vertex_colors=cols, process=False)
+    return MeshPart(part.name, part.label, mesh)
 
 
 def noisy_colours(
@@ -350,8 +369,20 @@ def _building_boxes(
     return boxes
 
 
+def _geometry_repr(cfg: CityConfig) -> str:
+    """``repr(cfg)`` without ``texture_contrast``: the key of the city's random streams,
+    so a texture-poor city has the same geometry and texture noise as its full-contrast
+    twin (and the streams are those of the schema before the field existed)."""
+    inner = ", ".join(
+        f"{f.name}={getattr(cfg, f.name)!r}"
+        for f in dataclasses.fields(cfg)
+        if f.name != "texture_contrast"
+    )
+    return f"CityConfig({inner})"
+
+
 def _seed_rng(seed: int, cfg: CityConfig) -> np.random.Generator:
-    key = hashlib.sha256(repr((seed, cfg)).encode()).digest()
+    key = hashlib.sha256(f"({seed!r}, {_geometry_repr(cfg)})".encode()).digest()
     return np.random.default_rng(int.from_bytes(key[:8], "little"))
 
 
@@ -687,6 +718,8 @@ def generate_city(cfg: CityConfig, seed: int) -> World:
         parts.append(MeshPart("parked_cars", Label.PARKED_CAR, cars.mesh(atlas)))
     if len(tun):
         parts.append(MeshPart("tunnel", Label.STRUCTURE, tun.mesh(tex.concrete(trng))))
+    if cfg.texture_contrast != 1.0:
+        parts = [_flattened(p, cfg.texture_contrast) for p in parts]
 
     openness = _openness_fn(np.concatenate(all_lo), np.concatenate(all_hi), bounds, zones)
     return World(
@@ -695,5 +728,6 @@ def generate_city(cfg: CityConfig, seed: int) -> World:
         zones=zones,
         bounds_xy=bounds,
         sky_openness=openness,
-        name=f"procedural city seed={seed} {cfg}",
+        name=f"procedural city seed={seed} {_geometry_repr(cfg)}"
+        + ("" if cfg.texture_contrast == 1.0 else f" texture_contrast={cfg.texture_contrast}"),
     )

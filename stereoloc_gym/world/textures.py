@@ -374,6 +374,25 @@ def car_paint_atlas(rng: np.random.Generator, size: int = 512) -> Image:
     return _to_uint8(out)
 
 
+def with_contrast(img: Image, contrast: float) -> Image:
+    """The texture with its variation about the per-channel mean scaled by ``contrast``.
+
+    Args:
+        img: ``(H, W, 3)`` uint8 texture.
+        contrast: ``(0, 1]``; 1 returns ``img`` itself (bit for bit).
+
+    Returns:
+        ``(H, W, 3)`` uint8: ``mean + contrast * (img - mean)``, rounded.
+    """
+    if contrast == 1.0:
+        return img
+    if not 0.0 < contrast < 1.0:
+        raise ValueError(f"texture contrast must be in (0, 1], got {contrast!r}")
+    f = img.astype(np.float64)
+    mean = f.mean(axis=(0, 1), keepdims=True)
+    return _to_uint8(mean + contrast * (f - mean))
+
+
 def local_std(img: Image, window: int = 7) -> FloatImage:
     """Local standard deviation of the grey level over ``window`` pixel squares.
 

@@ -185,3 +185,19 @@ def test_rows_of_old_results_files_are_stale_not_done(tmp_path):
     state = suite_state(load_suite(suite), out)
     assert state.todo == 1 and state.stale == old
     assert state.status == {keyed[0].cell_id: "ok", keyed[1].cell_id: "todo"}
+
+
+def test_fields_added_later_keep_the_keys_of_committed_rows():
+    """A field added to the schema after results were committed (``NEW_FIELDS``) is left
+    out of the hash at its default, so committed rows stay done; set, it is hashed."""
+
+    from stereoloc_gym.bench.content import NEW_FIELDS, scenario_hash
+    from stereoloc_gym.config.loading import load_scenario
+
+    root = Path(__file__).resolve().parents[2]
+    rows = [json.loads(x) for x in (root / "leaderboard/real/results.jsonl").open()]
+    row = next(r for r in rows if r["scenario"] == "delft")
+    assert scenario_hash(load_scenario("delft", **row["overrides"])) == row["scenario_hash"]
+    assert (("world", "city", "texture_contrast"), 1.0) in NEW_FIELDS
+    poor = load_scenario("delft", **row["overrides"], world={"city": {"texture_contrast": 0.5}})
+    assert scenario_hash(poor) != row["scenario_hash"]

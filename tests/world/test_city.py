@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -182,3 +183,27 @@ def test_point_map(small):
     # the density on visible surfaces is checked in test_survey.py: a street survey
     # sees far less than the whole mesh area (roofs, hidden faces)
     assert len(p) < 2.0 * small.static_mesh().area
+
+
+def test_texture_contrast_scales_variation_and_keeps_geometry(small):
+    img = tex.brick_facade(np.random.default_rng(0))
+    assert tex.with_contrast(img, 1.0) is img
+    flat = tex.with_contrast(img, 0.25)
+    ratio = flat.astype(float).std(axis=(0, 1)) / img.astype(float).std(axis=(0, 1))
+    assert np.allclose(ratio, 0.25, atol=0.01), ratio
+    assert np.allclose(flat.mean(axis=(0, 1)), img.mean(axis=(0, 1)), atol=0.5)
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="texture contrast"):
+            tex.with_contrast(img, bad)
+    poor = generate_city(dataclasses.replace(SMALL, texture_contrast=0.15), 3)
+    assert [p.name for p in poor.parts] == [p.name for p in small.parts]
+    for a, b in zip(small.parts, poor.parts, strict=True):
+        assert np.array_equal(a.mesh.vertices, b.mesh.vertices)
+        if isinstance(a.mesh.visual, trimesh.visual.TextureVisuals):
+            ia = np.asarray(a.mesh.visual.material.image.convert("RGB"), float)
+            ib = np.asarray(b.mesh.visual.material.image.convert("RGB"), float)
+            r = ib.std(axis=(0, 1)) / ia.std(axis=(0, 1))  # per channel, about its mean
+            assert np.allclose(r, 0.15, atol=0.02), (a.name, r)
+            ls_a = np.median(tex.local_std(ia.astype(np.uint8)))
+            ls_b = np.median(tex.local_std(ib.astype(np.uint8)))
+            assert ls_b < 0.3 * ls_a, (a.name, ls_a, ls_b)  # the local detail too
