@@ -145,8 +145,9 @@ def test_scenario_path_relative_to_suite_file(tmp_path):
 
 
 def test_shipped_suites_load_expand_and_check():
-    assert {"quick", "paper", "stress"} <= set(suites.suite_names())
-    for name in ("quick", "paper", "stress"):
+    shipped = ("quick", "paper", "stress", "full", "real", "conditions")
+    assert set(shipped) <= set(suites.suite_names())
+    for name in shipped:
         s = load_suite(name)
         cells = s.cells()
         assert cells and len({c.cell_id for c in cells}) == len(cells)
@@ -155,15 +156,17 @@ def test_shipped_suites_load_expand_and_check():
 
 def test_quick_suite_shape():
     """The README's main benchmark: >= 10 seeds of >= 100 frames, the seed paper's
-    optimizers and the baselines, with a turn and a GNSS outage that ends inside the
-    episode."""
+    optimizers, the whole-approach trackers and the baselines, with a turn and a GNSS
+    outage that ends inside the episode."""
     from stereoloc_gym import optimizers
     from stereoloc_gym.tracking.baselines import BASELINE_TRACKERS
 
     cells = load_suite("quick").cells()
     paper = {"pso", "mpml", "pf", "apf"}
     assert paper <= set(optimizers.available())
-    assert {c.optimizer for c in cells} == paper | set(BASELINE_TRACKERS) | {"random", "cma"}
+    whole = {"citygps", "citymodel_vision", "citymodel_laser", "imm_ukf"}
+    want = paper | whole | set(BASELINE_TRACKERS) | {"random", "cma"}
+    assert {c.optimizer for c in cells} == want
     assert {c.scenario for c in cells} == {"urban_grid"}
     assert len({c.seed for c in cells}) >= 10
     o = cells[0].overrides
@@ -191,6 +194,30 @@ def test_quick_suite_seeds_turn():
             assert abs(np.degrees(yaw[-1] - yaw[0])) > 80, seed
     finally:
         env.close()
+
+
+def test_conditions_suite_pairs_with_quick():
+    """Each conditions group is quick's setting with one thing changed, on quick's seeds,
+    so its rows pair seed by seed with the quick leaderboard's."""
+    quick, cond = load_suite("quick"), load_suite("conditions")
+    q = quick.cells()[0].overrides
+    by_group = {}
+    for c in cond.cells():
+        by_group.setdefault(c.group, []).append(c)
+    want = {
+        "texture_poor": {"world"},
+        "clutter": {"clutter"},
+        "sgbm": {"stereo"},
+        "texture_poor_sgbm": {"stereo", "world"},
+    }
+    assert set(by_group) == set(want)
+    for name, cells in by_group.items():
+        assert {c.seed for c in cells} <= {c.seed for c in quick.cells()}
+        assert {c.optimizer for c in cells} <= {c.optimizer for c in quick.cells()}
+        o = cells[0].overrides
+        assert {k for k in o if o[k] != q.get(k)} == want[name], name
+        if "world" in want[name]:
+            assert o["world"] == {"city": {"texture_contrast": 0.15}}
 
 
 def test_paper_suite_shape():

@@ -79,8 +79,10 @@ def test_real_suite_lists_kitti06_cells():
     got = {(c.scenario, c.optimizer, c.seed) for c in cells}
     seeds = range(5)
     kitti = {(k, o, s) for k in ("kitti06_clip", "kitti01_turn")
-             for o in ("mpml", "pf", "pso", "dead_reckoning") for s in seeds}  # fmt: skip
-    builtin = ("pso", "mpml", "spsl", "pf", "apf", "ga", "sa", "dead_reckoning")
+             for o in ("mpml", "pf", "pso", "citymodel_vision", "imm_ukf", "dead_reckoning")
+             for s in seeds}  # fmt: skip
+    builtin = ("pso", "mpml", "spsl", "pf", "apf", "ga", "sa", "citygps",
+               "citymodel_vision", "citymodel_laser", "imm_ukf", "dead_reckoning")  # fmt: skip
     delft = {("delft", o, s) for o in builtin for s in seeds}
     assert got == kitti | delft
 
@@ -112,4 +114,4 @@ def test_bench_runner_real_suite_kitti06_group(tmp_path):
     ids = [c.cell_id for c in expand_cells(load_suite("real")) if c.scenario == "kitti06_clip"]
     out = run_suite("real", tmp_path / "out", progress=False, cells=ids)
     rows = [json.loads(line) for line in out.read_text().splitlines()]
-    assert len(rows) == 20 and all(r["status"] == "ok" for r in rows)
+    assert len(rows) == 30 and all(r["status"] == "ok" for r in rows)
