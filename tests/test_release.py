@@ -44,7 +44,7 @@ def _license_ids() -> set[str]:
 
 def test_version_has_one_source() -> None:
     """pyproject.toml reads the version from stereoloc_gym.__version__; the installed
-    metadata, the changelog's newest entry and CITATION.cff all name it."""
+    metadata, the changelog's newest released entry and CITATION.cff all name it."""
     project = PROJECT["project"]
     assert "version" not in project and "version" in project["dynamic"]
     attr = PROJECT["tool"]["setuptools"]["dynamic"]["version"]["attr"]
@@ -52,7 +52,8 @@ def test_version_has_one_source() -> None:
     version = stereoloc_gym.__version__
     assert metadata.version("stereoloc-gym") == version
     changelog = (REPO / "CHANGELOG.md").read_text(encoding="utf-8")
-    assert re.findall(r"^## (\S+)", changelog, re.MULTILINE)[0] == version
+    released = [h for h in re.findall(r"^## (\S+)", changelog, re.MULTILINE) if h != "Unreleased"]
+    assert released[0] == version  # an "## Unreleased" section may come first
     cff = (REPO / "CITATION.cff").read_text(encoding="utf-8")
     assert re.search(r"^version: (\S+)$", cff, re.MULTILINE).group(1) == version
 

@@ -4,6 +4,8 @@ Suite schema (unknown keys and wrong types are errors naming the file and key)::
 
     name = "quick"                       # required, str
     description = "..."                  # str
+    notes = '''...'''                    # str (Markdown): what the committed results
+                                         #   say, shown on the leaderboard
     seeds = [0, 1]                       # list of int: default seeds of every group
     optimizers = ["pso", "mpml"]         # list of str: default optimizers
     overrides = { episode_frames = 40 }  # table: scenario overrides of every group
@@ -120,6 +122,7 @@ class Suite:
     description: str
     groups: tuple[Group, ...]
     source_file: str = ""
+    notes: str = ""
 
     def cells(self) -> list[Cell]:
         """The expanded cells, in file order (see :func:`expand_cells`)."""
@@ -168,6 +171,7 @@ class Cell:
 _TOP_KEYS = {
     "name": str,
     "description": str,
+    "notes": str,
     "seeds": "ints",
     "optimizers": "strs",
     "overrides": dict,
@@ -353,6 +357,7 @@ def load_suite(name_or_path: str | Path) -> Suite:
         description=table.get("description", ""),
         groups=tuple(groups),
         source_file=str(path),
+        notes=table.get("notes", "").strip(),
     )
     ids: dict[str, str] = {}
     for c in expand_cells(suite):

@@ -56,21 +56,23 @@ def view_cull(
     keep = np.zeros(n, np.bool_)
     ox, oy, oz = ref_T[0, 3], ref_T[1, 3], ref_T[2, 3]
     reach2 = reach_xy_m * reach_xy_m
+    # sin(angle + asin(r / rho)) * rho = sin(angle) sqrt(rho^2 - r^2) + cos(angle) r, and
+    # the widening reaches 90 degrees where r >= rho cos(angle): no trigonometry per point
+    sa, ca = math.sin(angle_rad), math.cos(angle_rad)
+    r2 = radius_m * radius_m
+    slack = 1e-9 * (1.0 + radius_m)
     for i in numba.prange(n):
         dx = pts[i, 0] - ox
         dy = pts[i, 1] - oy
         dz = pts[i, 2] - oz
         if dx * dx + dy * dy > reach2:
             continue
-        rho = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if rho <= radius_m * 1.0001 + 1e-3:
+        rho2 = dx * dx + dy * dy + dz * dz
+        rho = math.sqrt(rho2)
+        if rho <= radius_m * 1.0001 + 1e-3 or ca <= 0.0 or radius_m >= rho * ca - slack:
             keep[i] = True
             continue
-        delta = angle_rad + math.asin(radius_m / rho)
-        if delta >= 0.5 * math.pi:
-            keep[i] = True
-            continue
-        lim = -math.sin(delta) * rho
+        lim = -(sa * math.sqrt(rho2 - r2) + ca * radius_m) - slack * rho
         # camera-frame coordinates: R^T (p - o)
         cx = ref_T[0, 0] * dx + ref_T[1, 0] * dy + ref_T[2, 0] * dz
         cy = ref_T[0, 1] * dx + ref_T[1, 1] * dy + ref_T[2, 1] * dz

@@ -92,6 +92,26 @@ def read_track(results_path: Path, cell_id: str, which: str) -> np.ndarray | Non
 # --------------------------------------------------------------------------- entry points
 
 
+def suite_notes(rows: Sequence[dict]) -> str:
+    """The ``notes`` of the shipped suites the rows come from (Markdown; empty if none).
+
+    A results file of a suite shipped with the package gets that suite's notes, written
+    from its committed results, when its rows are cells of that suite as shipped now
+    (their ``base_id`` among the suite's cells); rows of a suite given as a path, or of
+    another version of the suite, get none.
+    """
+    from stereoloc_gym.bench.suites import load_suite, suite_names
+
+    shipped = set(suite_names())
+    parts = []
+    for name in sorted({str(r.get("suite")) for r in rows} & shipped):
+        suite = load_suite(name)
+        ids = {c.cell_id for c in suite.cells()}
+        if suite.notes and any(r.get("base_id") in ids for r in rows if r.get("suite") == name):
+            parts.append(suite.notes)
+    return "\n\n".join(parts)
+
+
 def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> Path:
     """Write ``README.md``, ``index.html`` and the plot PNGs for ``results_path`` (a
     ``results.jsonl`` or the folder holding one) into ``out_dir`` (created).
@@ -167,7 +187,7 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
             named[paper_key(tag, i, len(parts))] = t
     files = write_tables(out_dir / TABLES_DIR, named)
     page = _Page(rows, groups, tables, paper, figs, calib, _partial_groups(rows), cells,
-                 files, summary, page_sweeps)  # fmt: skip
+                 files, summary, page_sweeps, suite_notes(rows))  # fmt: skip
     (out_dir / "README.md").write_bytes(render_readme(page).encode("utf-8"))
     index = out_dir / "index.html"
     index.write_bytes(render_html(page).encode("utf-8"))

@@ -117,6 +117,8 @@ class _Page:
     #: the cross-scenario summary: mean-rank table, win matrix (absent: no scores)
     summary: tuple[Table, Table] | None = None
     sweeps: list[_Sweep] = field(default_factory=list)
+    #: the suites' notes (Markdown), shown after the overview
+    notes: str = ""
 
 
 def paper_key(tag: str, i: int, n: int) -> str:
@@ -167,6 +169,8 @@ def render_readme(p: _Page) -> str:
     if p.groups:  # a page of calibration cells alone has no tracking groups
         out += ["## Overview\n", table_md(overview_table(p.groups))]
         out.append(_md_files(p, "overview"))
+    if p.notes:
+        out += ["## What the numbers say\n", p.notes + "\n"]
     if p.summary is not None:
         out += ["## Across scenarios\n", _summary_intro() + "\n", "Mean rank:\n"]
         out += [table_md(p.summary[0]), _md_files(p, "summary-rank"), "Wins:\n"]
@@ -267,6 +271,25 @@ def _group_table_html(p: _Page, g: Group) -> str:
     )
 
 
+def _notes_html(md: str) -> str:
+    """The notes' paragraphs and ``- `` lists as HTML (text escaped, no other markup)."""
+    out = []
+    for block in md.strip().split("\n\n"):
+        lines = block.splitlines()
+        if lines and all(ln.startswith(("- ", "  ")) for ln in lines):
+            items, cur = [], []
+            for ln in lines:
+                if ln.startswith("- ") and cur:
+                    items.append(" ".join(cur))
+                    cur = []
+                cur.append(ln[2:].strip())
+            items.append(" ".join(cur))
+            out.append("<ul>" + "".join(f"<li>{html.escape(i)}</li>" for i in items) + "</ul>")
+        else:
+            out.append(f"<p>{html.escape(' '.join(ln.strip() for ln in lines))}</p>")
+    return "\n".join(out)
+
+
 def render_html(p: _Page) -> str:
     e = html.escape
     prov = _provenance(p.rows)
@@ -287,6 +310,8 @@ def render_html(p: _Page) -> str:
         out.append("<h2>Overview</h2>")
         out.append(table_html(overview_table(p.groups), label="overview",
                               files=p.files.get("overview", ())))  # fmt: skip
+    if p.notes:
+        out += ['<h2 id="notes">What the numbers say</h2>', _notes_html(p.notes)]
     if p.summary is not None:
         out += ['<h2 id="across-scenarios">Across scenarios</h2>', f"<p>{e(_summary_intro())}</p>"]
         out.append(table_html(p.summary[0], label="mean rank",

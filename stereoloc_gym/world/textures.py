@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from stereoloc_gym.errors import InvalidValueError
+
 Image = NDArray[np.uint8]
 FloatImage = NDArray[np.float64]
 
@@ -387,7 +389,7 @@ def with_contrast(img: Image, contrast: float) -> Image:
     if contrast == 1.0:
         return img
     if not 0.0 < contrast < 1.0:
-        raise ValueError(f"texture contrast must be in (0, 1], got {contrast!r}")
+        raise InvalidValueError(f"texture contrast must be in (0, 1], got {contrast!r}")
     f = img.astype(np.float64)
     mean = f.mean(axis=(0, 1), keepdims=True)
     return _to_uint8(mean + contrast * (f - mean))

@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 from stereoloc_gym.config.schema import CityConfig, MapConfig
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.sources.survey import survey_point_map
 from stereoloc_gym.world import textures as tex
 from stereoloc_gym.world.city import SIDEWALK_HEIGHT_M, generate_city
@@ -193,7 +194,7 @@ def test_texture_contrast_scales_variation_and_keeps_geometry(small):
     assert np.allclose(ratio, 0.25, atol=0.01), ratio
     assert np.allclose(flat.mean(axis=(0, 1)), img.mean(axis=(0, 1)), atol=0.5)
     for bad in (0.0, 1.5):
-        with pytest.raises(ValueError, match="texture contrast"):
+        with pytest.raises(InvalidValueError, match="texture contrast"):
             tex.with_contrast(img, bad)
     poor = generate_city(dataclasses.replace(SMALL, texture_contrast=0.15), 3)
     assert [p.name for p in poor.parts] == [p.name for p in small.parts]
