@@ -22,6 +22,7 @@ from stereoloc_gym.optimizers.base import (
     FrameResult,
     FrameTask,
     Optimizer,
+    OptimizerError,
     require_budget,
 )
 from stereoloc_gym.optimizers.base import task_anchor as _anchor
@@ -56,9 +57,15 @@ def run_local_swarms(
 ) -> FrameResult:
     """Run independent constant-inertia PSO swarms around ``anchors``; the best wins.
 
+    Each swarm searches the task's box, or, with ``params["local_boxes"]``, its own
+    local box: its anchor +- the task's half-widths, inside the task's box. Its initial
+    particles are Gaussian around the anchor (``params["init"] = "gaussian"``, spread
+    ``sigma_frac``) or uniform in its box (``"uniform"``).
+
     Args:
         opt: the optimizer (its ``params``: ``inertia``, ``c1``, ``c2``, ``sigma_frac``,
-            ``v_init_frac``, ``v_max_frac``; its ``rng``).
+            ``v_init_frac``, ``v_max_frac``, optionally ``init`` and ``local_boxes``;
+            its ``rng``).
         task: the frame.
         anchors: one ``(d,)`` anchor per swarm.
         sizes: particles per swarm.
@@ -72,16 +79,20 @@ def run_local_swarms(
     sizes = _fit_sizes([int(s) for s in sizes], task.budget)
     pairs = [(a, s) for a, s in zip(anchors, sizes, strict=True) if s > 0]
     v_max = (high - low) * p["v_max_frac"]
-    swarms = [
-        Swarm(
-            gaussian_swarm(rng, a, s, low, high, p["sigma_frac"]),
-            uniform_velocities(rng, s, low, high, p["v_init_frac"]),
-            low,
-            high,
-            v_max,
+    init, local = p.get("init", "gaussian"), bool(p.get("local_boxes", False))
+    if init not in ("gaussian", "uniform"):
+        raise OptimizerError(f"optimizer {opt.name!r}: init must be 'gaussian' or 'uniform'")
+    half = (high - low) / 2.0
+    swarms = []
+    for a, s in pairs:
+        lo, hi = (np.maximum(low, a - half), np.minimum(high, a + half)) if local else (low, high)
+        if init == "uniform":
+            x0 = rng.uniform(lo, hi, size=(s, len(lo)))
+        else:
+            x0 = gaussian_swarm(rng, a, s, lo, hi, p["sigma_frac"])
+        swarms.append(
+            Swarm(x0, uniform_velocities(rng, s, low, high, p["v_init_frac"]), lo, hi, v_max)
         )
-        for a, s in pairs
-    ]
     total = sum(s.size for s in swarms)
     iterations = task.budget // total
     used = 0
@@ -89,9 +100,7 @@ def run_local_swarms(
         if k == 0:
             xs = [s.x.copy() for s in swarms]
         else:
-            xs = [
-                s.move(p["inertia"], p["c1"], p["c2"], rng, np.arange(s.size)) for s in swarms
-            ]
+            xs = [s.move(p["inertia"], p["c1"], p["c2"], rng, np.arange(s.size)) for s in swarms]
         f = np.asarray(task.cost(np.concatenate(xs)), dtype=np.float64)
         used += total
         start = 0
@@ -154,6 +163,29 @@ class MPML(Optimizer):
         return run_local_swarms(self, task, [prev, pred], sizes)
 
 
+@register("mpml_paper")
+class MPMLPaper(MPML):
+    """MPML with the seed paper's parameters as written, beside our :class:`MPML`.
+
+    Two swarms (3 particles at the previous estimate, 2 at the prediction), constant
+    inertia A = 0.1, c1 = c2 = 2, C = budget / 5 iterations (50 at 250 evaluations);
+    each swarm searches its own local limits, its anchor +- the frame's half-widths
+    (the maximum inter-frame motion; inside the frame's box), and starts uniformly
+    inside them. Our :class:`MPML` instead starts both swarms Gaussian around their
+    anchors (``sigma_frac`` 0.1) in the one frame box. The paper's prediction anchor,
+    ``x(t-1) + (x(t-1) - x(t-2))``, is the tracker's ``prediction =
+    "constant_velocity"`` (a scenario setting, ``tracker.prediction``: ours defaults to
+    ``"odometry"``); the paper gives no velocity initialisation or clamp, so
+    ``v_init_frac`` and ``v_max_frac`` are ours (0.1, 0.25).
+    """
+
+    defaults: ClassVar[dict[str, Any]] = {
+        **MPML.defaults,
+        "init": "uniform",
+        "local_boxes": True,
+    }
+
+
 @register("spsl")
 class SPSL(Optimizer):
     """Single local PSO swarm around the previous estimate, in a wider box.
@@ -169,6 +201,4 @@ class SPSL(Optimizer):
     box_scale: ClassVar[float] = 2.0
 
     def solve(self, task: FrameTask) -> FrameResult:
-        return run_local_swarms(
-            self, task, [_anchor(task, "previous")], [self.params["particles"]]
-        )
+        return run_local_swarms(self, task, [_anchor(task, "previous")], [self.params["particles"]])

@@ -84,3 +84,44 @@ def test_gaussian_swarm_is_clipped() -> None:
     lo, hi = np.zeros(3), np.ones(3)
     x = gaussian_swarm(np.random.default_rng(0), np.full(3, 0.95), 100, lo, hi, 1.0)
     assert x.shape == (100, 3) and ((x >= lo) & (x <= hi)).all()
+
+
+def test_paper_variant_swarms_start_uniform_in_their_own_local_boxes() -> None:
+    """mpml_paper: each swarm's particles (initial and moved) stay inside its anchor
+    +- the frame's half-widths, clipped to the frame's box; the first iteration is
+    uniform there, not clustered at the anchor."""
+    from stereoloc_gym.optimizers.mpml import MPMLPaper
+
+    assert MPMLPaper.defaults["init"] == "uniform" and MPMLPaper.defaults["local_boxes"]
+    low, high = OPTIMUM - 1.0, OPTIMUM + 1.0
+    prev, pred = OPTIMUM - 0.8, OPTIMUM + 0.6
+    seen: list[np.ndarray] = []
+
+    def cost(x: np.ndarray) -> np.ndarray:
+        seen.append(np.array(x))
+        return sphere(x)
+
+    task = FrameTask(cost=cost, low=low, high=high, budget=250,
+                     anchors={"previous": prev, "predicted": pred})  # fmt: skip
+    res = checked_solve(make_optimizer("mpml_paper", np.random.default_rng(3)), task)
+    assert res.evaluations == 250 and res.extra["iterations"] == 50
+    batches = np.stack(seen)  # (50, 5, d): 3 particles of swarm 1, then 2 of swarm 2
+    for rows, a in ((slice(0, 3), prev), (slice(3, 5), pred)):
+        lo, hi = np.maximum(low, a - 1.0), np.minimum(high, a + 1.0)
+        pts = batches[:, rows].reshape(-1, DIM)
+        assert (pts >= lo - 1e-12).all() and (pts <= hi + 1e-12).all()
+    first = batches[0, 3:5]  # swarm 2's initial particles: spread over its box
+    assert np.abs(first - pred).max() > 0.3  # our mpml starts within ~0.1 (sigma_frac)
+
+
+def test_paper_variant_reaches_the_local_target() -> None:
+    """Sphere, local setting, budget 250: median over 11 seeds below 0.4 (observed 0.20,
+    mpml 0.014: starting uniform in the whole local box costs accuracy here)."""
+    assert _local_median("mpml_paper", sphere) < 0.4
+
+
+def test_paper_variant_leaves_mpml_unchanged() -> None:
+    """The options mpml_paper adds are off in mpml: its draws are those of before they
+    existed (this value was computed with the code before them)."""
+    res = checked_solve(make_optimizer("mpml", np.random.default_rng(0)), _local_task(sphere, 0))
+    assert res.cost == 0.03294757035107758
