@@ -109,12 +109,16 @@ class Optimizer(abc.ABC):
         library: the external library an adapter runs (``"nevergrad"``, ``"cma"``), else
             ``None``; :func:`checked_solve` reports that library's exceptions as
             :class:`OptimizerError`.
+        prediction: the ``"predicted"`` anchor this optimizer asks the tracking task
+            for (``"constant_velocity"`` or ``"odometry"``); ``None``: the scenario's
+            ``tracker.prediction``.
     """
 
     name: ClassVar[str] = ""
     defaults: ClassVar[dict[str, Any]] = {}
     box_scale: ClassVar[float] = 1.0
     library: ClassVar[str | None] = None
+    prediction: ClassVar[str | None] = None
 
     def __init__(self, rng: np.random.Generator, **params: Any) -> None:
         unknown = set(params) - set(self.defaults)

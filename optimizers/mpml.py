@@ -171,11 +171,12 @@ class MPMLPaper(MPML):
     inertia A = 0.1, c1 = c2 = 2, C = budget / 5 iterations (50 at 250 evaluations);
     each swarm searches its own local limits, its anchor +- the frame's half-widths
     (the maximum inter-frame motion; inside the frame's box), and starts uniformly
-    inside them. Our :class:`MPML` instead starts both swarms Gaussian around their
-    anchors (``sigma_frac`` 0.1) in the one frame box. The paper's prediction anchor,
-    ``x(t-1) + (x(t-1) - x(t-2))``, is the tracker's ``prediction =
-    "constant_velocity"`` (a scenario setting, ``tracker.prediction``: ours defaults to
-    ``"odometry"``); the paper gives no velocity initialisation or clamp, so
+    inside them; the prediction anchor is the paper's constant-velocity
+    ``x(t-1) + (x(t-1) - x(t-2))`` (parameter ``prediction``, whatever the scenario's
+    ``tracker.prediction``; ``"odometry"`` measures that deviation alone). Our
+    :class:`MPML` instead starts both swarms Gaussian around their anchors
+    (``sigma_frac`` 0.1) in the one frame box, with the scenario's prediction (odometry
+    by default). The paper gives no velocity initialisation or clamp, so
     ``v_init_frac`` and ``v_max_frac`` are ours (0.1, 0.25).
     """
 
@@ -183,7 +184,21 @@ class MPMLPaper(MPML):
         **MPML.defaults,
         "init": "uniform",
         "local_boxes": True,
+        "prediction": "constant_velocity",
     }
+
+    def __init__(self, rng: np.random.Generator, **params: Any) -> None:
+        super().__init__(rng, **params)
+        if self.params["prediction"] not in ("constant_velocity", "odometry"):
+            raise OptimizerError(
+                f"optimizer {self.name!r}: prediction must be 'constant_velocity' or "
+                f"'odometry', got {self.params['prediction']!r}"
+            )
+
+    @property  # type: ignore[override]
+    def prediction(self) -> str:  # the paper's anchor unless a cell asks for odometry
+        """The ``"predicted"`` anchor asked of the tracking task (parameter ``prediction``)."""
+        return str(self.params["prediction"])
 
 
 @register("spsl")

@@ -133,6 +133,11 @@ class _ParticleOptimizer(Optimizer):
                 f"optimizer {self.name!r}: estimate must be 'map' or 'mean', "
                 f"got {self.params['estimate']!r}"
             )
+        if self.params["motion_model"] not in ("odometry", "random_walk"):
+            raise InvalidValueError(
+                f"optimizer {self.name!r}: motion_model must be 'odometry' or "
+                f"'random_walk', got {self.params['motion_model']!r}"
+            )
         self._state: FloatArray | None = None
         self._state_is_pose = False
 
@@ -155,7 +160,8 @@ class _ParticleOptimizer(Optimizer):
             base = self._state
         if len(base) != n:
             base = base[systematic_resample(np.ones(len(base)), self.rng, n)]
-        motion = np.zeros(task.dim) if task.motion is None else np.asarray(task.motion, float)
+        no_motion = task.motion is None or self.params["motion_model"] == "random_walk"
+        motion = np.zeros(task.dim) if no_motion else np.asarray(task.motion, float)
         if task.motion_sigma is None:
             sigma = self.params["noise_frac"] * (high - low)
         else:
@@ -200,6 +206,9 @@ class ParticleFilter(_ParticleOptimizer):
         init_sigma_frac: initial spread, fraction of the box width (0.25).
         noise_frac: process noise (fraction of the box width) used when the task gives
             no ``motion_sigma`` (0.05).
+        motion_model: ``"odometry"`` (particles moved by the frame's odometry, then
+            noise) or ``"random_walk"`` (noise only: the ablation that takes away the
+            odometry the swarms of MPML do not get).
     """
 
     defaults: ClassVar[dict[str, Any]] = {
@@ -209,6 +218,7 @@ class ParticleFilter(_ParticleOptimizer):
         "estimate": "map",
         "init_sigma_frac": 0.25,
         "noise_frac": 0.05,
+        "motion_model": "odometry",
     }
 
     def solve(self, task: FrameTask) -> FrameResult:
@@ -251,7 +261,8 @@ class AnnealedParticleFilter(_ParticleOptimizer):
         alpha: survival rate per layer (0.5).
         diffusion: diffusion relative to the resampled particles' spread (0.5).
         shrink: diffusion factor per further layer (0.5).
-        estimate, init_sigma_frac, noise_frac: as for :class:`ParticleFilter`.
+        estimate, init_sigma_frac, noise_frac, motion_model: as for
+            :class:`ParticleFilter`.
     """
 
     defaults: ClassVar[dict[str, Any]] = {
@@ -263,6 +274,7 @@ class AnnealedParticleFilter(_ParticleOptimizer):
         "estimate": "map",
         "init_sigma_frac": 0.25,
         "noise_frac": 0.05,
+        "motion_model": "odometry",
     }
 
     def solve(self, task: FrameTask) -> FrameResult:

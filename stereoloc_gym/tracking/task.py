@@ -73,8 +73,8 @@ def make_frame_task(
     ``previous_estimates``. Box: ``+-search_limits * optimizer.box_scale *
     box_factor``. Anchors: ``"previous"`` (zeros) and ``"predicted"`` (the
     constant-velocity prediction ``T1 @ inv(T0) @ T1`` of the seed paper, or the
-    odometry displacement when ``cfg.prediction == "odometry"``; clipped into the
-    box). ``motion``: the odometry
+    odometry displacement when ``cfg.prediction == "odometry"``, unless the
+    optimizer's ``prediction`` names one; clipped into the box). ``motion``: the odometry
     displacement; ``motion_sigma``: ``motion_sigma_fraction * search_limits``.
 
     Args:
@@ -109,7 +109,13 @@ def make_frame_task(
     nominal = search_limits(cfg, prior.dt_s)
     half = nominal * scale * float(box_factor)
     motion = odometry_delta(prior.speed_mps, prior.yaw_rate_rps, prior.dt_s)
-    if cfg.prediction == "odometry":
+    mode = getattr(optimizer, "prediction", None) or cfg.prediction
+    if mode not in ("odometry", "constant_velocity"):
+        raise InvalidValueError(
+            f"optimizer {optimizer.name!r}: prediction must be 'odometry' or "
+            f"'constant_velocity', got {mode!r}"
+        )
+    if mode == "odometry":
         predicted = motion
     else:
         predicted = relative_delta(centre, constant_velocity_prediction(prev[-2:]))

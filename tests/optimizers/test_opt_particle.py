@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from opt_testlib import DIM, HIGH, LOW, make_task, sphere
 
+from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.optimizers import FrameTask, checked_solve, make_optimizer
 from stereoloc_gym.optimizers.particle import (
     anneal_beta,
@@ -161,3 +162,32 @@ def test_reinitialized_drops_the_state(name: str) -> None:
     ra = checked_solve(a, make_task(sphere, 250, frame=1, reinitialized=True))
     rb = checked_solve(b, make_task(sphere, 250, frame=1, reinitialized=True))
     assert ra.x.tobytes() == rb.x.tobytes()
+
+
+@pytest.mark.parametrize("name", ["pf", "apf"])
+def test_random_walk_ablation_ignores_the_odometry(name: str) -> None:
+    """motion_model="random_walk": the second frame's particles are the first frame's
+    posterior plus noise, not moved by the task's motion; "odometry" moves them."""
+    low, high = np.full(DIM, -10.0), np.full(DIM, 10.0)  # few particles reach the box
+    shift = np.zeros(DIM)
+    shift[0] = 1.0
+    means = {}
+    for model in ("odometry", "random_walk"):
+        opt = make_optimizer(name, np.random.default_rng(0), motion_model=model)
+        first = FrameTask(cost=sphere, low=low, high=high, budget=250, reinitialized=True,
+                          anchors={"previous": np.zeros(DIM)})  # fmt: skip
+        checked_solve(opt, first)
+        seen: list[np.ndarray] = []
+
+        def cost(x: np.ndarray, seen=seen) -> np.ndarray:
+            seen.append(np.array(x))
+            return sphere(x)
+
+        second = FrameTask(cost=cost, low=low, high=high, budget=250, reinitialized=False,
+                           anchors={"previous": np.zeros(DIM)}, motion=shift,
+                           motion_sigma=np.full(DIM, 0.01))  # fmt: skip
+        checked_solve(opt, second)
+        means[model] = seen[0].mean(axis=0)  # the propagated prior, before any reweighting
+    assert means["odometry"][0] - means["random_walk"][0] == pytest.approx(1.0, abs=0.02)
+    with pytest.raises(InvalidValueError, match="motion_model"):
+        make_optimizer(name, np.random.default_rng(0), motion_model="teleport")

@@ -175,6 +175,13 @@ def test_frame_task_geometry():
     # the default anchor: the previous estimate moved by this frame's odometry
     odo = make_frame_task(prob, opt, TrackerConfig(), np.array([T0, T1]), box_factor=0.5)
     assert np.allclose(odo.anchors["predicted"], odo.motion)
+    # an optimizer that names its anchor gets it, whatever tracker.prediction says
+    paper = make_optimizer("mpml_paper", np.random.default_rng(0))
+    cv = make_frame_task(prob, paper, TrackerConfig(), np.array([T0, T1]))
+    assert np.allclose(cv.anchors["predicted"], [1.0, 0, 0, 0, 0, 0.02], atol=1e-12)
+    paper_odo = make_optimizer("mpml_paper", np.random.default_rng(0), prediction="odometry")
+    both = make_frame_task(prob, paper_odo, cfg, np.array([T0, T1]))
+    assert np.allclose(both.anchors["predicted"], both.motion)
 
 
 def test_offset_task_is_the_box_and_anchors_of_both_tasks():
