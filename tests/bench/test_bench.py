@@ -225,7 +225,7 @@ def test_paper_suite_shape():
     cells = s.cells()
     tags = {t for c in cells for t in c.tables}
     assert tags == {"table1", "table2", "table3", "table4", "table5", "table6",
-                    "calibration", "tracking_calib"}  # fmt: skip
+                    "calibration", "tracking_calib", "ablation"}  # fmt: skip
     assert {c.seed for c in cells if "tracking_calib" not in c.tables} == {0, 1, 2}
     # Tables 1 and 2: PSO vs GA vs SA calibration, same budget and limits, pruned/unpruned
     cal = [c for c in cells if c.task == "calibration"]
@@ -261,9 +261,19 @@ def test_paper_suite_shape():
         assert {k: len(v) for k, v in d.items()} == {"D1": 4, "D2": 5, "D3": 3}
         assert {f for _, f in d["D1"]} == {300}
         assert {f for _, f in d["D2"]} == {1200} and {f for _, f in d["D3"]} == {1200}
-    assert {c.optimizer for c in cells if "table3" in c.tables} == {"mpml", "pf", "apf"}
-    assert {c.optimizer for c in cells if "table5" in c.tables} == {"mpml", "spsl"}
-    assert all("table6" in c.tables for c in cells if "table5" in c.tables)
+    # tables 3, 5 and 6 are the same runs: every method once per (sequence, trial)
+    both = {"mpml", "mpml_paper", "pf", "apf", "spsl"}
+    assert {c.optimizer for c in cells if "table3" in c.tables} == both
+    assert all({"table5", "table6"} <= set(c.tables) for c in cells if "table3" in c.tables)
+    assert all(c.overrides["cost"]["backend"] == "fast" for c in cells)  # tracking tables
+    # the ablations, on D1's sequences: PF/APF without odometry; mpml_paper with it
+    ab = [c for c in cells if "ablation" in c.tables]
+    assert seqs("ablation") == {"D1": seqs("table3")["D1"]}
+    assert {(c.optimizer, json.dumps(c.optimizer_params, sort_keys=True)) for c in ab} == {
+        ("pf", '{"motion_model": "random_walk"}'),
+        ("apf", '{"motion_model": "random_walk"}'),
+        ("mpml_paper", '{"prediction": "odometry"}'),
+    }
     t4 = [c for c in cells if "table4" in c.tables]
     assert {c.scenario for c in t4} == {"missing_gps"}
     o = t4[0].overrides
