@@ -93,6 +93,10 @@ class FrameResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+#: The ``"predicted"`` anchors a tracking task can give (see ``Optimizer.prediction``).
+PREDICTIONS: tuple[str, ...] = ("odometry", "constant_velocity")
+
+
 class Optimizer(abc.ABC):
     """Base class of every registered optimizer.
 

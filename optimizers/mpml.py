@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from stereoloc_gym.optimizers.base import (
+    PREDICTIONS,
     FloatArray,
     FrameResult,
     FrameTask,
@@ -189,10 +190,10 @@ class MPMLPaper(MPML):
 
     def __init__(self, rng: np.random.Generator, **params: Any) -> None:
         super().__init__(rng, **params)
-        if self.params["prediction"] not in ("constant_velocity", "odometry"):
+        if self.params["prediction"] not in PREDICTIONS:
             raise OptimizerError(
-                f"optimizer {self.name!r}: prediction must be 'constant_velocity' or "
-                f"'odometry', got {self.params['prediction']!r}"
+                f"optimizer {self.name!r}: prediction must be one of {PREDICTIONS}, "
+                f"got {self.params['prediction']!r}"
             )
 
     @property  # type: ignore[override]

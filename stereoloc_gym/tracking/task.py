@@ -22,6 +22,7 @@ from stereoloc_gym.core.geometry import (
 from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.localization.problem import LocalizationProblem, Prior
 from stereoloc_gym.optimizers import FrameTask, Optimizer
+from stereoloc_gym.optimizers.base import PREDICTIONS
 
 FloatArray = NDArray[np.float64]
 
@@ -110,10 +111,10 @@ def make_frame_task(
     half = nominal * scale * float(box_factor)
     motion = odometry_delta(prior.speed_mps, prior.yaw_rate_rps, prior.dt_s)
     mode = getattr(optimizer, "prediction", None) or cfg.prediction
-    if mode not in ("odometry", "constant_velocity"):
+    if mode not in PREDICTIONS:
         raise InvalidValueError(
-            f"optimizer {optimizer.name!r}: prediction must be 'odometry' or "
-            f"'constant_velocity', got {mode!r}"
+            f"optimizer {optimizer.name!r}: prediction must be one of {PREDICTIONS}, "
+            f"got {mode!r}"
         )
     if mode == "odometry":
         predicted = motion
