@@ -56,6 +56,7 @@ from stereoloc_gym.leaderboard.page import (
     render_html,
     render_readme,
 )
+from stereoloc_gym.leaderboard.paper_layout import layout_parts
 from stereoloc_gym.leaderboard.stats import SELF_MAP_NOTE, group_cells, table_tags
 from stereoloc_gym.leaderboard.summary import (
     PRIMARY,
@@ -140,6 +141,7 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
             parts.append((sub, calibration_table(tagged_calib, PAPER_NUMBERS.get(t))))
         if tagged_track:
             parts.append(("Tracking:" if tagged_calib else "", paper_table(t, track_rows)))
+            parts += layout_parts(t, track_rows)
         paper[t] = parts
     calib = calibration_table(calib_rows) if calib_rows else None
     scores = group_scores(groups)

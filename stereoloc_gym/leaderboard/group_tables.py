@@ -38,6 +38,8 @@ PAPER_TABLES: dict[str, str] = {
     "table4": "Table 4 — missing GPS (b = k = 5)",
     "table5": "Table 5 — MPML vs SPSL",
     "table6": "Table 6 — MPML vs SPSL",
+    "ablation": "Ablations — what decides MPML vs PF (PF and APF without odometry; the "
+    "paper-faithful MPML with the odometry anchor)",
     "tracking_calib": "What a calibration error costs the tracker (true vs calibrated "
     "vehicle_T_camera)",
 }
