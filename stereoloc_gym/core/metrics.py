@@ -122,6 +122,16 @@ def _check_poses(T: ArrayLike, name: str) -> FloatArray:
     return M
 
 
+def check_poses(T: ArrayLike, name: str) -> FloatArray:
+    """``T`` as ``(T, 4, 4) float64`` rigid transforms (a copy where ``T`` is not one).
+
+    Raises:
+        InvalidValueError: a wrong shape, or a frame not finite or not rigid, naming
+            ``name`` and the frame.
+    """
+    return _check_poses(T, name)
+
+
 def feature_space_distance(f_est: ArrayLike, f_true: ArrayLike) -> FloatArray:
     """Distance between 7-dim feature vectors, up to the axis-angle ambiguity.
 

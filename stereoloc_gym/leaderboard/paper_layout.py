@@ -7,7 +7,8 @@ scenario, ``world.seed``, ``route.seed`` and the seed, so a method of another gr
 the same sequence (an ablation) pairs with the table's own methods. A *method* is an
 optimizer with its ``optimizer_params`` and with any override that differs between runs
 of the same sequence and trial in the table (``stereo.prune`` in Table 2), written
-``optimizer · key=value``.
+``optimizer · key=value``; a run that leaves such a key at its default does not name
+it (the reference of an ablation is the plain optimizer).
 """
 
 from __future__ import annotations
@@ -123,7 +124,7 @@ def collect_runs(tag: str, rows: Sequence[dict]) -> list[Run]:
                 varying.add(k)
     runs = []
     for r, f in zip(tagged, flats, strict=True):
-        extra = _params(r) + [f"{k}={f.get(k, 'default')}" for k in sorted(varying)]
+        extra = _params(r) + [f"{k}={f[k]}" for k in sorted(varying) if k in f]
         name = " · ".join([str(r.get("optimizer"))] + extra)
         runs.append(Run(name, str(r.get("optimizer")), str(r.get("dataset") or "—"),
                         _pair_key(r, f), r["summary"], _num(r.get("wall_time_s"))))  # fmt: skip

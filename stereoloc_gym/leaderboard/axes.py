@@ -1,0 +1,135 @@
+"""How trackers lose the track: their errors along the road, across it and vertically,
+from a benchmark run's trajectory files.
+
+``python -m stereoloc_gym.leaderboard.axes runs/paper --group 't3-D1-*'`` prints, per
+data set and method, the RMS of each error component over the tracked frames while the
+track holds (before the first frame beyond ``--lost-m``), and, for the runs that lose
+it, which component was the largest at that first frame. It needs the run's own
+``trajectories/`` and ``steps.jsonl`` (a results file alone does not hold them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from stereoloc_gym.bench import results as results_io
+from stereoloc_gym.evaluation.axes import AxisErrors, axis_errors
+from stereoloc_gym.leaderboard.group_tables import table_md
+from stereoloc_gym.leaderboard.tables import Table, fmt
+
+_AXES = ("along_m", "cross_m", "up_m")
+
+
+@dataclass
+class _Acc:
+    runs: int = 0
+    frames: int = 0
+    sq: dict[str, float] = field(default_factory=lambda: dict.fromkeys(_AXES + ("yaw_deg",), 0.0))
+    lost: list[str] = field(default_factory=list)
+    lost_frame: list[int] = field(default_factory=list)
+    lost_yaw: list[float] = field(default_factory=list)
+
+
+def _method(row: dict) -> str:
+    params = row.get("optimizer_params") or {}
+    return " · ".join([str(row.get("optimizer"))] + [f"{k}={v}" for k, v in sorted(params.items())])
+
+
+def _cell_errors(run_dir: Path, cell_id: str) -> AxisErrors | None:
+    est = run_dir / "trajectories" / f"{cell_id}.est.tum"
+    gt = run_dir / "trajectories" / f"{cell_id}.gt.tum"
+    if not (est.exists() and gt.exists()):
+        return None
+    return axis_errors(results_io.read_tum(est).poses(), results_io.read_tum(gt).poses())
+
+
+def axis_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: float = 1.0) -> Table:
+    """The table described in the module doc for the ok cells of ``run_dir`` whose group
+    matches one of ``groups`` (fnmatch), ``lost_m`` metres the error that counts as the
+    track lost.
+
+    Raises:
+        MissingFileError: ``run_dir`` has no results file.
+    """
+    run_dir = Path(run_dir)
+    rows = results_io.read_results(run_dir)
+    steps = results_io.read_steps(run_dir) if (run_dir / "steps.jsonl").exists() else {}
+    acc: dict[tuple[str, str], _Acc] = {}
+    missing = 0
+    for r in rows:
+        if r.get("status") != "ok" or not any(fnmatch.fnmatch(str(r.get("group")), g)
+                                               for g in groups):  # fmt: skip
+            continue
+        cid = str(r["cell_id"])
+        err = _cell_errors(run_dir, cid)
+        recs = steps.get(cid)
+        if err is None or not recs or len(recs) != len(err):
+            missing += 1
+            continue
+        mode = np.array([s.get("mode") == "track" for s in recs])
+        trans = np.hypot(np.hypot(err.along_m, err.cross_m), err.up_m)
+        beyond = np.flatnonzero(mode & (trans > lost_m))
+        holds = mode.copy()
+        if beyond.size:
+            holds[beyond[0] :] = False
+        a = acc.setdefault((str(r.get("dataset") or "—"), _method(r)), _Acc())
+        a.runs += 1
+        a.frames += int(holds.sum())
+        for k in a.sq:
+            a.sq[k] += float(np.sum(getattr(err, k)[holds] ** 2))
+        if beyond.size:
+            f = int(beyond[0])
+            comp = np.abs([getattr(err, k)[f] for k in _AXES])
+            a.lost.append(_AXES[int(np.argmax(comp))])
+            a.lost_frame.append(f)
+            a.lost_yaw.append(abs(float(err.yaw_deg[f])))
+    header = ["data set", "method", "runs", "frames held", "RMS along m", "RMS cross m",
+              "RMS up m", "RMS yaw deg", "along share", "lost", "largest when lost",
+              "median frame lost", "median |yaw| when lost deg"]  # fmt: skip
+    out = []
+    for (ds, m), a in acc.items():
+        rms = {k: math.sqrt(v / a.frames) if a.frames else math.nan for k, v in a.sq.items()}
+        tot = sum(a.sq[k] for k in _AXES)
+        share = f"{100 * a.sq['along_m'] / tot:.0f} %" if tot > 0 else "—"
+        largest = ", ".join(f"{k.split('_')[0]} {a.lost.count(k)}" for k in _AXES
+                            if a.lost.count(k)) or "—"  # fmt: skip
+        out.append([ds, m, str(a.runs), str(a.frames), fmt(rms["along_m"]), fmt(rms["cross_m"]),
+                    fmt(rms["up_m"]), fmt(rms["yaw_deg"], 2), share, f"{len(a.lost)} of {a.runs}",
+                    largest, str(int(np.median(a.lost_frame))) if a.lost_frame else "—",
+                    fmt(float(np.median(a.lost_yaw)), 1) if a.lost_yaw else "—"])  # fmt: skip
+    notes = [
+        "Errors of the estimate in the true vehicle frame (along: x forward, cross: y "
+        f"left, up: z). frames held: tracked frames before the first one beyond {lost_m:g} m "
+        "(the RMS columns are over these); along share: the along-road component's share "
+        "of the squared position error over them. lost: runs with a tracked frame beyond "
+        f"{lost_m:g} m; largest when lost: the component largest at that first frame; "
+        "median frame lost: its frame index."
+    ]
+    if missing:
+        notes.append(f"{missing} ok cells had no trajectory or steps files and are left out.")
+    return Table(header, out, [""] * len(out), notes, left=(0, 1))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m stereoloc_gym.leaderboard.axes",
+                                 description=__doc__.split("\n\n")[0])  # fmt: skip
+    ap.add_argument("run_dir", help="a benchmark output directory (results.jsonl, "
+                    "steps.jsonl, trajectories/)")  # fmt: skip
+    ap.add_argument("--group", action="append", default=None,
+                    help="only groups matching (fnmatch; repeatable)")  # fmt: skip
+    ap.add_argument("--lost-m", type=float, default=1.0,
+                    help="error counted as the track lost, metres (default 1)")  # fmt: skip
+    args = ap.parse_args(argv)
+    print(table_md(axis_table(args.run_dir, args.group or ["*"], args.lost_m)), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
