@@ -1,0 +1,94 @@
+"""The loss analyses read a real bench run: errors along and across the road from its
+trajectory files, and the depth cost at the frame a tracker lost the track, replayed
+from the run's cache, equal to the cost of the live episode at that frame."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from stereoloc_gym.bench.results import read_results, read_steps, read_tum, trajectory_files
+from stereoloc_gym.bench.runner import run_suite
+from stereoloc_gym.evaluation.axes import axis_errors
+from stereoloc_gym.leaderboard.axes import axis_table
+from stereoloc_gym.leaderboard.lost_frames import ALONG_M, lost_frames, lost_table
+
+SUITE = """
+name = "tiny_lost"
+description = "test"
+seeds = [1]
+optimizers = ["mpml", "pf"]
+
+[overrides]
+episode_frames = 8
+divergence_m = 1000.0
+stereo__mode = "noise_model"
+cost.backend = "fast"
+tracker.bootstrap_frames = 3
+tracker.budget = 20
+world.city.blocks_x = 2
+world.city.blocks_y = 2
+clutter.moving_cars = 0
+clutter.pedestrians = 0
+
+[[groups]]
+name = "g"
+scenario = "urban_grid"
+"""
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("lost")
+    suite = tmp / "tiny_lost.toml"
+    suite.write_text(SUITE)
+    out = tmp / "out"
+    run_suite(suite, out, workers=1, progress=False)
+    return out
+
+
+@pytest.mark.slow  # a bench run of real episodes
+def test_axis_table_is_the_trajectories_split_along_the_road(run):
+    rows = read_results(run)
+    steps = read_steps(run)
+    t = axis_table(run, ["g"], lost_m=1000.0)  # nothing lost: every tracked frame held
+    got = {r[1]: r for r in t.rows}
+    assert set(got) == {"mpml", "pf"}
+    for r in rows:
+        f = trajectory_files(run, r["cell_id"])
+        e = axis_errors(read_tum(f.est_tum).poses(), read_tum(f.gt_tum).poses())
+        track = np.array([s["mode"] == "track" for s in steps[r["cell_id"]]])
+        assert track.sum() == 5
+        row = got[r["optimizer"]]
+        assert row[3] == "5" and row[9] == "0 of 1"
+        assert row[4] == f"{np.sqrt(np.mean(e.along_m[track] ** 2)):.3f}"
+        assert row[5] == f"{np.sqrt(np.mean(e.cross_m[track] ** 2)):.3f}"
+
+
+@pytest.mark.slow
+def test_cost_at_the_lost_frame_is_the_live_episodes(run):
+    frames = lost_frames(run, ["g"], lost_m=0.0)  # the first tracked frame counts as lost
+    assert {lf.method for lf in frames} == {"mpml", "pf"}
+    rows = {r["cell_id"]: r for r in read_results(run)}
+    for lf in frames:
+        assert lf.frame == 3
+        r = rows[lf.cell_id]
+        f = trajectory_files(run, lf.cell_id)
+        est, gt = read_tum(f.est_tum).poses(), read_tum(f.gt_tum).poses()
+        env = gym.make("stereoloc_gym:StereoLoc-v0", scenario=r["scenario"], **r["overrides"])
+        try:
+            u = env.unwrapped
+            u.reset(seed=r["seed"])
+            for k in range(lf.frame):
+                u.step(u.encode_pose(est[k]))
+            live = u.problem().cost(np.stack([gt[lf.frame], est[lf.frame]]))
+        finally:
+            env.close()
+        # the replayed frame is the live one, bit for bit
+        assert (lf.cost_true, lf.cost_est) == (float(live[0]), float(live[1]))
+        assert lf.along_cost[int(np.flatnonzero(ALONG_M == 0.0)[0])] == lf.cost_true
+        assert lf.prefers_estimate == (lf.cost_est < lf.cost_true)
+    t = lost_table(frames)
+    assert [r[2] for r in t.rows] == ["1", "1"]
+    assert lost_frames(run, ["g"], lost_m=1e6) == []
