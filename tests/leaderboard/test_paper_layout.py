@@ -20,8 +20,17 @@ from stereoloc_gym.leaderboard.paper_layout import (
 from stereoloc_gym.leaderboard.stats import paired_permutation_p
 
 
-def _row(group: str, dataset: str, opt: str, seq: int, seed: int, err_m: float,
-         tables: list[str], params: dict | None = None, extra: dict | None = None) -> dict:
+def _row(
+    group: str,
+    dataset: str,
+    opt: str,
+    seq: int,
+    seed: int,
+    err_m: float,
+    tables: list[str],
+    params: dict | None = None,
+    extra: dict | None = None,
+) -> dict:
     overrides = {"world": {"seed": 100 + seq}, "route": {"seed": seq}, **(extra or {})}
     return {
         "cell_id": f"{group}-{opt}-{seq}-{seed}-{sorted((params or {}).items())}",
@@ -54,8 +63,18 @@ def _suite_rows() -> list[dict]:
                 rows.append(_row(g, ds, "mpml", seq, seed, 1.0 + rng.random(), t356))
                 rows.append(_row(g, ds, "spsl", seq, seed, 7.0 + rng.random(), t356))
                 if ds == "D1":
-                    rows.append(_row(f"ab-D1-seq{seq}", ds, "pf", seq, seed, 9.0 + rng.random(),
-                                     ["ablation"], params={"motion_model": "random_walk"}))
+                    rows.append(
+                        _row(
+                            f"ab-D1-seq{seq}",
+                            ds,
+                            "pf",
+                            seq,
+                            seed,
+                            9.0 + rng.random(),
+                            ["ablation"],
+                            params={"motion_model": "random_walk"},
+                        )
+                    )
     return rows
 
 
@@ -74,8 +93,9 @@ def test_feature_space_by_data_set_with_paper_numbers():
     d2 = dict(zip(t.header, t.rows[1], strict=True))
     assert d2["data set"] == "D2" and d2["sequences × trials"] == "2 × 3"
     assert d2["pf"].endswith("[1.3]")
-    t5 = dict(layout_parts("table5", rows))["By data set, the paper's layout (7-dim "
-                                            "feature-space error):"]
+    t5 = dict(layout_parts("table5", rows))[
+        "By data set, the paper's layout (7-dim feature-space error):"
+    ]
     assert t5.header == ["data set", "sequences × trials", "mpml", "spsl"]
     assert t5.rows[0][3].endswith("[0.63]") and "[" not in t5.rows[0][2]  # nothing invented
 
@@ -105,7 +125,8 @@ def test_ablation_pairs_with_its_reference_in_other_groups():
     assert names == {"pf", "pf · motion_model=random_walk"}  # no mpml or spsl pulled in
     ms = by_dataset(runs)["D1"]
     assert [(a.name, b.name) for a, b in comparisons(ms)] == [
-        ("pf", "pf · motion_model=random_walk")]
+        ("pf", "pf · motion_model=random_walk")
+    ]
     tests = dict(layout_parts("ablation", rows))["Paired tests:"]
     assert tests.rows[0][1:6] == ["pf", "pf · motion_model=random_walk", "12",
                                   tests.rows[0][4], "12 of 12"]  # fmt: skip
@@ -116,8 +137,16 @@ def test_an_override_that_differs_between_paired_runs_names_the_method():
     for seq in (1, 2):
         for seed in range(3):
             for prune, err in ((True, 0.3), (False, 0.5 + 0.1 * seed)):
-                r = _row(f"t2-D1-seq{seq}-{'pruned' if prune else 'unpruned'}", "D1", "mpml",
-                         seq, seed, err, ["table2"], extra={"stereo": {"prune": prune}})
+                r = _row(
+                    f"t2-D1-seq{seq}-{'pruned' if prune else 'unpruned'}",
+                    "D1",
+                    "mpml",
+                    seq,
+                    seed,
+                    err,
+                    ["table2"],
+                    extra={"stereo": {"prune": prune}},
+                )
                 rows.append(r)
     runs = collect_runs("table2", rows)
     assert {r.method for r in runs} == {"mpml · stereo.prune=true", "mpml · stereo.prune=false"}
