@@ -40,8 +40,9 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.core.rig import StereoRig
 from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.fast.clusters import build_clusters
 from stereoloc_gym.fast.common import FastBackendError, check_cells, default_threads
-from stereoloc_gym.fast.splat import build_clusters, splat_clusters, view_cull
+from stereoloc_gym.fast.splat import splat_clusters, view_cull
 from stereoloc_gym.fast.tiles import TileIndex, TileWindow
 from stereoloc_gym.maps.model import MapModel
 
@@ -101,7 +102,7 @@ class PointCaster:
         cluster_m: smallest voxel edge of the point clusters, metres.
         cluster_deg: voxel edge of the clusters over their distance from the view's
             reference camera, as an angle (degrees; see
-            :func:`~stereoloc_gym.fast.splat.build_clusters`).
+            :func:`~stereoloc_gym.fast.clusters.build_clusters`).
         group_factor: edge of the clusters' groups over that of the clusters.
         cluster_points: most points of a cluster.
         min_test: clusters of fewer points are splatted without the occlusion test.

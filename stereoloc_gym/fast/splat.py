@@ -3,9 +3,9 @@
 :class:`~stereoloc_gym.fast.pointcast.PointCaster` keeps, per cached view, the points
 some camera near the batch can draw (:func:`view_cull`), grouped into small spatial
 *clusters* ordered front to back from the view's reference camera
-(:func:`build_clusters`). :func:`splat_clusters` then computes each candidate's
-z-buffer at the sampled cells cluster by cluster, and skips a cluster whole when it
-cannot change that z-buffer:
+(:func:`~stereoloc_gym.fast.clusters.build_clusters`). :func:`splat_clusters` then
+computes each candidate's z-buffer at the sampled cells cluster by cluster, and skips
+a cluster whole when it cannot change that z-buffer:
 
 * its box lies beyond the far plane, or its projection (the box's corners bound it,
   as perspective maps the convex box onto the convex hull of their images) misses
@@ -23,8 +23,6 @@ plane are splatted point by point.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
 
 import numba
 import numpy as np
@@ -86,127 +84,6 @@ def view_cull(
     return keep
 
 
-def _voxels(
-    rel: NDArray[np.float64], d: NDArray[np.float64], min_m: float, angle_rad: float
-) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """``(P, 4)`` voxel (level, i, j, k) of each point and ``(P,)`` the distance of the
-    voxel's centre, for edges ``min_m * 2**level`` of about ``angle_rad * d``."""
-    level = np.floor(np.log2(np.maximum(1.0, angle_rad * d / min_m))).astype(np.int64)
-    edge = (min_m * 2.0**level)[:, None]
-    raw = np.floor(rel / edge).astype(np.int64)
-    dist = np.sqrt((((raw + 0.5) * edge) ** 2).sum(axis=1))
-    return np.concatenate([level[:, None], raw], axis=1), dist
-
-
-def _runs(keys: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Starts of the runs of equal rows of ``(P, K)`` sorted ``keys``."""
-    return np.flatnonzero(np.concatenate([[True], (keys[1:] != keys[:-1]).any(axis=1)]))
-
-
-def _boxes(
-    pts: NDArray[np.float32], start: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Centre and half-extent ``(Q, 3) float64`` of the points of each run (exact)."""
-    lo = np.minimum.reduceat(pts, start[:-1], axis=0).astype(np.float64)
-    hi = np.maximum.reduceat(pts, start[:-1], axis=0).astype(np.float64)
-    return 0.5 * (lo + hi), 0.5 * (hi - lo)
-
-
-@dataclass(frozen=True)
-class Clusters:
-    """Points in a tree of boxes for :func:`splat_clusters` (see :func:`build_clusters`).
-
-    The nodes are listed depth first: a group of clusters, then its clusters. A node
-    that cannot change the z-buffer is skipped with everything below it.
-
-    Attributes:
-        points: ``(P, 3) float32`` the points, reordered so that a cluster's points
-            are one run.
-        ctr, ext: ``(K, 3) float64`` centre and half-extent of each node's box (the
-            exact extremes of the points below it).
-        skip: ``(K,) int64`` the node after the node's subtree.
-        first, stop: ``(K,) int64`` the node's own points ``points[first:stop]``
-            (none for a group).
-        clusters: the number of leaf nodes.
-    """
-
-    points: NDArray[np.float32]
-    ctr: NDArray[np.float64]
-    ext: NDArray[np.float64]
-    skip: NDArray[np.int64]
-    first: NDArray[np.int64]
-    stop: NDArray[np.int64]
-    clusters: int
-
-    @property
-    def groups(self) -> int:
-        """Number of inner nodes."""
-        return len(self.skip) - self.clusters
-
-    def arrays(self) -> tuple[NDArray[Any], ...]:
-        """The arrays in :func:`splat_clusters`'s order."""
-        return self.points, self.ctr, self.ext, self.skip, self.first, self.stop
-
-
-def build_clusters(
-    pts: NDArray[np.float32],
-    origin: NDArray[np.float64],
-    min_m: float,
-    angle_rad: float,
-    group_factor: float,
-    max_points: int,
-) -> Clusters:
-    """Group points into voxel clusters of about ``angle_rad`` seen from ``origin``,
-    and the clusters into groups of about ``group_factor * angle_rad``.
-
-    A point at distance ``d`` from ``origin`` goes to the voxel grid of edge
-    ``min_m * 2**k``, the largest not above ``max(min_m, angle_rad * d)``, so that
-    clusters subtend about the same angle at any distance. Groups and, within each,
-    clusters are sorted by the distance of their voxel's centre from ``origin`` (front
-    to back).
-
-    Args:
-        pts: ``(P, 3) float32`` points, metres (world frame).
-        origin: ``(3,)`` the reference camera centre, metres.
-        min_m: smallest voxel edge of a cluster, metres.
-        angle_rad: cluster voxel edge over distance.
-        group_factor: group voxel edge over cluster voxel edge.
-        max_points: most points of a cluster (a fuller voxel is split in runs).
-    """
-    if len(pts) == 0:
-        z3, z1 = np.zeros((0, 3), np.float64), np.zeros(0, np.int64)
-        return Clusters(pts, z3, z3, z1, z1, z1, 0)
-    rel = pts.astype(np.float64) - np.asarray(origin, np.float64)
-    d = np.sqrt((rel**2).sum(axis=1))
-    fine, fine_d = _voxels(rel, d, min_m, angle_rad)
-    coarse, coarse_d = _voxels(rel, d, min_m * group_factor, angle_rad * group_factor)
-    order = np.lexsort((*fine.T[::-1], fine_d, *coarse.T[::-1], coarse_d))
-    keys = np.concatenate([coarse[order], fine[order]], axis=1)
-    runs = _runs(keys)
-    counts = np.diff(np.append(runs, len(keys)))
-    # split runs longer than max_points
-    pieces = np.maximum(1, -(-counts // max_points))
-    within = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
-    c_start = np.append(np.repeat(runs, pieces) + within * max_points, len(keys))
-    g_start = np.append(_runs(keys[:, :4]), len(keys))
-    out = np.ascontiguousarray(pts[order])
-    c_ctr, c_ext = _boxes(out, c_start)
-    g_ctr, g_ext = _boxes(out, g_start)
-    # depth-first nodes: each group, then its clusters
-    n_c, n_g = len(c_start) - 1, len(g_start) - 1
-    g_of = np.searchsorted(g_start, c_start[:-1], side="right") - 1  # group of each cluster
-    per_g = np.bincount(g_of, minlength=n_g)
-    g_node = np.cumsum(per_g + 1) - (per_g + 1)  # node index of each group
-    c_node = g_node[g_of] + 1 + (np.arange(n_c) - np.repeat(np.cumsum(per_g) - per_g, per_g))
-    k = n_c + n_g
-    ctr, ext = np.zeros((k, 3)), np.zeros((k, 3))
-    skip, first, stop = (np.zeros(k, np.int64) for _ in range(3))
-    ctr[g_node], ext[g_node], skip[g_node] = g_ctr, g_ext, g_node + per_g + 1
-    ctr[c_node], ext[c_node], skip[c_node] = c_ctr, c_ext, c_node + 1
-    first[c_node], stop[c_node] = c_start[:-1], c_start[1:]
-    return Clusters(out, ctr, ext, skip, first, stop, n_c)
-
-
 @numba.njit(parallel=True, cache=True, fastmath=False)
 def splat_clusters(
     pts: NDArray[np.float32],
@@ -232,8 +109,8 @@ def splat_clusters(
 
     Leaves of fewer than ``min_test`` points are splatted without the occlusion test.
     The tree of boxes (``ctr``, ``ext``, ``skip``, ``first``, ``stop``) is that of
-    :class:`Clusters`. A splat's covered cells lie in the ``side x side`` block whose
-    top-left cell is ``(floor(v - s/2) + 1, ceil(u - s/2))``;
+    :class:`~stereoloc_gym.fast.clusters.Clusters`. A splat's covered cells lie in the
+    ``side x side`` block whose top-left cell is ``(floor(v - s/2) + 1, ceil(u - s/2))``;
     ``block_start``/``block_cells`` list the sampled cells of every such block (keys
     offset by ``side``), and each is checked against the exact coverage rule.
     ``cell_keys``: the sampled cells' ``row * grid_w + col``, sorted; ``cell_order``:
