@@ -210,6 +210,8 @@ def metric_table(tag: str, runs: Sequence[Run]) -> Table:
         "machine of the run; with replay, the first method of a sequence and trial also "
         "rendered and matched its frames)."
     ]
+    total = sum(r.wall_time_s for r in runs if math.isfinite(r.wall_time_s))
+    notes.append(f"The table's {len(runs)} runs: {total / 3600:.2f} h of cell wall time.")
     return Table(header, rows, [""] * len(rows), notes, left=(0, 1))
 
 
