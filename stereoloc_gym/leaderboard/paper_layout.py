@@ -94,6 +94,17 @@ def _ok(row: dict) -> bool:
     return row.get("status") == "ok" and isinstance(row.get("summary"), dict)
 
 
+def is_ok_run(row: dict) -> bool:
+    """Whether a results row is an ok cell with a summary."""
+    return _ok(row)
+
+
+def pair_key(row: dict) -> tuple:
+    """What pairs runs across methods: scenario, sequence (``world.seed``,
+    ``route.seed`` overrides) and trial (seed)."""
+    return _pair_key(row, _flat(row))
+
+
 def _params(row: dict) -> list[str]:
     p = row.get("optimizer_params") or {}
     return [f"{k}={json.dumps(v, sort_keys=True).strip(chr(34))}" for k, v in sorted(p.items())]

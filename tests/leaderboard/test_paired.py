@@ -1,0 +1,74 @@
+"""Paired tests across groups of a results file (stereoloc_gym.leaderboard.paired)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.leaderboard.paired import Side, compare, main, paired_table
+
+TRACKING = Path(__file__).parents[2] / "leaderboard" / "paper" / "tracking" / "results.jsonl"
+
+
+def _row(group, opt, world, seed, err, status="ok"):
+    return {
+        "cell_id": f"{group}.{opt}.{world}.{seed}",
+        "status": status,
+        "group": group,
+        "optimizer": opt,
+        "scenario": "urban_grid",
+        "seed": seed,
+        "overrides": {"world": {"seed": world}, "route": {"seed": 1}},
+        "summary": {"capped_mean_translation_m": err} if status == "ok" else None,
+    }
+
+
+def _rows():
+    rows = []
+    for w in (1, 2):
+        for s in (0, 1):
+            rows.append(_row(f"t3-seq{w}", "pf", w, s, 0.1 * w + 0.01 * s))
+            rows.append(_row(f"ab-seq{w}-wide", "mpml", w, s, 0.1 * w + 0.01 * s - 0.05))
+    rows.append(_row("ab-seq3-wide", "mpml", 3, 0, 0.0))  # no pf run to pair with
+    rows.append(_row("t3-seq3", "pf", 3, 0, 0.0, status="failed"))
+    return rows
+
+
+def test_sides_pair_by_sequence_and_trial_across_groups():
+    c = compare(_rows(), Side.parse("ab-*-wide:mpml"), Side.parse("t3-*:pf"))
+    assert c.pairs == 4 and c.a_better == 4
+    assert c.mean_a == pytest.approx(c.mean_b - 0.05)
+    assert c.p == pytest.approx(2 / 16)  # the smallest p with 4 pairs
+    table = paired_table([c, compare(_rows(), Side("t3-*", "pf"), Side("t3-*", "pf"))])
+    assert table.rows[1][-2:] == ["1", "1"]  # A against itself: no difference
+
+
+def test_on_the_committed_d1_runs_mpml_against_pf():
+    """The D1 results file: all 12 sequence-trial pairs, PF ahead in each."""
+    rows = [json.loads(line) for line in TRACKING.read_text().splitlines() if line.strip()]
+    c = compare(rows, Side.parse("t3-D1-*:mpml"), Side.parse("t3-D1-*:pf"))
+    assert c.pairs == 12 and c.a_better == 0
+    assert c.p == pytest.approx(2 / 4096)
+    assert c.mean_a > 1.0 > 0.5 > c.mean_b
+
+
+def test_bad_sides_are_named():
+    with pytest.raises(InvalidValueError, match="GROUP_PATTERN:OPTIMIZER"):
+        Side.parse("t3-D1-*")
+    with pytest.raises(InvalidValueError, match="no ok runs"):
+        compare(_rows(), Side("t3-*", "apf"), Side("t3-*", "pf"))
+    with pytest.raises(InvalidValueError, match="share no sequence"):
+        compare(_rows(), Side("ab-seq3-*", "mpml"), Side("t3-seq1", "pf"))
+
+
+def test_cli_prints_the_table(tmp_path, capsys):
+    path = tmp_path / "results.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in _rows()))
+    assert main([str(path), "ab-*-wide:mpml", "t3-*:pf"]) == 0
+    out = capsys.readouterr().out
+    assert "| ab-\\*-wide:mpml | t3-\\*:pf | 4 |" in out and "4 of 4" in out
+    with pytest.raises(SystemExit):
+        main([str(path), "ab-*-wide:mpml"])
