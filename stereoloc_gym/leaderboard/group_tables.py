@@ -39,7 +39,7 @@ PAPER_TABLES: dict[str, str] = {
     "table5": "Table 5 — MPML vs SPSL",
     "table6": "Table 6 — MPML vs SPSL",
     "ablation": "Ablations — what decides MPML vs PF (PF and APF without odometry; the "
-    "paper-faithful MPML with the odometry anchor)",
+    "paper-faithful MPML with the odometry anchor; MPML's swarm size and budget)",
     "tracking_calib": "What a calibration error costs the tracker (true vs calibrated "
     "vehicle_T_camera)",
 }
