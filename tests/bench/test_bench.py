@@ -266,16 +266,38 @@ def test_paper_suite_shape():
     assert {c.optimizer for c in cells if "table3" in c.tables} == both
     assert all({"table5", "table6"} <= set(c.tables) for c in cells if "table3" in c.tables)
     assert all(c.overrides["cost"]["backend"] == "fast" for c in cells)  # tracking tables
-    # the ablations, on D1's sequences: PF/APF without odometry; mpml_paper with it
+    # the ablations, on D1's sequences (and one on missing_gps): PF/APF without
+    # odometry; mpml_paper with it; both MPMLs with 25 particles; ours at 4x the
+    # budget; MPML and PF on exact depth
     ab = [c for c in cells if "ablation" in c.tables]
-    assert seqs("ablation") == {"D1": seqs("table3")["D1"]}
-    assert {(c.optimizer, json.dumps(c.optimizer_params, sort_keys=True)) for c in ab} == {
-        ("pf", '{"motion_model": "random_walk"}'),
-        ("apf", '{"motion_model": "random_walk"}'),
-        ("mpml_paper", '{"prediction": "odometry"}'),
+    assert {c.dataset for c in ab} == {"D1", "missing_gps"}
+    d1 = [c for c in ab if c.dataset == "D1"]
+    assert {((c.overrides["world"]["seed"], c.overrides["route"]["seed"]),
+             c.overrides["episode_frames"]) for c in d1} == seqs("table3")["D1"]  # fmt: skip
+    wide = '{"particles_predicted": 10, "particles_previous": 15}'
+
+    def variant(c) -> tuple:
+        params = json.dumps(c.optimizer_params, sort_keys=True)
+        stereo = c.overrides.get("stereo", {}).get("mode")
+        return (c.dataset, c.optimizer, params, c.overrides["tracker"].get("budget"), stereo)
+
+    assert {variant(c) for c in ab} == {
+        ("D1", "pf", '{"motion_model": "random_walk"}', None, None),
+        ("D1", "apf", '{"motion_model": "random_walk"}', None, None),
+        ("D1", "mpml_paper", '{"prediction": "odometry"}', None, None),
+        ("D1", "mpml", wide, None, None),
+        ("D1", "mpml_paper", wide, None, None),
+        ("D1", "mpml", "{}", 1000, None),
+        ("D1", "mpml", "{}", None, "noise_model"),
+        ("D1", "pf", "{}", None, "noise_model"),
+        ("missing_gps", "mpml", wide, None, None),
     }
+    exact = [c for c in ab if c.overrides.get("stereo", {}).get("mode") == "noise_model"]
+    assert {(c.overrides["stereo"]["noise_px"], c.overrides["stereo"]["dropout"])
+            for c in exact} == {(0.0, 0.0)}  # fmt: skip
     t4 = [c for c in cells if "table4" in c.tables]
     assert {c.scenario for c in t4} == {"missing_gps"}
+    assert {c.optimizer for c in t4} == {"mpml", "mpml_paper", "pf", "apf", "spsl"}
     o = t4[0].overrides
     assert o["outages"]["periodic_on_frames"] == o["outages"]["periodic_off_frames"] == 5
     assert o["tracker"]["bootstrap_frames"] == 5
