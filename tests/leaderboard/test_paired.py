@@ -10,7 +10,7 @@ import pytest
 from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.leaderboard.paired import Side, compare, main, paired_table
 
-TRACKING = Path(__file__).parents[2] / "leaderboard" / "paper" / "tracking" / "results.jsonl"
+PAPER = Path(__file__).parents[2] / "leaderboard" / "paper" / "results.jsonl"
 
 
 def _row(group, opt, world, seed, err, status="ok"):
@@ -47,8 +47,8 @@ def test_sides_pair_by_sequence_and_trial_across_groups():
 
 
 def test_on_the_committed_d1_runs_mpml_against_pf():
-    """The D1 results file: all 12 sequence-trial pairs, PF ahead in each."""
-    rows = [json.loads(line) for line in TRACKING.read_text().splitlines() if line.strip()]
+    """The paper suite's results file: all 12 D1 sequence-trial pairs, PF ahead in each."""
+    rows = [json.loads(line) for line in PAPER.read_text().splitlines() if line.strip()]
     c = compare(rows, Side.parse("t3-D1-*:mpml"), Side.parse("t3-D1-*:pf"))
     assert c.pairs == 12 and c.a_better == 0
     assert c.p == pytest.approx(2 / 4096)
