@@ -11,7 +11,6 @@ it, which component was the largest at that first frame. It needs the run's own
 from __future__ import annotations
 
 import argparse
-import fnmatch
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ import numpy as np
 from stereoloc_gym.bench import results as results_io
 from stereoloc_gym.evaluation.axes import AxisErrors, axis_errors
 from stereoloc_gym.leaderboard.group_tables import table_md
+from stereoloc_gym.leaderboard.stats import method_label, ok_rows_in_groups
 from stereoloc_gym.leaderboard.tables import Table, fmt
 
 _AXES = ("along_m", "cross_m", "up_m")
@@ -37,14 +37,8 @@ class _Acc:
     lost_yaw: list[float] = field(default_factory=list)
 
 
-def _method(row: dict) -> str:
-    params = row.get("optimizer_params") or {}
-    return " · ".join([str(row.get("optimizer"))] + [f"{k}={v}" for k, v in sorted(params.items())])
-
-
 def _cell_errors(run_dir: Path, cell_id: str) -> AxisErrors | None:
-    est = run_dir / "trajectories" / f"{cell_id}.est.tum"
-    gt = run_dir / "trajectories" / f"{cell_id}.gt.tum"
+    est, gt = results_io.trajectory_paths(run_dir, cell_id)
     if not (est.exists() and gt.exists()):
         return None
     return axis_errors(results_io.read_tum(est).poses(), results_io.read_tum(gt).poses())
@@ -63,10 +57,7 @@ def axis_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: floa
     steps = results_io.read_steps(run_dir) if (run_dir / "steps.jsonl").exists() else {}
     acc: dict[tuple[str, str], _Acc] = {}
     missing = 0
-    for r in rows:
-        if r.get("status") != "ok" or not any(fnmatch.fnmatch(str(r.get("group")), g)
-                                               for g in groups):  # fmt: skip
-            continue
+    for r in ok_rows_in_groups(rows, groups):
         cid = str(r["cell_id"])
         err = _cell_errors(run_dir, cid)
         recs = steps.get(cid)
@@ -79,7 +70,7 @@ def axis_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: floa
         holds = mode.copy()
         if beyond.size:
             holds[beyond[0] :] = False
-        a = acc.setdefault((str(r.get("dataset") or "—"), _method(r)), _Acc())
+        a = acc.setdefault((str(r.get("dataset") or "—"), method_label(r)), _Acc())
         a.runs += 1
         a.frames += int(holds.sum())
         for k in a.sq:

@@ -15,7 +15,6 @@ there) and prints a table. It needs the run's ``trajectories/`` and ``steps.json
 from __future__ import annotations
 
 import argparse
-import fnmatch
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ from numpy.typing import NDArray
 from stereoloc_gym.bench import results as results_io
 from stereoloc_gym.bench.replay_cache import replay_env
 from stereoloc_gym.leaderboard.group_tables import table_md
+from stereoloc_gym.leaderboard.stats import method_label, ok_rows_in_groups
 from stereoloc_gym.leaderboard.tables import Table, fmt
 
 #: Offsets of the cost profile through the truth, metres: along the road, across it.
@@ -97,10 +97,7 @@ def lost_frames(
     rows = results_io.read_results(run_dir)
     steps = results_io.read_steps(run_dir)
     out = []
-    for r in rows:
-        if r.get("status") != "ok" or not any(fnmatch.fnmatch(str(r.get("group")), g)
-                                               for g in groups):  # fmt: skip
-            continue
+    for r in ok_rows_in_groups(rows, groups):
         cid = str(r["cell_id"])
         recs = steps.get(cid) or []
         lost = [
@@ -109,9 +106,9 @@ def lost_frames(
         if not lost:
             continue
         f = int(lost[0])
-        traj = run_dir / "trajectories"
-        est = results_io.read_tum(traj / f"{cid}.est.tum").poses()
-        gt = results_io.read_tum(traj / f"{cid}.gt.tum").poses()
+        est_path, gt_path = results_io.trajectory_paths(run_dir, cid)
+        est = results_io.read_tum(est_path).poses()
+        gt = results_io.read_tum(gt_path).poses()
         env = replay_env(str(r["scenario"]), r.get("overrides") or {}, int(r["seed"]),
                          run_dir / ".replay")  # fmt: skip
         try:
@@ -126,8 +123,7 @@ def lost_frames(
             cross = problem.cost(_shifted(T_true, 1, CROSS_M))
         finally:
             env.close()
-        params = r.get("optimizer_params") or {}
-        method = " · ".join([str(r["optimizer"])] + [f"{k}={v}" for k, v in sorted(params.items())])
+        method = method_label(r)
         err = float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
         ds = str(r.get("dataset") or "—")
         out.append(LostFrame(cid, method, ds, f, err, float(c[0]), float(c[1]),

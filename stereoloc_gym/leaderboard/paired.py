@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -27,7 +26,7 @@ import numpy as np
 from stereoloc_gym.bench import results as results_io
 from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.leaderboard.group_tables import table_md
-from stereoloc_gym.leaderboard.paper_layout import TEST_METRIC, is_ok_run, pair_key
+from stereoloc_gym.leaderboard.paper_layout import TEST_METRIC, is_ok_run, pair_key, paired_arrays
 from stereoloc_gym.leaderboard.stats import _num, holm, paired_permutation_p
 from stereoloc_gym.leaderboard.tables import Table, fmt
 
@@ -87,12 +86,10 @@ def compare(rows: Sequence[dict], a: Side, b: Side, metric: str = TEST_METRIC) -
     for side, v in ((a, va), (b, vb)):
         if not v:
             raise InvalidValueError(f"comparison side {side}: no ok runs in the results")
-    keys = sorted(k for k in va.keys() & vb.keys() if math.isfinite(va[k]) and math.isfinite(vb[k]))
-    if not keys:
+    x, y = paired_arrays(va, vb)
+    if not x.size:
         raise InvalidValueError(f"{a} and {b} share no sequence and trial with a finite {metric}")
-    x = np.array([va[k] for k in keys])
-    y = np.array([vb[k] for k in keys])
-    return Paired(a, b, len(keys), float(x.mean()), float(y.mean()), int(np.sum(x < y)),
+    return Paired(a, b, x.size, float(x.mean()), float(y.mean()), int(np.sum(x < y)),
                   paired_permutation_p(x, y))  # fmt: skip
 
 

@@ -243,6 +243,15 @@ def comparisons(ms: Sequence[Method]) -> list[tuple[Method, Method]]:
     return pairs
 
 
+def paired_arrays(va: dict[tuple, float], vb: dict[tuple, float]) -> tuple[np.ndarray, np.ndarray]:
+    """``(n,) float64`` each: the values of the pair keys both have, finite on both
+    sides, in key order."""
+    keys = sorted(k for k in va.keys() & vb.keys() if math.isfinite(va[k]) and math.isfinite(vb[k]))
+    return np.array([va[k] for k in keys], dtype=np.float64), np.array(
+        [vb[k] for k in keys], dtype=np.float64
+    )
+
+
 def paired_table(runs: Sequence[Run]) -> Table:
     """Per data set and tested pair: the paired sign-flip test on each run's capped mean
     translation error, paired by sequence and trial; Holm-corrected within a data
@@ -252,15 +261,11 @@ def paired_table(runs: Sequence[Run]) -> Table:
     for d, ms in by_dataset(runs).items():
         out = []
         for a, b in comparisons(ms):
-            va, vb = a.by_key(TEST_METRIC), b.by_key(TEST_METRIC)
-            keys = sorted(k for k in va.keys() & vb.keys()
-                          if math.isfinite(va[k]) and math.isfinite(vb[k]))  # fmt: skip
-            x = np.array([va[k] for k in keys])
-            y = np.array([vb[k] for k in keys])
-            p = paired_permutation_p(x, y) if keys else math.nan
-            diff = float((x - y).mean()) if keys else math.nan
-            out.append([d, a.name, b.name, str(len(keys)), fmt(diff),
-                        f"{int(np.sum(x < y))} of {len(keys)}", p])  # fmt: skip
+            x, y = paired_arrays(a.by_key(TEST_METRIC), b.by_key(TEST_METRIC))
+            p = paired_permutation_p(x, y) if x.size else math.nan
+            diff = float((x - y).mean()) if x.size else math.nan
+            out.append([d, a.name, b.name, str(x.size), fmt(diff),
+                        f"{int(np.sum(x < y))} of {x.size}", p])  # fmt: skip
         adj = holm([r[-1] if math.isfinite(r[-1]) else 1.0 for r in out]) if out else []
         for r, pa in zip(out, adj, strict=True):
             rows.append(r[:-1] + [_p(r[-1]), _p(pa)])

@@ -4,11 +4,12 @@ with the best, Holm-corrected.
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 import json
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,6 +44,20 @@ def table_tags(row: dict) -> list[str]:
     if isinstance(tags, list) and tags:
         return sorted({str(t) for t in tags if t})
     return [str(row["table"])] if row.get("table") else []
+
+
+def ok_rows_in_groups(rows: Sequence[dict], groups: Sequence[str]) -> Iterator[dict]:
+    """The ok rows whose group matches one of the fnmatch patterns ``groups``."""
+    for r in rows:
+        if r.get("status") == "ok" and any(fnmatch.fnmatch(str(r.get("group")), g)
+                                           for g in groups):  # fmt: skip
+            yield r
+
+
+def method_label(row: dict) -> str:
+    """``optimizer · key=value ...``: the optimizer and its parameters (sorted)."""
+    params = row.get("optimizer_params") or {}
+    return " · ".join([str(row.get("optimizer"))] + [f"{k}={v}" for k, v in sorted(params.items())])
 
 
 #: How the leaderboard describes a map a log scenario built from its own drive.
