@@ -12,6 +12,11 @@ which cell each process holds:
   up, replay rendering included) has its process killed and is recorded failed with
   ``"timed out after S s"``; it is not retried (``--retry-failed`` reruns it).
 
+With a replay cache, the first cell of each episode not yet rendered starts first
+(:func:`replay_order`), so the renderings run side by side, and a worker never takes a
+cell whose episode another worker is rendering (:func:`next_cell`): it takes the next
+cell that does not wait, or waits itself, instead of rendering the same episode twice.
+
 The parent alone writes results (through the ``on_result`` callback), so a killed bench
 loses no finished row. Ray runs (:func:`_run_ray`) give each task its own worker
 process, retry a task whose worker died once (``max_retries=1``) and apply the same
@@ -21,6 +26,7 @@ flight than the cluster has CPUs).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -28,6 +34,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from stereoloc_gym.bench.suites import Cell
@@ -94,6 +101,89 @@ def _death_text(exitcode: int | None) -> str:
 
 
 # --------------------------------------------------------------------------- local
+
+
+def replay_paths(cells: list[Cell], replay_dir: str | None) -> dict[str, Path | None]:
+    """The replay directory each cell runs from (``None``: rendered live, a scenario
+    that replays a log already, or one that does not load, which its worker reports).
+
+    Args:
+        cells: the cells.
+        replay_dir: the replay cache directory, or ``None`` for live episodes.
+
+    Returns:
+        ``{cell_id: path or None}``; cells of one (sensor content, seed) share a path.
+    """
+    from stereoloc_gym.bench.replay_cache import cached_episode_dir
+    from stereoloc_gym.config.loading import load_scenario
+
+    out: dict[str, Path | None] = {}
+    if replay_dir is None:
+        return {c.cell_id: None for c in cells}
+    loaded: dict[str, Any] = {}
+    for c in cells:
+        key = json.dumps([c.scenario_ref, c.overrides], sort_keys=True, default=str)
+        if key not in loaded:
+            try:
+                loaded[key] = load_scenario(c.scenario_ref, **c.overrides)
+            except StereoLocError:
+                loaded[key] = None
+        scn = loaded[key]
+        if scn is None or scn.world.kind == "log":
+            out[c.cell_id] = None
+        else:
+            out[c.cell_id] = cached_episode_dir(replay_dir, scn, c.seed)
+    return out
+
+
+def _rendered(path: Path | None) -> bool:
+    return path is None or (path / "manifest.json").is_file()
+
+
+def replay_order(cells: list[Cell], replays: dict[str, Path | None]) -> list[Cell]:
+    """``cells`` with the first cell of each replay not yet rendered moved to the front
+    (in their order), then the rest in their order: the renderings start first, side
+    by side on the workers, and the cells that replay them follow.
+
+    Args:
+        cells: the cells, in suite order.
+        replays: :func:`replay_paths` of the cells.
+
+    Returns:
+        A new list; ``cells`` is not changed.
+    """
+    seen: set[Path] = set()
+    first: list[Cell] = []
+    rest: list[Cell] = []
+    for c in cells:
+        path = replays[c.cell_id]
+        if path is not None and path not in seen and not _rendered(path):
+            seen.add(path)
+            first.append(c)
+        else:
+            rest.append(c)
+    return first + rest
+
+
+def next_cell(
+    todo: list[Cell], replays: dict[str, Path | None], rendering: set[Path | None]
+) -> Cell | None:
+    """Remove and return the first cell of ``todo`` that does not wait for a replay
+    another worker is rendering (it would render the same episode a second time).
+
+    Args:
+        todo: the cells left, in order (the chosen one is removed from it).
+        replays: :func:`replay_paths` of the cells.
+        rendering: the replay paths of the cells the busy workers hold.
+
+    Returns:
+        The cell, or ``None`` when every cell left waits for a rendering under way.
+    """
+    for i, c in enumerate(todo):
+        path = replays[c.cell_id]
+        if path is None or path not in rendering or _rendered(path):
+            return todo.pop(i)
+    return None
 
 
 def _worker_main(conn: Any, threads: int) -> None:
@@ -169,7 +259,8 @@ def _run_pool(
 
     ctx = mp.get_context("spawn")
     threads = max(1, (os.cpu_count() or 1) // workers)
-    todo = deque(cells)
+    replays = replay_paths(cells, replay_dir)
+    todo = replay_order(cells, replays)
     deaths: dict[str, int] = {}
     pool: list[_Worker] = []
 
@@ -211,16 +302,25 @@ def _run_pool(
         else:
             start(cell)  # once more, in a fresh process
 
+    def take() -> Cell | None:
+        rendering = {replays[w.cell.cell_id] for w in pool if w.cell is not None}
+        return next_cell(todo, replays, rendering)
+
     try:
         while todo or pool:
             for w in [w for w in pool if w.cell is None]:
-                if todo and w.process.is_alive():
-                    give(w, todo.popleft())
-                else:
+                cell = take() if todo and w.process.is_alive() else None
+                if cell is not None:
+                    give(w, cell)
+                elif not (todo and w.process.is_alive()):
                     w.stop(kill=False)
                     pool.remove(w)
+                # else: every cell left needs a replay another worker is rendering
             while todo and len(pool) < workers:
-                start(todo.popleft())
+                cell = take()
+                if cell is None:
+                    break
+                start(cell)
             if not pool:
                 break
             now = time.monotonic()

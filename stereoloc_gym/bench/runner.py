@@ -90,6 +90,9 @@ def run_suite(
     rendered once into ``out_dir/.replay/`` and every optimizer cell of it runs from
     that log; the results equal live episodes bit for bit
     (:mod:`stereoloc_gym.bench.replay_cache`). An edited scenario is rendered again.
+    The episodes to render start first, side by side, and no episode is rendered by two
+    workers at once (:func:`~stereoloc_gym.bench.executors.replay_order`); rows are
+    appended in the order cells finish.
 
     Args:
         suite: a :class:`Suite`, a shipped suite name or a path.

@@ -113,3 +113,55 @@ def test_key_follows_the_world_file_and_a_city_model_replays(tmp_path):
         assert obs["mask"].any()
     finally:
         env.close()
+
+
+def _tiny_cells(tmp_path, seeds="[0, 1]"):
+    from stereoloc_gym.bench.content import keyed_cells
+    from stereoloc_gym.bench.suites import expand_cells, load_suite
+
+    suite = tmp_path / "tiny.toml"
+    suite.write_text(SUITE.replace("seeds = [0]", f"seeds = {seeds}"))
+    return suite, keyed_cells(expand_cells(load_suite(suite)))
+
+
+def test_renderings_start_first_and_no_episode_is_rendered_twice(tmp_path):
+    from stereoloc_gym.bench.executors import next_cell, replay_order, replay_paths
+
+    _, cells = _tiny_cells(tmp_path)
+    replays = replay_paths(cells, str(tmp_path / ".replay"))
+    by_seed = {c.seed: replays[c.cell_id] for c in cells}
+    assert len(cells) == 4 and len(set(by_seed.values())) == 2
+    assert all(replays[c.cell_id] == by_seed[c.seed] for c in cells)
+    assert replay_paths(cells, None) == {c.cell_id: None for c in cells}
+
+    order = replay_order(cells, replays)
+    assert sorted(c.cell_id for c in order) == sorted(c.cell_id for c in cells)
+    assert {order[0].seed, order[1].seed} == {0, 1}  # one rendering per episode first
+    assert [c.cell_id for c in order[2:]] == [c.cell_id for c in cells if c not in order[:2]]
+
+    todo = [c for c in order if c.seed == 0]
+    s0 = by_seed[0]
+    assert next_cell(todo, replays, {s0}) is None  # wait: another worker renders it
+    assert len(todo) == 2
+    mixed = list(order[2:])  # one cell of each seed left
+    got = next_cell(mixed, replays, {s0})
+    assert got is not None and got.seed == 1 and [c.seed for c in mixed] == [0]
+    s0.mkdir(parents=True)
+    (s0 / "manifest.json").write_text("{}")  # rendered: the cells of s0 may go
+    assert next_cell(todo, replays, {s0}) is not None and len(todo) == 1
+    assert replay_order(cells, replays)[0].seed == 1  # only s1 is still to render
+
+
+def test_two_workers_on_one_episode_equal_one_worker(tmp_path):
+    suite, _ = _tiny_cells(tmp_path, seeds="[0]")
+    one = _rows(run_suite(suite, tmp_path / "one", progress=False, workers=1))
+    two = _rows(run_suite(suite, tmp_path / "two", progress=False, workers=2))
+    assert one.keys() == two.keys() and len(one) == 2
+    for cid, row in one.items():
+        assert row["status"] == two[cid]["status"] == "ok"
+        a = {k: v for k, v in row["summary"].items() if k not in VOLATILE}
+        b = {k: v for k, v in two[cid]["summary"].items() if k not in VOLATILE}
+        assert a == b
+    assert [p.name for p in (tmp_path / "two" / ".replay").iterdir()] == [
+        p.name for p in (tmp_path / "one" / ".replay").iterdir()
+    ]
