@@ -266,11 +266,19 @@ def test_paper_suite_shape():
     assert {c.optimizer for c in cells if "table3" in c.tables} == both
     assert all({"table5", "table6"} <= set(c.tables) for c in cells if "table3" in c.tables)
     assert all(c.overrides["cost"]["backend"] == "fast" for c in cells)  # tracking tables
-    # the ablations, on D1's sequences (and one on missing_gps): PF/APF without
-    # odometry; mpml_paper with it; both MPMLs with 25 particles; ours at 4x the
-    # budget; MPML and PF on exact depth
+    # the ablations, on D1's sequences (and ours with 25 particles on D2, D3 and
+    # missing_gps): PF/APF without odometry; mpml_paper with it; both MPMLs with 25
+    # particles; ours at 4x the budget; MPML and PF on exact depth
     ab = [c for c in cells if "ablation" in c.tables]
-    assert {c.dataset for c in ab} == {"D1", "missing_gps"}
+    assert {c.dataset for c in ab} == {"D1", "D2", "D3", "missing_gps"}
+    for ds in ("D2", "D3"):  # on every sequence of Table 3, with its sensor content
+        t3 = {(c.group.removeprefix("t3-"), c.seed): c for c in cells
+              if "table3" in c.tables and c.dataset == ds and c.optimizer == "mpml"}  # fmt: skip
+        wide_ds = {(c.group.removeprefix("ab-").removesuffix("-mpml-25-particles"), c.seed): c
+                   for c in ab if c.dataset == ds}  # fmt: skip
+        assert wide_ds.keys() == t3.keys()
+        for k, c in wide_ds.items():
+            assert c.overrides == t3[k].overrides
     d1 = [c for c in ab if c.dataset == "D1"]
     assert {((c.overrides["world"]["seed"], c.overrides["route"]["seed"]),
              c.overrides["episode_frames"]) for c in d1} == seqs("table3")["D1"]  # fmt: skip
@@ -290,6 +298,8 @@ def test_paper_suite_shape():
         ("D1", "mpml", "{}", 1000, None),
         ("D1", "mpml", "{}", None, "noise_model"),
         ("D1", "pf", "{}", None, "noise_model"),
+        ("D2", "mpml", wide, None, None),
+        ("D3", "mpml", wide, None, None),
         ("missing_gps", "mpml", wide, None, None),
     }
     exact = [c for c in ab if c.overrides.get("stereo", {}).get("mode") == "noise_model"]
