@@ -274,11 +274,25 @@ def test_paper_suite_shape():
     for ds in ("D2", "D3"):  # on every sequence of Table 3, with its sensor content
         t3 = {(c.group.removeprefix("t3-"), c.seed): c for c in cells
               if "table3" in c.tables and c.dataset == ds and c.optimizer == "mpml"}  # fmt: skip
-        wide_ds = {(c.group.removeprefix("ab-").removesuffix("-mpml-25-particles"), c.seed): c
-                   for c in ab if c.dataset == ds}  # fmt: skip
+        tail = "-mpml-25-particles"
+        wide_ds = {(c.group.removeprefix("ab-").removesuffix(tail), c.seed): c
+                   for c in ab if c.dataset == ds and c.group.endswith(tail)}  # fmt: skip
         assert wide_ds.keys() == t3.keys()
         for k, c in wide_ds.items():
             assert c.overrides == t3[k].overrides
+    # D3 with a yaw box of 45 deg/s: every method and our 25-particle MPML, otherwise
+    # Table 3's cells (the same sensor content, so the same replays)
+    yaw = [c for c in ab if c.overrides["tracker"].get("max_yaw_rate_dps") is not None]
+    assert {c.dataset for c in yaw} == {"D3"} and len(yaw) == 3 * 3 * 6
+    assert {c.overrides["tracker"]["max_yaw_rate_dps"] for c in yaw} == {45.0}
+    t3_d3 = {(c.overrides["world"]["seed"], c.seed): c for c in cells
+             if "table3" in c.tables and c.dataset == "D3"}  # fmt: skip
+    for c in yaw:
+        ref = t3_d3[(c.overrides["world"]["seed"], c.seed)].overrides
+        assert {k: v for k, v in c.overrides.items() if k != "tracker"} == {
+            k: v for k, v in ref.items() if k != "tracker"
+        }
+    assert {c.optimizer for c in yaw} == both
     d1 = [c for c in ab if c.dataset == "D1"]
     assert {((c.overrides["world"]["seed"], c.overrides["route"]["seed"]),
              c.overrides["episode_frames"]) for c in d1} == seqs("table3")["D1"]  # fmt: skip
@@ -300,6 +314,7 @@ def test_paper_suite_shape():
         ("D1", "pf", "{}", None, "noise_model"),
         ("D2", "mpml", wide, None, None),
         ("D3", "mpml", wide, None, None),
+        *(("D3", o, "{}", None, None) for o in both),
         ("missing_gps", "mpml", wide, None, None),
     }
     exact = [c for c in ab if c.overrides.get("stereo", {}).get("mode") == "noise_model"]
