@@ -62,10 +62,21 @@ class Side:
         return f"{self.pattern}:{self.optimizer}"
 
 
+#: summary metrics where a larger value is the better one (recall, shares, success).
+HIGHER_IS_BETTER = ("recall_", "share_", "success")
+
+
+def higher_is_better(metric: str) -> bool:
+    """Whether a larger value of the summary ``metric`` is the better one (recall at a
+    threshold, a share of frames, success); every other metric is an error or a cost."""
+    return metric.startswith(HIGHER_IS_BETTER)
+
+
 @dataclass(frozen=True)
 class Paired:
     """A paired comparison: ``pairs`` runs of each side, their means (the metric's
-    unit), how often A's value was the smaller, and the two-sided p."""
+    unit), how often A's value was the better one (the smaller, or the larger for
+    :func:`higher_is_better` metrics), and the two-sided p."""
 
     a: Side
     b: Side
@@ -89,7 +100,8 @@ def compare(rows: Sequence[dict], a: Side, b: Side, metric: str = TEST_METRIC) -
     x, y = paired_arrays(va, vb)
     if not x.size:
         raise InvalidValueError(f"{a} and {b} share no sequence and trial with a finite {metric}")
-    return Paired(a, b, x.size, float(x.mean()), float(y.mean()), int(np.sum(x < y)),
+    better = int(np.sum(x > y)) if higher_is_better(metric) else int(np.sum(x < y))
+    return Paired(a, b, x.size, float(x.mean()), float(y.mean()), better,
                   paired_permutation_p(x, y))  # fmt: skip
 
 

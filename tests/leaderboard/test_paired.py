@@ -46,6 +46,19 @@ def test_sides_pair_by_sequence_and_trial_across_groups():
     assert table.rows[1][-2:] == ["1", "1"]  # A against itself: no difference
 
 
+def test_better_follows_the_metric_direction():
+    """A recall is better when larger: the count flips, the p and the means do not."""
+    rows = _rows()
+    for r in rows:
+        if r["summary"]:
+            r["summary"]["recall_0.5m_5deg"] = 1.0 - r["summary"]["capped_mean_translation_m"]
+    err = compare(rows, Side.parse("ab-*-wide:mpml"), Side.parse("t3-*:pf"))
+    rec = compare(rows, Side.parse("ab-*-wide:mpml"), Side.parse("t3-*:pf"), "recall_0.5m_5deg")
+    assert err.a_better == rec.a_better == 4  # mpml has the smaller error, the larger recall
+    assert rec.p == pytest.approx(err.p)
+    assert rec.mean_a == pytest.approx(rec.mean_b + 0.05)
+
+
 def test_on_the_committed_d1_runs_mpml_against_pf():
     """The paper suite's results file: all 12 D1 sequence-trial pairs, PF ahead in each."""
     rows = [json.loads(line) for line in PAPER.read_text().splitlines() if line.strip()]
