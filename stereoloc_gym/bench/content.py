@@ -9,7 +9,8 @@ The *content* of a cell is that plus:
   key after overrides, its path excluded), of the bytes of every file it names
   (``world.mesh_file``, ``world.cityjson_file``, ``map.file``, ``rig.calibration_file``,
   ``log.poses_file`` and every file under the ``log.path`` directory), of the native
-  log format version and of the package version;
+  log format version and of the package version (and :data:`ROUTE_SEED_DRAWN` for a
+  scenario that sets ``route.seed``);
 - the cell's task, optimizer, seed, overrides, optimizer and calibration parameters.
 
 The **content hash** (:func:`cell_content`) is the SHA-1 of all of it. A results row is
@@ -40,6 +41,11 @@ _DIGESTS: dict[tuple[str, int, int], str] = {}
 
 #: hex digits of the content hash kept in a results row's cell id.
 KEY_DIGITS = 8
+
+#: since this change a scenario's ``route.seed`` (when not 0) draws its route; until then
+#: it was read by nothing. Scenarios that set it hash this marker too, so the rows made
+#: before it (the route of the episode seed alone) are not taken for today's.
+ROUTE_SEED_DRAWN = 1
 
 __all__ = [
     "KEY_DIGITS",
@@ -156,11 +162,12 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
     if sensors_only:
         d.pop("tracker", None)
     files = {k: path_digest(p) for k, p in scenario_files(scenario).items()}
-    blob = json.dumps(
-        {"log_format": FORMAT_VERSION, "package": __version__, "scenario": d, "files": files},
-        sort_keys=True,
-        default=str,
-    )
+    content = {"log_format": FORMAT_VERSION, "package": __version__, "scenario": d, "files": files}
+    if getattr(getattr(scenario, "route", None), "seed", 0):
+        # route.seed draws the route since ROUTE_SEED_DRAWN; rows computed before it
+        # (the route from the episode seed alone) keep their old keys
+        content["route_seed_drawn"] = ROUTE_SEED_DRAWN
+    blob = json.dumps(content, sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 

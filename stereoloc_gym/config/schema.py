@@ -261,7 +261,11 @@ class LogConfig:
 class RouteConfig:
     """Route over the street graph and its speed profile.
 
-    The route is drawn per episode from ``seed`` and the episode seed. Worlds loaded
+    The route is drawn per episode from ``seed`` and the episode seed (``seed = 0``,
+    the default: from the episode seed alone). Up to 0.2.0 ``seed`` was read by
+    nothing: results computed then drew every route from the episode seed alone, and
+    the bench keys them apart (:data:`stereoloc_gym.bench.content.ROUTE_SEED_DRAWN`).
+    Worlds loaded
     from a mesh file have no street graph: they need ``waypoints_xy`` (metres, world
     frame), which the route then follows at ``ground_z_m``. City models follow
     ``waypoints_xy`` where given (else the route derived from their road surfaces) at

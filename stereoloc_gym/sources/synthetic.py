@@ -60,6 +60,9 @@ class SyntheticSource:
 
         s = self.scenario
         r_route, r_clutter, r_gnss, r_odo, self._r_stereo = child_rngs(rng, 5)
+        if s.route.seed:
+            # the route from its own seed and the episode's draw (the other draws stay)
+            r_route = np.random.default_rng([int(s.route.seed), int(r_route.integers(2**63))])
         if trajectory is None:
             trajectory = generate_route(self.world, s.route, s.rate_hz, s.episode_frames, r_route)
         self.trajectory = traj = trajectory

@@ -201,3 +201,21 @@ def test_fields_added_later_keep_the_keys_of_committed_rows():
     assert (("world", "city", "texture_contrast"), 1.0) in NEW_FIELDS
     poor = load_scenario("delft", **row["overrides"], world={"city": {"texture_contrast": 0.5}})
     assert scenario_hash(poor) != row["scenario_hash"]
+
+
+def test_rows_drawn_before_route_seed_took_effect_are_not_done():
+    """The paper suite's committed rows of sequences with a ``route.seed`` were computed
+    while it was read by nothing: they no longer count as done; rows of scenarios
+    without one (Table 4) keep their keys."""
+    root = Path(__file__).resolve().parents[2]
+    rows = read_results(root / "leaderboard/paper/results.jsonl")
+    done = {r["cell_id"] for r in rows if r["status"] == "ok"}
+    cells = keyed_cells(expand_cells(load_suite("paper")))
+    t3_d1 = [c for c in cells if c.group.startswith("t3-D1-")]
+    t4 = [c for c in cells if c.group == "t4-missing_gps"]
+    committed = {r["base_id"] for r in rows if r.get("group", "").startswith("t3-D1-")}
+    assert len(t3_d1) == 60 and {c.base_id for c in t3_d1} == committed  # by readable id
+    assert not any(c.cell_id in done for c in t3_d1)
+    assert t4 and all(c.cell_id in done for c in t4)
+    assert all(c.overrides["route"]["seed"] for c in t3_d1)
+    assert not any(c.overrides.get("route", {}).get("seed") for c in t4)

@@ -233,3 +233,27 @@ def test_through_zone_errors(world, tunnel_scenario):
     cfg = RouteConfig(through_zone="tunnel", waypoints_xy=((0.0, 0.0), (10.0, 0.0)))
     with pytest.raises(ValueError, match=r"route\.through_zone.*street graph"):
         generate_route(mesh_world, cfg, RATE, 10, np.random.default_rng(0))
+
+
+def test_route_seed_draws_the_route():
+    """``route.seed`` picks the route (with the episode seed); 0 keeps the episode's own."""
+    from stereoloc_gym.config.loading import load_scenario
+    from stereoloc_gym.sources.synthetic import SyntheticSource
+
+    def drive(**overrides):
+        src = SyntheticSource(load_scenario("urban_grid", episode_frames=20, **overrides))
+        out = {}
+        for episode_seed in (0, 1):
+            src.reset(np.random.default_rng(episode_seed))
+            out[episode_seed] = (src.trajectory.world_T_vehicle.copy(), src.gnss)
+        src.close()
+        return out
+
+    base, again = drive(), drive(route__seed=0)
+    one, two = drive(route__seed=1), drive(route__seed=2)
+    for e in (0, 1):
+        assert np.array_equal(base[e][0], again[e][0])
+        a, b, c = (r[e][0][:, :2, 3] for r in (base, one, two))
+        assert min(np.abs(a - b).max(), np.abs(a - c).max(), np.abs(b - c).max()) > 1.0
+    assert np.abs(one[0][0][:, :2, 3] - one[1][0][:, :2, 3]).max() > 1.0  # and the episode seed
+    assert np.abs(drive(route__seed=1)[0][0] - one[0][0]).max() == 0.0
