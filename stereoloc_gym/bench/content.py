@@ -163,7 +163,7 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
         d.pop("tracker", None)
     files = {k: path_digest(p) for k, p in scenario_files(scenario).items()}
     content = {"log_format": FORMAT_VERSION, "package": __version__, "scenario": d, "files": files}
-    if getattr(getattr(scenario, "route", None), "seed", 0):
+    if scenario.route.seed:
         # route.seed draws the route since ROUTE_SEED_DRAWN; rows computed before it
         # (the route from the episode seed alone) keep their old keys
         content["route_seed_drawn"] = ROUTE_SEED_DRAWN

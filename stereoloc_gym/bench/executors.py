@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from stereoloc_gym.bench.suites import Cell
-from stereoloc_gym.bench.worker import _error_text, _failed, _worker_init, run_cell
+from stereoloc_gym.bench.worker import _error_text, _failed, _worker_init, run_cell, uses_replay
 from stereoloc_gym.errors import StereoLocError
 
 EXECUTORS = ("local", "ray")
@@ -104,8 +104,9 @@ def _death_text(exitcode: int | None) -> str:
 
 
 def replay_paths(cells: list[Cell], replay_dir: str | None) -> dict[str, Path | None]:
-    """The replay directory each cell runs from (``None``: rendered live, a scenario
-    that replays a log already, or one that does not load, which its worker reports).
+    """The replay directory each cell runs from (``None``: no replay cache, a cell that
+    does not replay (:func:`~stereoloc_gym.bench.worker.uses_replay`), a scenario that
+    replays a log already, or one that does not load, which its worker reports).
 
     Args:
         cells: the cells.
@@ -114,25 +115,27 @@ def replay_paths(cells: list[Cell], replay_dir: str | None) -> dict[str, Path | 
     Returns:
         ``{cell_id: path or None}``; cells of one (sensor content, seed) share a path.
     """
-    from stereoloc_gym.bench.replay_cache import cached_episode_dir
+    from stereoloc_gym.bench.replay_cache import replay_path
     from stereoloc_gym.config.loading import load_scenario
 
-    out: dict[str, Path | None] = {}
+    out: dict[str, Path | None] = {c.cell_id: None for c in cells}
     if replay_dir is None:
-        return {c.cell_id: None for c in cells}
+        return out
     loaded: dict[str, Any] = {}
     for c in cells:
+        try:
+            if not uses_replay(c.task, c.optimizer):
+                continue
+        except StereoLocError:  # a plugin that does not load: its worker reports it
+            continue
         key = json.dumps([c.scenario_ref, c.overrides], sort_keys=True, default=str)
         if key not in loaded:
             try:
                 loaded[key] = load_scenario(c.scenario_ref, **c.overrides)
             except StereoLocError:
-                loaded[key] = None
-        scn = loaded[key]
-        if scn is None or scn.world.kind == "log":
-            out[c.cell_id] = None
-        else:
-            out[c.cell_id] = cached_episode_dir(replay_dir, scn, c.seed)
+                loaded[key] = None  # the cells' workers report it
+        if loaded[key] is not None:
+            out[c.cell_id] = replay_path(replay_dir, loaded[key], c.seed)
     return out
 
 

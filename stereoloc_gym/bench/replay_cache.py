@@ -24,7 +24,7 @@ from stereoloc_gym.bench.content import scenario_hash as _content_hash
 
 ENV_ID = "stereoloc_gym:StereoLoc-v0"
 
-__all__ = ["cached_episode_dir", "replay_env", "scenario_hash"]
+__all__ = ["cached_episode_dir", "replay_env", "replay_path", "scenario_hash"]
 
 
 def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
@@ -45,6 +45,15 @@ def cached_episode_dir(cache_dir: str | Path, scenario: Any, seed: int) -> Path:
     """Where the episode of ``(scenario, seed)`` is cached: ``<cache>/<name>-<hash>-s<seed>``."""
     key = scenario_hash(scenario, sensors_only=True)
     return Path(cache_dir) / f"{scenario.name}-{key}-s{int(seed)}"
+
+
+def replay_path(cache_dir: str | Path, scenario: Any, seed: int) -> Path | None:
+    """Where the episode of ``(scenario, seed)`` is cached (:func:`cached_episode_dir`),
+    or ``None`` for a scenario that replays a log already (``world.kind = "log"``: it
+    runs directly, nothing is cached)."""
+    if scenario.world.kind == "log":
+        return None
+    return cached_episode_dir(cache_dir, scenario, seed)
 
 
 def replay_env(
@@ -75,9 +84,9 @@ def replay_env(
     from stereoloc_gym.sources.recorded import RecordedSource
 
     scn = load_scenario(scenario, **overrides)
-    if scn.world.kind == "log":
+    path = replay_path(cache_dir, scn, seed)
+    if path is None:
         return gym.make(ENV_ID, scenario=scenario, **overrides)
-    path = cached_episode_dir(cache_dir, scn, seed)
     if not (path / "manifest.json").is_file():
         live = gym.make(ENV_ID, scenario=scn)
         try:

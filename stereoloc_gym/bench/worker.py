@@ -63,6 +63,17 @@ def _error_text(exc: BaseException) -> str:
 LIVE_SERVICES = frozenset({"images", "laser", "mapping_drive"})
 
 
+def uses_replay(task: str, optimizer: str) -> bool:
+    """Whether a cell runs from the replay cache when the bench has one: a tracking cell
+    whose tracker needs no live service. A calibration cell renders its own training
+    frames, and a tracker that needs the laser, the mapping drive or on-demand images
+    plays the episode live (those are made in the synthetic world, which a replayed log
+    does not carry; the same sensor data bit for bit, only slower)."""
+    from stereoloc_gym.trackers.registry import tracker_requires
+
+    return task != "calibration" and not tracker_requires(optimizer) & LIVE_SERVICES
+
+
 def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
     """Run one cell (in any process); never raises for the cell's own errors.
 
@@ -107,13 +118,7 @@ def run_cell(spec: dict[str, Any]) -> dict[str, Any]:
         from stereoloc_gym.sources.log_maps import map_info
 
         check_optimizer_name(spec["optimizer"])
-        from stereoloc_gym.trackers.registry import tracker_requires
-
-        # the laser, the mapping drive and on-demand images are made in the synthetic
-        # world, which a replayed log does not carry: such trackers play the episode
-        # live (the same sensor data bit for bit, only slower)
-        live = bool(tracker_requires(spec["optimizer"]) & LIVE_SERVICES)
-        if spec.get("replay_dir") and not live:
+        if spec.get("replay_dir") and uses_replay("tracking", spec["optimizer"]):
             from stereoloc_gym.bench.replay_cache import replay_env
 
             env = replay_env(spec["scenario_ref"], spec["overrides"], int(spec["seed"]),

@@ -152,6 +152,27 @@ def test_renderings_start_first_and_no_episode_is_rendered_twice(tmp_path):
     assert replay_order(cells, replays)[0].seed == 1  # only s1 is still to render
 
 
+def test_cells_that_play_live_wait_for_no_rendering(tmp_path):
+    """Calibration cells and trackers that need live services do not use the replay:
+    they neither take a rendering's place in front nor hold back cells of its episode."""
+    from stereoloc_gym.bench.content import keyed_cells
+    from stereoloc_gym.bench.executors import replay_paths
+    from stereoloc_gym.bench.suites import expand_cells, load_suite
+    from stereoloc_gym.bench.worker import uses_replay
+
+    cells = keyed_cells(expand_cells(load_suite("paper")))
+    cal = [c for c in cells if c.task == "calibration"]
+    quick = keyed_cells(expand_cells(load_suite("quick")))
+    live = [c for c in quick if not uses_replay(c.task, c.optimizer)]
+    replayed = [c for c in quick if uses_replay(c.task, c.optimizer)]
+    assert cal and live and replayed
+    assert {c.optimizer for c in live} >= {"citymodel_laser"}
+    paths = replay_paths(cal + quick, str(tmp_path / ".replay"))
+    assert all(paths[c.cell_id] is None for c in cal + live)
+    synthetic = [c for c in replayed if c.scenario not in ("kitti06_clip", "kitti01_turn")]
+    assert synthetic and all(paths[c.cell_id] is not None for c in synthetic)
+
+
 def test_two_workers_on_one_episode_equal_one_worker(tmp_path):
     suite, _ = _tiny_cells(tmp_path, seeds="[0]")
     one = _rows(run_suite(suite, tmp_path / "one", progress=False, workers=1))
