@@ -10,7 +10,7 @@ The *content* of a cell is that plus:
   (``world.mesh_file``, ``world.cityjson_file``, ``map.file``, ``rig.calibration_file``,
   ``log.poses_file`` and every file under the ``log.path`` directory), of the native
   log format version and of the package version (and :data:`ROUTE_SEED_DRAWN` for a
-  scenario that sets ``route.seed``);
+  scenario that sets ``route.seed``, :data:`ROAD_PROFILE` for a city model);
 - the cell's task, optimizer, seed, overrides, optimizer and calibration parameters.
 
 The **content hash** (:func:`cell_content`) is the SHA-1 of all of it. A results row is
@@ -47,8 +47,17 @@ KEY_DIGITS = 8
 #: before it (the route of the episode seed alone) are not taken for today's.
 ROUTE_SEED_DRAWN = 1
 
+#: since this change the road heights a route follows in a city model
+#: (``world.kind = "cityjson"``) are Gaussian-smoothed and bridged over dips
+#: (:mod:`stereoloc_gym.world.route`); until then a 4 m moving average let the pitch jump
+#: by up to 17 deg in a frame. City-model scenarios hash this marker, so rows driven on
+#: the old road profile are not taken for today's.
+ROAD_PROFILE = 1
+
 __all__ = [
     "KEY_DIGITS",
+    "ROAD_PROFILE",
+    "ROUTE_SEED_DRAWN",
     "CellContent",
     "base_cell_id",
     "cell_content",
@@ -167,6 +176,8 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
         # route.seed draws the route since ROUTE_SEED_DRAWN; rows computed before it
         # (the route from the episode seed alone) keep their old keys
         content["route_seed_drawn"] = ROUTE_SEED_DRAWN
+    if scenario.world.kind == "cityjson":
+        content["road_profile"] = ROAD_PROFILE
     blob = json.dumps(content, sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 

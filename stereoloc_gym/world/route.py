@@ -3,22 +3,27 @@
 The route drives in the right-hand lane (``lane_offset_m`` right of the street
 centreline), optionally first crosses a named world zone straight through
 (``RouteConfig.through_zone``), takes random turns at intersections (never U-turns
-unless a street dead-ends), rounds corners with circular arcs that stay inside the carriageway,
-cruises at ``cruise_speed_mps``, slows to ``turn_speed_mps`` on arcs and keeps
-``|accel| <= max_accel_mps2``. The vehicle frame origin is the GNSS antenna at
+unless a street dead-ends), rounds corners with circular arcs that stay inside the
+carriageway, cruises at ``cruise_speed_mps``, slows to ``turn_speed_mps`` on arcs and
+keeps ``|accel| <= max_accel_mps2``. The vehicle frame origin is the GNSS antenna at
 ``ground_z_m + ANTENNA_HEIGHT_M``, or, in worlds with a ground height (city models),
-``ANTENNA_HEIGHT_M`` above the road surface (smoothed over ``GROUND_SMOOTH_M``), pitched
-with its grade. Worlds without streets follow ``route.waypoints_xy`` or, when there are
-none, the world's own ``route_xy`` (derived from a city model's road surfaces,
-followed along a cubic spline). Pitch and roll are small smooth random motions (sums of
-sinusoids) plus body roll from lateral and pitch from longitudinal
-acceleration (``ROLL_PER_LAT_ACCEL_DEG``, ``PITCH_PER_LONG_ACCEL_DEG``).
+``ANTENNA_HEIGHT_M`` above the road surface (Gaussian-smoothed over
+``GROUND_SMOOTH_M``), pitched with its grade; a dip of the road heights along the route
+deeper than ``BRIDGE_DIP_M`` and narrower than ``BRIDGE_SPAN_M`` is bridged (a city
+model's road surfaces may stop at a bridge, leaving the water or terrain under it as the
+only ground there: Delft's model drops 1.2 m for 5 m where its route crosses a canal).
+Worlds without streets follow ``route.waypoints_xy`` or, when there are none, the
+world's own ``route_xy`` (derived from a city model's road surfaces, followed along a
+cubic spline). Pitch and roll are small smooth random motions (sums of sinusoids) plus
+body roll from lateral and pitch from longitudinal acceleration
+(``ROLL_PER_LAT_ACCEL_DEG``, ``PITCH_PER_LONG_ACCEL_DEG``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from stereoloc_gym.config.schema import RouteConfig
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
@@ -38,8 +43,14 @@ CORNER_MARGIN_M = 1.2
 MAX_LAT_ACCEL_MPS2 = 2.5
 #: Largest corner radius, metres.
 MAX_TURN_RADIUS_M = 15.0
-#: Window of the moving average applied to road heights along the route, metres.
-GROUND_SMOOTH_M = 4.0
+#: 1-sigma of the Gaussian smoothing of road heights along the route, metres: the
+#: vehicle's height and pitch follow the road with a wheelbase and a suspension, not
+#: the steps of a city model's flat road triangles.
+GROUND_SMOOTH_M = 3.0
+#: Dips of the road heights along a route deeper than this are bridged, metres.
+BRIDGE_DIP_M = 0.3
+#: Widest dip that is bridged, metres.
+BRIDGE_SPAN_M = 20.0
 _DS = 0.05  # path discretisation, metres
 
 
@@ -353,15 +364,30 @@ def _waypoint_path(cfg: RouteConfig) -> tuple[F64, F64, F64]:
     return _fillet_path(wp, np.full(len(wp), 10.0))
 
 
-def _smooth(values: F64, s: F64, window_m: float) -> F64:
-    """Moving average of ``values`` sampled at arc lengths ``s`` over ``window_m`` metres."""
+def _smooth(values: F64, s: F64, sigma_m: float) -> F64:
+    """Gaussian smoothing (1-sigma ``sigma_m`` metres) of ``values`` sampled at arc
+    lengths ``s`` (about evenly spaced), the ends held."""
     if len(s) < 2:
         return values.copy()
     step = max(float(np.median(np.diff(s))), 1e-6)
-    half = max(1, int(round(window_m / step / 2)))
-    pad = np.pad(values, half, mode="edge")
-    kernel = np.ones(2 * half + 1) / (2 * half + 1)
-    return np.convolve(pad, kernel, mode="valid")
+    return ndimage.gaussian_filter1d(values, sigma_m / step, mode="nearest", truncate=4.0)
+
+
+def _bridge_dips(z: F64, s: F64) -> F64:
+    """Road heights ``z`` along arc lengths ``s`` with their dips bridged.
+
+    A sample lies in a dip when the profile rises more than ``BRIDGE_DIP_M`` above it
+    on both sides within ``BRIDGE_SPAN_M``: a grey closing over that span lifts it by
+    more than ``BRIDGE_DIP_M``; such samples take the closed height (the lower of the
+    two rims), every other sample keeps its own, so a profile without such dips is
+    returned unchanged.
+    """
+    if len(s) < 3:
+        return z.copy()
+    step = max(float(np.median(np.diff(s))), 1e-6)
+    size = max(3, int(round(BRIDGE_SPAN_M / step)) | 1)
+    closed = ndimage.grey_closing(z, size=size, mode="nearest")
+    return np.where(closed - z > BRIDGE_DIP_M, closed, z)
 
 
 def _speed_profile(kappa: F64, cfg: RouteConfig) -> F64:
@@ -480,7 +506,7 @@ def generate_route(
     if world.ground_z is None:
         z = np.full(num_frames, cfg.ground_z_m + ANTENNA_HEIGHT_M)
     else:
-        zg = _smooth(world.ground_z(xy), s, GROUND_SMOOTH_M)
+        zg = _smooth(_bridge_dips(world.ground_z(xy), s), s, GROUND_SMOOTH_M)
         # climbing lifts the nose: negative pitch about the vehicle's y (left) axis
         if len(s) > 1:
             pitch = pitch - np.interp(sk, s, np.arctan(np.gradient(zg, s)))

@@ -19,6 +19,7 @@ from stereoloc_gym.bench.content import keyed_cells
 from stereoloc_gym.bench.results import read_results, read_steps, read_tum, trajectory_paths
 from stereoloc_gym.bench.runner import run_suite
 from stereoloc_gym.bench.suites import SuiteError, check_suite, load_suite, make_cell_id
+from stereoloc_gym.config.loading import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -280,11 +281,13 @@ def test_paper_suite_shape():
         assert wide_ds.keys() == t3.keys()
         for k, c in wide_ds.items():
             assert c.overrides == t3[k].overrides
-    # D3 with a yaw box of 45 deg/s: every method and our 25-particle MPML, otherwise
-    # Table 3's cells (the same sensor content, so the same replays)
+    # D3 with the default yaw box of 30 deg/s instead of urban_canyon's 45: PF and our
+    # 25-particle MPML, otherwise Table 3's cells (the same sensor content, so the same
+    # replays)
+    assert load_scenario("urban_canyon").tracker.max_yaw_rate_dps == 45.0
     yaw = [c for c in ab if c.overrides["tracker"].get("max_yaw_rate_dps") is not None]
-    assert {c.dataset for c in yaw} == {"D3"} and len(yaw) == 3 * 3 * 6
-    assert {c.overrides["tracker"]["max_yaw_rate_dps"] for c in yaw} == {45.0}
+    assert {c.dataset for c in yaw} == {"D3"} and len(yaw) == 3 * 3 * 2
+    assert {c.overrides["tracker"]["max_yaw_rate_dps"] for c in yaw} == {30.0}
     t3_d3 = {(c.overrides["world"]["seed"], c.seed): c for c in cells
              if "table3" in c.tables and c.dataset == "D3"}  # fmt: skip
     for c in yaw:
@@ -292,7 +295,9 @@ def test_paper_suite_shape():
         assert {k: v for k, v in c.overrides.items() if k != "tracker"} == {
             k: v for k, v in ref.items() if k != "tracker"
         }
-    assert {c.optimizer for c in yaw} == both
+    assert {(c.optimizer, json.dumps(c.optimizer_params, sort_keys=True)) for c in yaw} == {
+        ("pf", "{}"), ("mpml", '{"particles_predicted": 10, "particles_previous": 15}')
+    }
     d1 = [c for c in ab if c.dataset == "D1"]
     assert {((c.overrides["world"]["seed"], c.overrides["route"]["seed"]),
              c.overrides["episode_frames"]) for c in d1} == seqs("table3")["D1"]  # fmt: skip
@@ -314,7 +319,7 @@ def test_paper_suite_shape():
         ("D1", "pf", "{}", None, "noise_model"),
         ("D2", "mpml", wide, None, None),
         ("D3", "mpml", wide, None, None),
-        *(("D3", o, "{}", None, None) for o in both),
+        ("D3", "pf", "{}", None, None),
         ("missing_gps", "mpml", wide, None, None),
     }
     exact = [c for c in ab if c.overrides.get("stereo", {}).get("mode") == "noise_model"]

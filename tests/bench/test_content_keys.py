@@ -195,27 +195,49 @@ def test_fields_added_later_keep_the_keys_of_committed_rows():
     from stereoloc_gym.config.loading import load_scenario
 
     root = Path(__file__).resolve().parents[2]
-    rows = [json.loads(x) for x in (root / "leaderboard/real/results.jsonl").open()]
-    row = next(r for r in rows if r["scenario"] == "delft")
-    assert scenario_hash(load_scenario("delft", **row["overrides"])) == row["scenario_hash"]
+    rows = [json.loads(x) for x in (root / "leaderboard/paper/results.jsonl").open()]
+    row = next(r for r in rows if r["scenario"] == "missing_gps")  # Table 4, still done
+    scn = load_scenario("missing_gps", **row["overrides"])
+    assert scenario_hash(scn) == row["scenario_hash"]
     assert (("world", "city", "texture_contrast"), 1.0) in NEW_FIELDS
-    poor = load_scenario("delft", **row["overrides"], world={"city": {"texture_contrast": 0.5}})
+    poor = load_scenario(
+        "missing_gps", **row["overrides"], world={"city": {"texture_contrast": 0.5}}
+    )
     assert scenario_hash(poor) != row["scenario_hash"]
 
 
 def test_rows_drawn_before_route_seed_took_effect_are_not_done():
-    """The paper suite's committed rows of sequences with a ``route.seed`` were computed
-    while it was read by nothing: they no longer count as done; rows of scenarios
-    without one (Table 4) keep their keys."""
+    """The paper suite's committed rows of sequences with a ``route.seed`` computed while
+    it was read by nothing (60 rows of Table 3 on D1) are kept but no longer match any
+    cell's key; rows of scenarios without one (Table 4) keep their keys."""
     root = Path(__file__).resolve().parents[2]
     rows = read_results(root / "leaderboard/paper/results.jsonl")
     done = {r["cell_id"] for r in rows if r["status"] == "ok"}
     cells = keyed_cells(expand_cells(load_suite("paper")))
     t3_d1 = [c for c in cells if c.group.startswith("t3-D1-")]
     t4 = [c for c in cells if c.group == "t4-missing_gps"]
-    committed = {r["base_id"] for r in rows if r.get("group", "").startswith("t3-D1-")}
-    assert len(t3_d1) == 60 and {c.base_id for c in t3_d1} == committed  # by readable id
-    assert not any(c.cell_id in done for c in t3_d1)
+    keys = {c.cell_id for c in cells}
+    base = {c.base_id for c in t3_d1}
+    old = [r for r in rows if r["base_id"] in base and r["cell_id"] not in keys]
+    assert len(t3_d1) == 60 and len(old) >= 60  # by readable id, none by key
+    assert {r["base_id"] for r in old} == base
     assert t4 and all(c.cell_id in done for c in t4)
     assert all(c.overrides["route"]["seed"] for c in t3_d1)
     assert not any(c.overrides.get("route", {}).get("seed") for c in t4)
+
+
+def test_rows_driven_on_the_old_road_profile_are_not_done():
+    """The real suite's committed rows on the Delft city model were driven before its
+    road heights were smoothed and bridged (:data:`ROAD_PROFILE`): kept, but no longer
+    the key of any cell; the rows of the recorded logs keep theirs."""
+    root = Path(__file__).resolve().parents[2]
+    rows = read_results(root / "leaderboard/real/results.jsonl")
+    done = {r["cell_id"] for r in rows if r["status"] == "ok"}
+    cells = keyed_cells(expand_cells(load_suite("real")))
+    keys = {c.cell_id for c in cells}
+    delft = [c for c in cells if c.group == "delft"]
+    logs = [c for c in cells if load_scenario(c.scenario).world.kind == "log"]
+    old = [r for r in rows if r.get("group") == "delft" and r["cell_id"] not in keys]
+    assert len(delft) == 60 and len(old) >= 60
+    assert {r["base_id"] for r in old} == {c.base_id for c in delft}
+    assert logs and all(c.cell_id in done for c in logs)

@@ -99,9 +99,16 @@ def test_derived_route_stays_on_the_road_surfaces(world, model):
     # heights follow the road (NAP, about 0 m) with the antenna 1.7 m above
     zg = world.ground_z(xy)
     assert np.all((zg > -1.0) & (zg < 2.5))
-    dz = np.abs(traj.world_T_vehicle[:, 2, 3] - 1.7 - zg)
-    # steps between adjacent surfaces (up to 1.2 m at the bridge decks) become 4 m ramps
-    assert np.quantile(dz, 0.95) < 0.05 and dz.max() < 0.8
+    dz = traj.world_T_vehicle[:, 2, 3] - 1.7 - zg
+    # steps between adjacent surfaces are smoothed (1-sigma 3 m); the two dips of the
+    # road surfaces at canal bridges (0.4 and 1.2 m deep, 1.5 and 5 m long) are bridged,
+    # so there alone the car runs above the raw heights; it never sinks below them
+    assert np.quantile(np.abs(dz), 0.95) < 0.05 and dz.min() > -0.3
+    above = np.flatnonzero(dz > 0.3)
+    assert 0 < len(above) < 0.03 * len(dz)
+    assert np.count_nonzero(np.diff(above) > 1) + 1 == 2  # two runs: the two bridges
+    pitch = np.arcsin(-traj.world_T_vehicle[:, 2, 0])
+    assert np.abs(np.diff(pitch)).max() < np.radians(1.5)  # the box of delft.toml
 
 
 def test_rasterise_heights_of_one_sloped_triangle():
