@@ -57,7 +57,7 @@ from stereoloc_gym.leaderboard.page import (
     render_readme,
 )
 from stereoloc_gym.leaderboard.paper_layout import layout_parts
-from stereoloc_gym.leaderboard.stats import SELF_MAP_NOTE, group_cells, table_tags
+from stereoloc_gym.leaderboard.stats import SELF_MAP_NOTE, group_cells, newest_content, table_tags
 from stereoloc_gym.leaderboard.summary import (
     PRIMARY,
     cross_summary,
@@ -129,6 +129,11 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
     track_rows = [r for r in rows if not is_calibration(r)]
     calib_rows = [r for r in rows if is_calibration(r)]
     groups = group_cells(track_rows)
+    # the paper and calibration tables and the sweeps read each group's newest content,
+    # as the group tables do (a results file keeps the rows of a cell's old content)
+    ranked = {id(c) for g in groups for c in g.cells}
+    track_rows = [c for c in track_rows if id(c) in ranked]
+    calib_rows = newest_content(calib_rows)
     tables = {g.gid: group_table(g) for g in groups}
     tags = sorted({t for r in rows for t in table_tags(r)} & set(PAPER_TABLES))
     paper: dict[str, list[tuple[str, Table]]] = {}

@@ -27,7 +27,7 @@ from stereoloc_gym.bench import results as results_io
 from stereoloc_gym.errors import InvalidValueError
 from stereoloc_gym.leaderboard.group_tables import table_md
 from stereoloc_gym.leaderboard.paper_layout import TEST_METRIC, is_ok_run, pair_key, paired_arrays
-from stereoloc_gym.leaderboard.stats import _num, holm, paired_permutation_p
+from stereoloc_gym.leaderboard.stats import _num, holm, newest_content, paired_permutation_p
 from stereoloc_gym.leaderboard.tables import Table, fmt
 
 
@@ -90,9 +90,13 @@ class Paired:
 def compare(rows: Sequence[dict], a: Side, b: Side, metric: str = TEST_METRIC) -> Paired:
     """The paired sign-flip test of ``a`` against ``b`` on ``metric``.
 
+    Only the rows of each group's newest content count
+    (:func:`~stereoloc_gym.leaderboard.stats.newest_content`).
+
     Raises:
         InvalidValueError: a side has no ok runs, or the two share no pair key.
     """
+    rows = newest_content(rows)
     va, vb = a.values(rows, metric), b.values(rows, metric)
     for side, v in ((a, va), (b, vb)):
         if not v:

@@ -21,7 +21,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stereoloc_gym.core.scoring import PRIMARY_METRIC
-from stereoloc_gym.leaderboard.stats import _flatten, _num, holm, paired_permutation_p, table_tags
+from stereoloc_gym.leaderboard.stats import (
+    _flatten,
+    _num,
+    holm,
+    newest_content,
+    paired_permutation_p,
+    table_tags,
+)
 from stereoloc_gym.leaderboard.tables import Table, fmt
 
 #: The seed paper's 7-dim feature-space errors of its tracking tables, by table tag, data
@@ -114,8 +121,11 @@ def collect_runs(tag: str, rows: Sequence[dict]) -> list[Run]:
     """The ok runs of the table ``tag``, each named by its method.
 
     For the ``ablation`` tag the runs of every other table on the same sequences and
-    trials with the ablated optimizers are added (as their reference methods)."""
+    trials with the ablated optimizers are added (as their reference methods). Only the
+    rows of each group's newest content count
+    (:func:`~stereoloc_gym.leaderboard.stats.newest_content`)."""
     only = TABLE_OPTIMIZERS.get(tag)
+    rows = newest_content(rows)
     tagged = [r for r in rows if tag in table_tags(r) and _ok(r)
               and (only is None or r.get("optimizer") in only)]  # fmt: skip
     if tag == "ablation":

@@ -47,8 +47,9 @@ def table_tags(row: dict) -> list[str]:
 
 
 def ok_rows_in_groups(rows: Sequence[dict], groups: Sequence[str]) -> Iterator[dict]:
-    """The ok rows whose group matches one of the fnmatch patterns ``groups``."""
-    for r in rows:
+    """The ok rows whose group matches one of the fnmatch patterns ``groups``, of each
+    group's newest content only (:func:`newest_content`)."""
+    for r in newest_content(rows):
         if r.get("status") == "ok" and any(fnmatch.fnmatch(str(r.get("group")), g)
                                            for g in groups):  # fmt: skip
             yield r
@@ -164,6 +165,18 @@ def group_cells(rows: Sequence[dict]) -> list[Group]:
         _keep_newest_content(g)
         g.cells.sort(key=lambda c: (str(c["optimizer"]), _seed_key(c), str(c["cell_id"])))
     return out
+
+
+def newest_content(rows: Sequence[dict]) -> list[dict]:
+    """The rows of each group's newest content (:func:`group_cells`'s rule), in order.
+
+    A results file keeps the rows of a cell's old content when its scenario changed (the
+    bench appends the new rows and never deletes): the paper tables, the paired tests and
+    the analyses must read the rows :func:`group_cells` ranks, or a run would count once
+    for each content it was computed with.
+    """
+    keep = {id(c) for g in group_cells(rows) for c in g.cells}
+    return [r for r in rows if id(r) in keep]
 
 
 def _keep_newest_content(g: Group) -> None:

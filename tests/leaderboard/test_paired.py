@@ -85,3 +85,23 @@ def test_cli_prints_the_table(tmp_path, capsys):
     assert "| ab-\\*-wide:mpml | t3-\\*:pf | 4 |" in out and "4 of 4" in out
     with pytest.raises(SystemExit):
         main([str(path), "ab-*-wide:mpml"])
+
+
+def test_rows_of_an_old_content_are_not_paired():
+    """The rows of a cell's old content (kept in the file) do not stand in for runs the
+    new content has not computed yet, nor count twice where it has."""
+    new = _rows()
+    old = []
+    for r in _rows():
+        if r["status"] == "ok":
+            r = {**r, "cell_id": r["cell_id"] + ".old", "scenario_hash": "old",
+                 "finished_at": "2026-12-01T00:00:00",
+                 "summary": {"capped_mean_translation_m": 9.0}}  # fmt: skip
+            old.append(r)
+    for r in new:
+        r["scenario_hash"], r["finished_at"] = "new", "2026-12-20T00:00:00"
+    partial = [r for r in new if not (r["group"] == "t3-seq2" and r["seed"] == 1)]
+    c = compare(old + partial, Side.parse("ab-*-wide:mpml"), Side.parse("t3-*:pf"))
+    assert c.pairs == 3 and c.mean_b < 1.0  # the missing new pf run is not the old one
+    c = compare(old + new, Side.parse("ab-*-wide:mpml"), Side.parse("t3-*:pf"))
+    assert c.pairs == 4 and c.a_better == 4

@@ -176,3 +176,22 @@ def test_cost_table_and_the_leaderboard_files(tmp_path: Path):
     with (tables / "table5-3.csv").open(encoding="utf-8", newline="") as f:
         metric5 = {(r[0], r[1]): r for r in csv.reader(f)}
     assert metric5[("D1", "spsl")][6] == "12 of 12" and metric5[("D1", "mpml")][6] == "0 of 12"
+
+
+def test_rows_of_an_old_content_are_not_counted():
+    """A results file keeps the rows of a cell's old content (the bench never deletes):
+    with old and new rows of the same cells, the tables count each run once, the new."""
+    t356 = ["table3", "table5", "table6"]
+    rows = []
+    contents = (("old", "2026-12-01T00:00:00", 9.0), ("new", "2026-12-20T00:00:00", 0.2))
+    for content, finished, err in contents:
+        for seq in (1, 2):
+            for seed in (0, 1, 2):
+                r = _row(f"t3-D1-seq{seq}", "D1", "pf", seq, seed, err, t356)
+                r["cell_id"] += f".{content}"
+                r["scenario_hash"], r["finished_at"] = content, finished
+                rows.append(r)
+    rows = rows[3:] + rows[:3]  # the file's order does not decide
+    runs = collect_runs("table3", rows)
+    assert len(runs) == 6
+    assert {r.summary["capped_mean_translation_m"] for r in runs} == {0.2}
