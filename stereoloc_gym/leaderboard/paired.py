@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from stereoloc_gym.bench import results as results_io
-from stereoloc_gym.errors import InvalidValueError
+from stereoloc_gym.errors import InvalidValueError, StereoLocError
 from stereoloc_gym.leaderboard.group_tables import table_md
 from stereoloc_gym.leaderboard.paper_layout import TEST_METRIC, is_ok_run, pair_key, paired_arrays
 from stereoloc_gym.leaderboard.stats import _num, holm, newest_content, paired_permutation_p
@@ -133,9 +134,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if len(args.sides) % 2:
         ap.error(f"sides come in pairs (A B); got {len(args.sides)}")
-    sides = [Side.parse(s) for s in args.sides]
-    rows = results_io.read_results(args.results)
-    out = [compare(rows, a, b, args.metric) for a, b in zip(sides[::2], sides[1::2], strict=True)]
+    try:
+        sides = [Side.parse(s) for s in args.sides]
+        rows = results_io.read_results(args.results)
+        pairs = zip(sides[::2], sides[1::2], strict=True)
+        out = [compare(rows, a, b, args.metric) for a, b in pairs]
+    except StereoLocError as exc:
+        print(f"{ap.prog}: error: {exc}", file=sys.stderr)
+        return 2
     print(table_md(paired_table(out, args.metric)))
     return 0
 

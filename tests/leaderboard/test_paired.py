@@ -85,6 +85,11 @@ def test_cli_prints_the_table(tmp_path, capsys):
     assert "| ab-\\*-wide:mpml | t3-\\*:pf | 4 |" in out and "4 of 4" in out
     with pytest.raises(SystemExit):
         main([str(path), "ab-*-wide:mpml"])
+    assert main([str(path), "ab-*-wide:mpml", "t3-*:apf"]) == 2  # an error, not a traceback
+    err = capsys.readouterr().err
+    assert "error: comparison side t3-*:apf: no ok runs" in err and "Traceback" not in err
+    assert main([str(tmp_path / "none.jsonl"), "ab-*-wide:mpml", "t3-*:pf"]) == 2
+    assert "none.jsonl" in capsys.readouterr().err
 
 
 def test_rows_of_an_old_content_are_not_paired():
