@@ -54,6 +54,7 @@ def fit_road_plane(
     radius_m: float = 3.0,
     reject_m: float = 0.05,
     min_points: int = 10,
+    max_grade: float = 0.3,
 ) -> RoadPlane | None:
     """Fit the road plane to surface points around ``centre_xy``.
 
@@ -63,10 +64,15 @@ def fit_road_plane(
         radius_m: points farther horizontally are not used, metres.
         reject_m: points more than this off the first fit are left out of the second.
         min_points: fewest points for a fit.
+        max_grade: steepest road accepted (rise over run, 0.3 = 30 %, 16.7 deg): a
+            steeper fit is not a road but a wall or a step between two road levels
+            (Delft's model has 1.2 m steps at its canal bridges, whose vertical faces a
+            downward laser hits; they fit gradients of hundreds).
 
     Returns:
         The :class:`RoadPlane`, or ``None`` with fewer than ``min_points`` points (no
-        road in the map there) or points that span no plane.
+        road in the map there), points that span no plane or a plane steeper than
+        ``max_grade``.
 
     Raises:
         InvalidValueError: malformed points or parameters.
@@ -77,10 +83,10 @@ def fit_road_plane(
     c = np.asarray(centre_xy, dtype=np.float64).reshape(-1)
     if c.shape != (2,) or not np.isfinite(c).all():
         raise InvalidValueError(f"fit_road_plane: centre_xy must be a finite (2,), got {c.shape}")
-    if not (radius_m > 0 and reject_m > 0 and int(min_points) >= 3):
+    if not (radius_m > 0 and reject_m > 0 and int(min_points) >= 3 and max_grade > 0):
         raise InvalidValueError(
-            f"fit_road_plane: radius_m and reject_m must be > 0 and min_points >= 3, got "
-            f"{radius_m!r}, {reject_m!r}, {min_points!r}"
+            f"fit_road_plane: radius_m, reject_m and max_grade must be > 0 and min_points "
+            f">= 3, got {radius_m!r}, {reject_m!r}, {max_grade!r}, {min_points!r}"
         )
     d = p[:, :2] - c
     near = np.hypot(d[:, 0], d[:, 1]) <= radius_m
@@ -96,7 +102,7 @@ def fit_road_plane(
         coef, *_ = np.linalg.lstsq(A[use], z[use], rcond=None)
         use = np.abs(A @ coef - z) <= reject_m
     resid = (A @ coef - z)[use]
-    if len(resid) < min_points:
+    if len(resid) < min_points or math.hypot(coef[1], coef[2]) > max_grade:
         return None
     return RoadPlane(
         centre_xy=c.copy(),

@@ -79,3 +79,19 @@ def test_bad_input() -> None:
         seat_on_road(np.eye(3), plane, 1.7)
     with pytest.raises(InvalidValueError, match="ride_height_m"):
         seat_on_road(np.eye(4), plane, math.nan)
+
+
+def test_a_wall_or_a_step_is_not_a_road() -> None:
+    """A downward laser hits the vertical face of a step between two road levels (as at
+    Delft's canal bridges): a fit steeper than max_grade is no road."""
+    rng = np.random.default_rng(2)
+    wall = np.column_stack([rng.uniform(8, 12, 100), np.full(100, -4.0) + rng.normal(0, 1e-3, 100),
+                            rng.uniform(0.0, 1.2, 100)])  # fmt: skip
+    assert fit_road_plane(wall, np.array([10.0, -4.0])) is None
+    steep = _slope_points(rng, 0.35, 0.0, 1.0)
+    assert fit_road_plane(steep, np.array([10.0, -4.0])) is None
+    assert fit_road_plane(steep, np.array([10.0, -4.0]), max_grade=0.4) is not None
+    ok = fit_road_plane(_slope_points(rng, 0.2, 0.1, 1.0), np.array([10.0, -4.0]))
+    assert ok is not None and ok.gradient == pytest.approx([0.2, 0.1], abs=1e-9)
+    with pytest.raises(InvalidValueError, match="max_grade"):
+        fit_road_plane(steep, np.array([10.0, -4.0]), max_grade=0.0)
