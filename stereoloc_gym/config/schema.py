@@ -265,11 +265,10 @@ class RouteConfig:
     the default: from the episode seed alone). Up to 0.2.0 ``seed`` was read by
     nothing: results computed then drew every route from the episode seed alone, and
     the bench keys them apart (:data:`stereoloc_gym.bench.content.ROUTE_SEED_DRAWN`).
-    Worlds loaded
-    from a mesh file have no street graph: they need ``waypoints_xy`` (metres, world
-    frame), which the route then follows at ``ground_z_m``. City models follow
-    ``waypoints_xy`` where given (else the route derived from their road surfaces) at
-    the height of their ground, not ``ground_z_m``.
+    Worlds loaded from a mesh file have no street graph: they need ``waypoints_xy``
+    (metres, world frame), which the route then follows at ``ground_z_m``. City models
+    follow ``waypoints_xy`` where given (else the route derived from their road
+    surfaces) at the height of their ground, not ``ground_z_m``.
 
     ``through_zone`` names a world zone (e.g. ``"tunnel"``) that the route must drive
     through: it then starts ``lead_in_m`` metres (along the street) before the zone's

@@ -131,8 +131,7 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
     groups = group_cells(track_rows)
     # the paper and calibration tables and the sweeps read each group's newest content,
     # as the group tables do (a results file keeps the rows of a cell's old content)
-    ranked = {id(c) for g in groups for c in g.cells}
-    track_rows = [c for c in track_rows if id(c) in ranked]
+    track_rows = newest_content(track_rows, groups)
     calib_rows = newest_content(calib_rows)
     tables = {g.gid: group_table(g) for g in groups}
     tags = sorted({t for r in rows for t in table_tags(r)} & set(PAPER_TABLES))

@@ -167,15 +167,21 @@ def group_cells(rows: Sequence[dict]) -> list[Group]:
     return out
 
 
-def newest_content(rows: Sequence[dict]) -> list[dict]:
+def newest_content(rows: Sequence[dict], groups: Sequence[Group] | None = None) -> list[dict]:
     """The rows of each group's newest content (:func:`group_cells`'s rule), in order.
 
     A results file keeps the rows of a cell's old content when its scenario changed (the
     bench appends the new rows and never deletes): the paper tables, the paired tests and
     the analyses must read the rows :func:`group_cells` ranks, or a run would count once
     for each content it was computed with.
+
+    Args:
+        rows: results rows.
+        groups: ``group_cells(rows)`` where the caller has it already.
     """
-    keep = {id(c) for g in group_cells(rows) for c in g.cells}
+    if groups is None:
+        groups = group_cells(rows)
+    keep = {id(c) for g in groups for c in g.cells}
     return [r for r in rows if id(r) in keep]
 
 

@@ -364,12 +364,17 @@ def _waypoint_path(cfg: RouteConfig) -> tuple[F64, F64, F64]:
     return _fillet_path(wp, np.full(len(wp), 10.0))
 
 
+def _sample_step(s: F64) -> float:
+    """The spacing of arc lengths ``s`` (about even; at least 1e-6 m), metres."""
+    return max(float(np.median(np.diff(s))), 1e-6)
+
+
 def _smooth(values: F64, s: F64, sigma_m: float) -> F64:
     """Gaussian smoothing (1-sigma ``sigma_m`` metres) of ``values`` sampled at arc
     lengths ``s`` (about evenly spaced), the ends held."""
     if len(s) < 2:
         return values.copy()
-    step = max(float(np.median(np.diff(s))), 1e-6)
+    step = _sample_step(s)
     return ndimage.gaussian_filter1d(values, sigma_m / step, mode="nearest", truncate=4.0)
 
 
@@ -384,8 +389,7 @@ def _bridge_dips(z: F64, s: F64) -> F64:
     """
     if len(s) < 3:
         return z.copy()
-    step = max(float(np.median(np.diff(s))), 1e-6)
-    size = max(3, int(round(BRIDGE_SPAN_M / step)) | 1)
+    size = max(3, int(round(BRIDGE_SPAN_M / _sample_step(s))) | 1)
     closed = ndimage.grey_closing(z, size=size, mode="nearest")
     return np.where(closed - z > BRIDGE_DIP_M, closed, z)
 
