@@ -311,9 +311,12 @@ def bench_maps(env: gym.Env, frames: Sequence[Frame], quick: bool, reference: bo
         build_s = time.perf_counter() - t0
         cams = [_cams(u, f, 250, 2) for f in frames]
         cells = [f.problem.cells for f in frames]
-        ms_fast = statistics.median(
+        per_frame = [
             _mpml_shape(fast.depth_at_cells, c, k) for c, k in zip(cams, cells, strict=True)
-        )
+        ]
+        # the first frame also builds the active set and the first view's clusters
+        ms_fast = (statistics.median(per_frame), statistics.fmean(per_frame[1:] or per_frame))
+        culls = getattr(fast, "culls", None)
         r2 = rss_mb()
         ms_ref = None
         if reference:
@@ -322,7 +325,7 @@ def bench_maps(env: gym.Env, frames: Sequence[Frame], quick: bool, reference: bo
                 for c, k in list(zip(cams, cells, strict=True))[:2]
             )
         active = getattr(fast, "active_triangles", None) or getattr(fast, "active_points", 0)
-        rows.append((name, size, active, ms_fast, ms_ref, r2 - r1, r1 - r0, build_s))
+        rows.append((name, size, active, ms_fast, culls, ms_ref, r2 - r1, r1 - r0, build_s))
         ref.close()
         del ref, fast, mm
     return rows
@@ -419,14 +422,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print()
     if "maps" in parts:
         print("## (b3) map size (250 candidates per frame, batches of 5)\n")
-        head = ["map", "primitives", "active", "fast ms/frame", "reference ms/frame"]
+        head = ["map", "primitives", "active", "fast ms/frame (median)"]
+        head += ["fast ms/frame (mean, frames 2+)", "view culls", "reference ms/frame"]
         head += ["fast RSS +MiB", "reference RSS +MiB", "fast build s"]
         print("| " + " | ".join(head) + " |\n|---|" + "---:|" * (len(head) - 1))
         ref_maps = not args.no_reference and not args.quick
-        for name, size, active, f_ms, r_ms, f_mem, r_mem, b_s in bench_maps(
+        for name, size, active, f_ms, culls, r_ms, f_mem, r_mem, b_s in bench_maps(
             env, frames, args.quick, ref_maps
         ):
-            cols = [name, f"{size:,}", f"{active:,}", f"{f_ms:.1f}", _fmt(r_ms)]
+            cols = [name, f"{size:,}", f"{active:,}", f"{f_ms[0]:.1f}", f"{f_ms[1]:.1f}"]
+            cols += ["-" if culls is None else str(culls), _fmt(r_ms)]
             print("| " + " | ".join([*cols, f"{f_mem:.0f}", f"{r_mem:.0f}", f"{b_s:.1f}"]) + " |")
         print()
     if "tracer" in parts:

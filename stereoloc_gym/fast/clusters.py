@@ -5,8 +5,9 @@ view cull of :mod:`stereoloc_gym.fast.splat`) into small voxel *clusters* and th
 into *groups*, both ordered front to back from the view's reference camera, so that
 :func:`~stereoloc_gym.fast.splat.splat_clusters` can skip whole boxes that cannot
 change a z-buffer. It runs whenever a batch of candidates leaves the cached view
-(every few frames while tracking), so it is compiled: one pass for the voxel keys,
-one sort of a single integer key, one pass for the boxes. The order does not change
+(every few frames while tracking), so it is compiled: one parallel pass for the voxel
+keys, numpy's sort of each level's keys, two counting sorts for the order, one pass for
+the boxes. The order does not change
 any z-buffer (the skips are exact bounds); it only decides how many boxes are
 skipped.
 """
@@ -66,46 +67,64 @@ class Clusters:
 
 
 @numba.njit(cache=True)
+def _voxel_key(
+    rx: float, ry: float, rz: float, d: float, min_m: float, angle_rad: float, half: int
+) -> tuple[int, float, bool]:  # pragma: no cover - compiled
+    """One point's packed voxel key, its voxel centre's distance and whether it fit."""
+    level = math.floor(math.log2(max(1.0, angle_rad * d / min_m)))
+    edge = min_m * 2.0**level
+    i = math.floor(rx / edge)
+    j = math.floor(ry / edge)
+    k = math.floor(rz / edge)
+    cx, cy, cz = (i + 0.5) * edge, (j + 0.5) * edge, (k + 0.5) * edge
+    dist = math.sqrt(cx * cx + cy * cy + cz * cz)
+    oi, oj, ok_ = i + half, j + half, k + half
+    if level > _MAX_LEVEL or min(oi, oj, ok_) < 0 or max(oi, oj, ok_) >= 2 * half:
+        return 0, dist, False
+    return (((level << _BITS | oi) << _BITS | oj) << _BITS) | ok_, dist, True
+
+
+@numba.njit(parallel=True, cache=True)
 def _voxel_keys(
-    pts: NDArray[np.float32], origin: NDArray[np.float64], min_m: float, angle_rad: float
-) -> tuple[NDArray[np.int64], NDArray[np.float64], bool]:  # pragma: no cover - compiled
+    pts: NDArray[np.float32],
+    origin: NDArray[np.float64],
+    min_m: float,
+    angle_rad: float,
+    factor: float,
+) -> tuple[
+    NDArray[np.int64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], bool
+]:  # pragma: no cover - compiled
     """Packed voxel key (level, i, j, k) and the distance of the voxel's centre from
     ``origin`` of each point, for voxel edges ``min_m * 2**level`` of about
-    ``angle_rad * d``; and whether every index fit the key."""
+    ``angle_rad * d`` (clusters) and for ``factor`` times both (groups); and whether
+    every index fit the key."""
     n = pts.shape[0]
     key = np.empty(n, np.int64)
     dist = np.empty(n, np.float64)
+    g_key = np.empty(n, np.int64)
+    g_dist = np.empty(n, np.float64)
+    bad = np.zeros(n, np.bool_)
     half = 1 << (_BITS - 1)
-    ok = True
-    for p in range(n):
+    for p in numba.prange(n):
         rx = np.float64(pts[p, 0]) - origin[0]
         ry = np.float64(pts[p, 1]) - origin[1]
         rz = np.float64(pts[p, 2]) - origin[2]
         d = math.sqrt(rx * rx + ry * ry + rz * rz)
-        level = math.floor(math.log2(max(1.0, angle_rad * d / min_m)))
-        edge = min_m * 2.0**level
-        i = math.floor(rx / edge)
-        j = math.floor(ry / edge)
-        k = math.floor(rz / edge)
-        cx, cy, cz = (i + 0.5) * edge, (j + 0.5) * edge, (k + 0.5) * edge
-        dist[p] = math.sqrt(cx * cx + cy * cy + cz * cz)
-        oi, oj, ok_ = i + half, j + half, k + half
-        if level > _MAX_LEVEL or min(oi, oj, ok_) < 0 or max(oi, oj, ok_) >= 2 * half:
-            ok = False
-            key[p] = 0
-            continue
-        key[p] = (((level << _BITS | oi) << _BITS | oj) << _BITS) | ok_
-    return key, dist, ok
+        key[p], dist[p], ok_f = _voxel_key(rx, ry, rz, d, min_m, angle_rad, half)
+        g_key[p], g_dist[p], ok_g = _voxel_key(
+            rx, ry, rz, d, min_m * factor, angle_rad * factor, half
+        )
+        bad[p] = not (ok_f and ok_g)
+    return key, dist, g_key, g_dist, not bad.any()
 
 
 @numba.njit(cache=True)
 def _ranks(
-    key: NDArray[np.int64], dist: NDArray[np.float64]
+    key: NDArray[np.int64], dist: NDArray[np.float64], by_key: NDArray[np.int64]
 ) -> tuple[NDArray[np.int64], int]:  # pragma: no cover - compiled
     """Rank of each point's voxel in the order (distance of its centre, key), and the
-    number of voxels."""
+    number of voxels; ``by_key``: the points in ascending ``key`` (ties in any order)."""
     n = key.shape[0]
-    by_key = np.argsort(key)
     uniq = np.empty(n, np.int64)  # voxel of each point, in key order of the voxels
     u_dist = np.empty(n, np.float64)
     m = -1
@@ -125,6 +144,35 @@ def _ranks(
     for p in range(n):
         out[p] = rank[uniq[p]]
     return out, m
+
+
+@numba.njit(cache=True)
+def _order(
+    g_rank: NDArray[np.int64], n_g: int, c_rank: NDArray[np.int64], n_c: int
+) -> NDArray[np.int64]:  # pragma: no cover - compiled
+    """The points sorted by (group, cluster), stably: two counting sorts (cluster, then
+    group), the order of ``np.argsort(g_rank * n_c + c_rank, kind="stable")``."""
+    n = g_rank.shape[0]
+    by_c = np.empty(n, np.int64)
+    start = np.zeros(max(n_g, n_c) + 1, np.int64)
+    for p in range(n):
+        start[c_rank[p] + 1] += 1
+    for r in range(n_c):
+        start[r + 1] += start[r]
+    for p in range(n):
+        by_c[start[c_rank[p]]] = p
+        start[c_rank[p]] += 1
+    out = np.empty(n, np.int64)
+    start[:] = 0
+    for p in range(n):
+        start[g_rank[p] + 1] += 1
+    for r in range(n_g):
+        start[r + 1] += start[r]
+    for q in range(n):
+        p = by_c[q]
+        out[start[g_rank[p]]] = p
+        start[g_rank[p]] += 1
+    return out
 
 
 @numba.njit(cache=True)
@@ -239,17 +287,17 @@ def build_clusters(
         z3, z1 = np.zeros((0, 3), np.float64), np.zeros(0, np.int64)
         return Clusters(pts, z3, z3, z1, z1, z1, 0)
     o = np.ascontiguousarray(origin, dtype=np.float64).reshape(3)
-    fine, fine_d, ok_f = _voxel_keys(pts, o, float(min_m), float(angle_rad))
-    coarse, coarse_d, ok_c = _voxel_keys(
-        pts, o, float(min_m * group_factor), float(angle_rad * group_factor)
+    fine, fine_d, coarse, coarse_d, ok = _voxel_keys(
+        pts, o, float(min_m), float(angle_rad), float(group_factor)
     )
-    if not (ok_f and ok_c):
+    if not ok:
         raise InvalidValueError(
             f"point clusters: a point lies more than 2**{_BITS - 1} voxels of "
             f"{min_m} m from the view's reference camera at {o.tolist()}"
         )
-    c_rank, n_c = _ranks(fine, fine_d)
-    g_rank, _ = _ranks(coarse, coarse_d)
-    order = np.argsort(g_rank * n_c + c_rank, kind="stable")
+    # numpy's argsort of the keys is several times faster than numba's
+    c_rank, n_c = _ranks(fine, fine_d, np.argsort(fine))
+    g_rank, n_g = _ranks(coarse, coarse_d, np.argsort(coarse))
+    order = _order(g_rank, n_g, c_rank, n_c)
     out, ctr, ext, skip, first, stop, clusters = _tree(pts, order, g_rank, c_rank, int(max_points))
     return Clusters(out, ctr, ext, skip, first, stop, int(clusters))

@@ -3,7 +3,8 @@
 The reference (:class:`stereoloc_gym.render.renderer.MapRenderer`) draws a point map as
 OpenGL points of ``point_size_px`` pixels on the cost grid and reads the depth
 buffer. :class:`PointCaster` computes the same z-buffer, but only at the cost's
-sampled cells, for every candidate of a batch (numba, one thread per candidate):
+sampled cells, for every candidate of a batch (numba; the threads share the candidates
+evenly, a candidate left over split into screen strips, :func:`balanced_tasks`):
 
 * a point at camera-frame ``(x, y, z)`` projects to ``u = fx x / z + cx``,
   ``v = fy y / z + cy`` (OpenCV, pixel centres at integers);
@@ -27,7 +28,8 @@ vehicle's tile are in the active buffer, rebuilt on tile crossings. Within it a
 ``view_angle_deg`` of a reference camera can draw (the frustum's side planes
 widened by the largest change of viewing direction; a bound, so the result is
 exactly that of the whole buffer); it is recomputed only when a batch leaves
-those bounds.
+those bounds, and the new reference camera leads the travel since the last cull (as
+far as the batch stays inside the bounds), so that the next batches leave it later.
 """
 
 from __future__ import annotations
@@ -78,6 +80,65 @@ def splat_blocks(
     return start, mem_a[order].astype(np.int32), wk
 
 
+def balanced_tasks(n_poses: int, threads: int, width: int) -> NDArray[np.int64]:
+    """Tasks ``(pose, col_lo, col_hi)`` for :func:`splat_clusters` that balance the threads.
+
+    numba deals a parallel loop's iterations to its threads in equal contiguous chunks,
+    one pose each would leave ``n_poses % threads`` poses to some threads only (MPML's
+    batches of 5 on 2 threads: 3 + 2). Each thread gets ``n_poses // threads`` whole
+    poses and one screen strip of each remaining pose (the strips of a pose split its
+    columns evenly).
+
+    Returns:
+        ``(K, 3) int64`` the tasks, in the chunk order of the threads.
+    """
+    q, r = divmod(n_poses, threads)
+    if threads <= 1 or r == 0:
+        return np.array([(p, 0, width) for p in range(n_poses)], dtype=np.int64).reshape(-1, 3)
+    edges = np.linspace(0, width, threads + 1).round().astype(np.int64)
+    rows = []
+    for t in range(threads):
+        rows += [(p, 0, width) for p in range(t * q, (t + 1) * q)]
+        rows += [(threads * q + i, edges[t], edges[t + 1]) for i in range(r)]
+    return np.array(rows, dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _within_view(
+    poses: NDArray[np.float64], ref: NDArray[np.float64], radius_m: float, angle_rad: float
+) -> bool:  # pragma: no cover - compiled
+    """Whether every ``(N, 4, 4)`` pose's centre is within ``radius_m`` of ``ref``'s and
+    its rotation within ``angle_rad`` of ``ref``'s (``cos`` of the angle from the trace
+    of ``R_ref^T R``; a case on the edge either way keeps every z-buffer exact)."""
+    r2 = radius_m * radius_m
+    cos_lim = math.cos(angle_rad) if angle_rad < math.pi else -1.0
+    for p in range(poses.shape[0]):
+        dx = poses[p, 0, 3] - ref[0, 3]
+        dy = poses[p, 1, 3] - ref[1, 3]
+        dz = poses[p, 2, 3] - ref[2, 3]
+        if dx * dx + dy * dy + dz * dz > r2:
+            return False
+        tr = 0.0
+        for i in range(3):
+            for j in range(3):
+                tr += ref[i, j] * poses[p, i, j]
+        if 0.5 * (tr - 1.0) < cos_lim:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _rows(pts: NDArray[np.float32], keep: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """``pts[keep]`` (``(P, 3)`` rows where ``keep``, in order), in one compiled pass."""
+    out = np.empty((np.count_nonzero(keep), 3), np.float32)
+    q = 0
+    for p in range(pts.shape[0]):
+        if keep[p]:
+            out[q, 0], out[q, 1], out[q, 2] = pts[p, 0], pts[p, 1], pts[p, 2]
+            q += 1
+    return out
+
+
 def _rotation_angles(R0: NDArray[np.float64], R: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(N,)`` angles (rad) of ``R0^T R_i`` for ``(N, 3, 3)`` rotations ``R``."""
     tr = np.einsum("ij,nij->n", R0, R)
@@ -113,7 +174,8 @@ class PointCaster:
         culled_points: points that passed the current view cull.
         clusters: clusters of the culled points.
         splatted_points: points splatted per pose in the last call (mean; the rest
-            were skipped with their clusters).
+            were skipped with their clusters; a pose split into screen strips counts
+            the points of every strip).
         tested_clusters: clusters tested per pose in the last call (mean; the rest
             were skipped with their groups).
         rebuilds: tile-window rebuilds; ``culls``: view culls computed.
@@ -198,6 +260,8 @@ class PointCaster:
         self.rebuilds = 0
         self.culls = 0
         self._view: tuple[NDArray[np.float64], float, float] | None = None
+        self._tasks: dict[tuple[int, int], NDArray[np.int64]] = {}
+        self._last_centre: NDArray[np.float64] | None = None
         self._culled = pts[:0]
         self._clusters = build_clusters(pts[:0], np.zeros(3), 1.0, 0.1, 4.0, 1)
         self.splatted_points = 0.0
@@ -243,19 +307,29 @@ class PointCaster:
         """Recompute the view cull unless every pose is within its bounds."""
         if self._view is not None and not tiles_changed:
             ref, rad, ang = self._view
-            d = np.linalg.norm(poses[:, :3, 3] - ref[:3, 3], axis=1).max()
-            a = _rotation_angles(ref[:3, :3], poses[:, :3, :3]).max()
-            if d <= rad and a <= ang:
+            if _within_view(poses, ref, rad, ang):
                 return
         ref = poses[0].copy()
-        ref[:3, 3] = poses[:, :3, 3].mean(axis=0)
-        d = float(np.linalg.norm(poses[:, :3, 3] - ref[:3, 3], axis=1).max())
+        centre = poses[:, :3, 3].mean(axis=0)
+        ref[:3, 3] = centre
+        d = float(np.linalg.norm(poses[:, :3, 3] - centre, axis=1).max())
+        # lead the view along the travel since the last cull, as far as the batch stays
+        # within view_radius_m / 1.5: the next batches leave it later (any reference
+        # holding every pose is exact; this only makes culls rarer)
+        if self._last_centre is not None:
+            step = centre - self._last_centre
+            norm = float(np.linalg.norm(step))
+            lead = self.view_radius_m / 1.5 - d
+            if norm > 1e-6 and lead > 0:
+                ref[:3, 3] = centre + step * (lead / norm)
+                d = float(np.linalg.norm(poses[:, :3, 3] - ref[:3, 3], axis=1).max())
+        self._last_centre = centre
         a = float(_rotation_angles(ref[:3, :3], poses[:, :3, :3]).max())
         rad = max(self.view_radius_m, 1.5 * d)
         ang = max(self.view_angle_rad, 1.5 * a)
         keep = view_cull(self._active, ref, self._normals, rad, ang, self.cull_radius_m + rad)
         self._clusters = build_clusters(
-            self._active[keep], ref[:3, 3], self.cluster_m, self.cluster_rad,
+            _rows(self._active, keep), ref[:3, 3], self.cluster_m, self.cluster_rad,
             self.group_factor, self.cluster_points,
         )  # fmt: skip
         self._culled = self._clusters.points
@@ -274,7 +348,7 @@ class PointCaster:
         Returns:
             ``(N, M) float32`` z-depth of the nearest splat in metres, 0 where none.
         """
-        poses = np.asarray(world_T_camera, dtype=np.float64).reshape(-1, 4, 4)
+        poses = np.ascontiguousarray(world_T_camera, dtype=np.float64).reshape(-1, 4, 4)
         cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
         n, m = len(poses), len(cells)
         if n == 0 or m == 0:
@@ -286,17 +360,16 @@ class PointCaster:
             self.rebuilds += 1
             changed = True
         self._update_view(poses, changed)
-        R = poses[:, :3, :3]
-        inv = np.zeros_like(poses)
-        inv[:, :3, :3] = R.transpose(0, 2, 1)
-        inv[:, :3, 3] = -np.einsum("nji,nj->ni", R, poses[:, :3, 3])
-        inv[:, 3, 3] = 1.0
-        numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+        threads = min(self.threads, numba.config.NUMBA_NUM_THREADS)
+        numba.set_num_threads(threads)
         start, members, w_keys = self._blocks_of(cells)
         assert self._cell_index is not None
+        tasks = self._tasks.get((n, threads))
+        if tasks is None:
+            tasks = self._tasks[n, threads] = balanced_tasks(n, threads, self.rig.width)
         out, work = splat_clusters(
-            *self._clusters.arrays(), inv, start, members, cells,
-            *self._cell_index, self.rig.width, w_keys, self._side, self._intr, self.min_test,
+            *self._clusters.arrays(), poses, start, members, cells, *self._cell_index,
+            self.rig.width, w_keys, self._side, self._intr, self.min_test, tasks,
         )  # fmt: skip
         self.splatted_points = int(work[:, 0].sum()) / n
         self.tested_clusters = int(work[:, 1].sum()) / n

@@ -84,6 +84,23 @@ def view_cull(
     return keep
 
 
+@numba.njit(cache=True, fastmath=False)
+def camera_from_world(world_T_camera: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(4, 4)`` camera_T_world of a rigid ``world_T_camera``: ``R^T`` and ``-R^T t``,
+    each sum in the order ``j = 0, 1, 2`` (that of ``-np.einsum("ji,j->i", R, t)``)."""
+    out = np.zeros((4, 4))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = world_T_camera[j, i]
+        out[i, 3] = -(
+            world_T_camera[0, i] * world_T_camera[0, 3]
+            + world_T_camera[1, i] * world_T_camera[1, 3]
+            + world_T_camera[2, i] * world_T_camera[2, 3]
+        )
+    out[3, 3] = 1.0
+    return out
+
+
 @numba.njit(parallel=True, cache=True, fastmath=False)
 def splat_clusters(
     pts: NDArray[np.float32],
@@ -92,7 +109,7 @@ def splat_clusters(
     skip: NDArray[np.int64],
     first: NDArray[np.int64],
     stop: NDArray[np.int64],
-    camera_T_world: NDArray[np.float64],
+    world_T_camera: NDArray[np.float64],
     block_start: NDArray[np.int32],
     block_cells: NDArray[np.int32],
     cells: NDArray[np.int64],
@@ -104,11 +121,14 @@ def splat_clusters(
     side: int,
     intr: NDArray[np.float64],
     min_test: int,
+    tasks: NDArray[np.int64],
 ) -> tuple[NDArray[np.float32], NDArray[np.int64]]:  # pragma: no cover - compiled
-    """Nearest splat z per sampled cell, one thread per pose (see module doc).
+    """Nearest splat z per sampled cell, one task per pose or screen strip (see module doc).
 
-    Leaves of fewer than ``min_test`` points are splatted without the occlusion test.
-    The tree of boxes (``ctr``, ``ext``, ``skip``, ``first``, ``stop``) is that of
+    ``world_T_camera``: ``(N, 4, 4)`` the candidates' OpenCV camera poses (inverted
+    here by :func:`camera_from_world`). Leaves of fewer than ``min_test`` points are
+    splatted without the occlusion test. The tree of boxes (``ctr``, ``ext``, ``skip``,
+    ``first``, ``stop``) is that of
     :class:`~stereoloc_gym.fast.clusters.Clusters`. A splat's covered cells lie in the
     ``side x side`` block whose top-left cell is ``(floor(v - s/2) + 1, ceil(u - s/2))``;
     ``block_start``/``block_cells`` list the sampled cells of every such block (keys
@@ -117,12 +137,17 @@ def splat_clusters(
     their indices in ``cells``; ``cell_first[row * grid_w + col]``: the first position
     in ``cell_keys`` at or after that cell. ``intr``: fx, fy, cx, cy, half splat size,
     znear, zfar, cull radius (xy), centre window u_lo, u_hi, v_lo, v_hi.
+    ``tasks``: ``(K, 3)`` rows ``(pose, col_lo, col_hi)``, each computing the pose's
+    cells in columns ``col_lo <= col < col_hi``; the tasks of a pose must partition its
+    columns. A cell's z is the nearest over the same splats whichever task computes it,
+    so the split changes no value; it only balances the threads (numba deals the tasks
+    to them in equal contiguous chunks).
 
     Returns:
-        ``(N, M) float32`` z (0: no splat) and ``(N, 2) int64`` the points splatted and
-        the boxes tested per pose.
+        ``(N, M) float32`` z (0: no splat) and ``(K, 2) int64`` the points splatted and
+        the boxes tested per task.
     """
-    n = camera_T_world.shape[0]
+    n_tasks = tasks.shape[0]
     m = cells.shape[0]
     w = grid_w
     h = cell_first.shape[0] // grid_w
@@ -130,10 +155,11 @@ def splat_clusters(
     fx, fy, cx, cy, half = intr[0], intr[1], intr[2], intr[3], intr[4]
     znear, zfar, r2 = intr[5], intr[6], intr[7] * intr[7]
     u_lo, u_hi, v_lo, v_hi = intr[8], intr[9], intr[10], intr[11]
-    out = np.zeros((n, m), np.float32)
-    work = np.zeros((n, 2), np.int64)
-    for c in numba.prange(n):
-        T = camera_T_world[c]
+    out = np.zeros((world_T_camera.shape[0], m), np.float32)
+    work = np.zeros((n_tasks, 2), np.int64)
+    for task in numba.prange(n_tasks):
+        c, col_lo, col_hi = tasks[task, 0], tasks[task, 1], tasks[task, 2]
+        T = camera_from_world(world_T_camera[c])
         t00, t01, t02, t03 = T[0, 0], T[0, 1], T[0, 2], T[0, 3]
         t10, t11, t12, t13 = T[1, 0], T[1, 1], T[1, 2], T[1, 3]
         t20, t21, t22, t23 = T[2, 0], T[2, 1], T[2, 2], T[2, 3]
@@ -173,8 +199,11 @@ def splat_clusters(
                 if umax < umin or vmax < vmin:  # every centre outside the viewport
                     node = skip[node]
                     continue
-                c0 = max(0, math.floor(umin - half))
-                c1 = min(w - 1, math.ceil(umax + half))
+                c0 = max(col_lo, math.floor(umin - half))
+                c1 = min(col_hi - 1, math.ceil(umax + half))
+                if c1 < c0:  # no splat of the box reaches the task's columns
+                    node = skip[node]
+                    continue
                 r0 = max(0, math.floor(vmin - half))
                 r1 = min(h - 1, math.ceil(vmax + half))
                 zt = zmin - _Z_EPS * (1.0 + abs(zmin))
@@ -205,6 +234,8 @@ def splat_clusters(
                 v = fy * (t10 * px + t11 * py + t12 * pz + t13) * inv + cy
                 if v < v_lo or v > v_hi:
                     continue
+                if u + half <= col_lo or u - half >= col_hi:  # covers no column of the task
+                    continue
                 dx, dy = px - wx, py - wy
                 if dx * dx + dy * dy > r2:
                     continue
@@ -221,9 +252,9 @@ def splat_clusters(
                         ):
                             zbuf[k] = z
             node += 1
-        work[c, 0] = done
-        work[c, 1] = tested
-        for k in range(m):
-            if zbuf[k] < np.inf:
+        work[task, 0] = done
+        work[task, 1] = tested
+        for k in range(m):  # cells outside the task's columns are never read: not written
+            if zbuf[k] < np.inf and col_lo <= cells[k, 1] and cells[k, 1] < col_hi:
                 out[c, k] = np.float32(zbuf[k])
     return out, work

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -79,6 +80,18 @@ class TileIndex:
         return np.sort(np.concatenate(parts))
 
 
+@numba.njit(cache=True)
+def _inside(
+    xy: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]
+) -> bool:  # pragma: no cover - compiled
+    """Whether every ``(N, 2)`` point lies in the box ``[lo, hi]``."""
+    for i in range(xy.shape[0]):
+        for k in range(2):
+            if not (lo[k] <= xy[i, k] <= hi[k]):
+                return False
+    return True
+
+
 class TileWindow:
     """The active primitives near a moving vehicle; changes only on tile crossings.
 
@@ -111,9 +124,9 @@ class TileWindow:
         xy = np.asarray(origins_xy, dtype=np.float64).reshape(-1, 2)
         if len(xy) == 0:
             return False
-        lo_b, hi_b = xy.min(axis=0), xy.max(axis=0)
-        if self._lo is not None and (lo_b >= self._lo).all() and (hi_b <= self._hi).all():
+        if self._lo is not None and _inside(xy, self._lo, self._hi):
             return False
+        lo_b, hi_b = xy.min(axis=0), xy.max(axis=0)
         t = self.index.tile_m
         anchor = np.floor(xy.mean(axis=0) / t) * t
         lo = np.minimum(anchor - 0.5 * t, lo_b)

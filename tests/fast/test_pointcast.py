@@ -11,8 +11,9 @@ from scipy.stats import spearmanr
 from stereoloc_gym.config.schema import CostConfig
 from stereoloc_gym.core.geometry import perturb
 from stereoloc_gym.fast.common import FastBackendError
-from stereoloc_gym.fast.pointcast import PointCaster
+from stereoloc_gym.fast.pointcast import PointCaster, balanced_tasks
 from stereoloc_gym.fast.select import fast_backend_for
+from stereoloc_gym.fast.splat import camera_from_world, splat_clusters
 from stereoloc_gym.localization.cost import ObservedGrid, depth_cost
 from stereoloc_gym.maps.model import MapModel
 from stereoloc_gym.render.renderer import MapRenderer
@@ -111,6 +112,90 @@ def test_thread_count_does_not_change_point_depth(world):
     one = PointCaster(pmap, ref.small_rig, threads=1).depth_at_cells(cams, cells)
     two = PointCaster(pmap, ref.small_rig, threads=2).depth_at_cells(cams, cells)
     assert np.array_equal(one, two)
+
+
+def test_odd_batches_split_into_strips_change_no_cell(world):
+    """MPML's batches of 5 on 2 or 3 threads: the poses left over are split into screen
+    strips, and every cell equals the one-thread result, bit for bit."""
+    u, pmap, ref, truth, cells = world
+    for k in (6, 21):
+        cams = _candidates(truth[k], 5, 70 + k) @ u.rig.vehicle_T_camera
+        one = PointCaster(pmap, ref.small_rig, threads=1).depth_at_cells(cams, cells)
+        assert (one > 0).mean() > 0.5
+        for threads in (2, 3):
+            got = PointCaster(pmap, ref.small_rig, threads=threads).depth_at_cells(cams, cells)
+            assert np.array_equal(got, one), (k, threads)
+
+
+def test_balanced_tasks_partition_every_pose():
+    """Each thread's equal chunk holds n // T whole poses and one strip of each pose
+    left over; the strips of a pose tile its columns."""
+    for n, threads in [(5, 2), (7, 3), (4, 2), (1, 2), (2, 4), (3, 1)]:
+        tasks = balanced_tasks(n, threads, 160)
+        assert sorted(set(tasks[:, 0].tolist())) == list(range(n))
+        for p in range(n):
+            mine = tasks[tasks[:, 0] == p]
+            cols = np.concatenate([np.arange(lo, hi) for _, lo, hi in mine])
+            assert np.array_equal(np.sort(cols), np.arange(160)), (n, threads, p)
+        if threads > 1 and n % threads:
+            chunks = tasks.reshape(threads, -1, 3)
+            width = (chunks[:, :, 2] - chunks[:, :, 1]).sum(axis=1)
+            assert np.ptp(width) <= n % threads, (n, threads, width)  # equal work, +- rounding
+        else:
+            assert len(tasks) == n and (tasks[:, 1] == 0).all() and (tasks[:, 2] == 160).all()
+
+
+def test_any_strips_give_the_whole_pose(world):
+    """Uneven strips (three, of 7, 90 and 63 columns) computed by the kernel equal the
+    whole pose's cells."""
+    u, pmap, ref, truth, cells = world
+    fast = PointCaster(pmap, ref.small_rig, threads=1)
+    cams = np.ascontiguousarray(_candidates(truth[12], 2, 5) @ u.rig.vehicle_T_camera)
+    whole = fast.depth_at_cells(cams, cells)
+    start, members, w_keys = fast._blocks_of(cells)
+    tasks = np.array([(0, 0, 7), (1, 0, 160), (0, 7, 97), (0, 97, 160)], np.int64)
+    got, work = splat_clusters(
+        *fast._clusters.arrays(), cams, start, members, cells, *fast._cell_index,
+        ref.small_rig.width, w_keys, fast._side, fast._intr, fast.min_test, tasks,
+    )  # fmt: skip
+    assert np.array_equal(got, whole)
+    assert work.shape == (4, 2) and work[1, 0] > work[0, 0]  # the 7-column strip draws less
+
+
+def test_camera_from_world_is_the_numpy_inverse_bit_for_bit():
+    """The kernel's inversion equals R^T, -R^T t as numpy sums it (which the leaderboards
+    were computed with), on 2,000 random rigid poses far from the origin."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(4)
+    poses = np.tile(np.eye(4), (2000, 1, 1))
+    poses[:, :3, :3] = Rotation.random(2000, random_state=5).as_matrix()
+    poses[:, :3, 3] = rng.normal(0, 500, (2000, 3))
+    R = poses[:, :3, :3]
+    want = np.zeros_like(poses)
+    want[:, :3, :3] = R.transpose(0, 2, 1)
+    want[:, :3, 3] = -np.einsum("nji,nj->ni", R, poses[:, :3, 3])
+    want[:, 3, 3] = 1.0
+    got = np.array([camera_from_world(p) for p in poses])
+    assert np.array_equal(got, want)
+
+
+def test_the_view_leads_along_the_travel(world):
+    """A batch driving 1 m per step along the track: the view cull's reference leads the
+    travel, so it is recomputed about every 5 m (not every 3 m of view_radius_m), and
+    every z-buffer equals that of a caster that never caches its view."""
+    u, pmap, ref, truth, cells = world
+    whole = PointCaster(pmap, ref.small_rig, tile_m=None, view_radius_m=1e4, view_angle_deg=180)
+    fast = PointCaster(pmap, ref.small_rig, view_radius_m=3.0)
+    start = truth[2].copy()
+    heading = start[:3, 0]
+    for step in range(20):
+        T = start.copy()
+        T[:3, 3] += heading * step
+        cams = _candidates(T, 5, step, sigma_m=0.05) @ u.rig.vehicle_T_camera
+        assert np.array_equal(fast.depth_at_cells(cams, cells), whole.depth_at_cells(cams, cells))
+    # without the lead: a cull each time the batch is 3 m from the last centre (7 culls)
+    assert fast.culls <= 5, fast.culls
 
 
 def test_point_caster_validates_its_map_and_cells(world):
