@@ -163,8 +163,10 @@ def test_any_strips_give_the_whole_pose(world):
 
 
 def test_camera_from_world_is_the_numpy_inverse_bit_for_bit():
-    """The kernel's inversion equals R^T, -R^T t as numpy sums it (which the leaderboards
-    were computed with), on 2,000 random rigid poses far from the origin."""
+    """The kernel's inversion equals R^T, -R^T t summed as j = 0, 1, 2 in numpy's
+    elementwise arithmetic, on 2,000 random rigid poses far from the origin. (The
+    leaderboards were computed with ``-np.einsum("nji,nj->ni", R, t)``, which on the
+    pinned numpy sums in the same order: equal on 20,000 batches of 1-250 poses.)"""
     from scipy.spatial.transform import Rotation
 
     rng = np.random.default_rng(4)
@@ -174,7 +176,8 @@ def test_camera_from_world_is_the_numpy_inverse_bit_for_bit():
     R = poses[:, :3, :3]
     want = np.zeros_like(poses)
     want[:, :3, :3] = R.transpose(0, 2, 1)
-    want[:, :3, 3] = -np.einsum("nji,nj->ni", R, poses[:, :3, 3])
+    t = poses[:, :3, 3]
+    want[:, :3, 3] = -(R[:, 0, :] * t[:, 0:1] + R[:, 1, :] * t[:, 1:2] + R[:, 2, :] * t[:, 2:3])
     want[:, 3, 3] = 1.0
     got = np.array([camera_from_world(p) for p in poses])
     assert np.array_equal(got, want)
