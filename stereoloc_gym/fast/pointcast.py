@@ -104,27 +104,23 @@ def balanced_tasks(n_poses: int, threads: int, width: int) -> NDArray[np.int64]:
 
 
 @numba.njit(cache=True)
-def _within_view(
-    poses: NDArray[np.float64], ref: NDArray[np.float64], radius_m: float, angle_rad: float
-) -> bool:  # pragma: no cover - compiled
-    """Whether every ``(N, 4, 4)`` pose's centre is within ``radius_m`` of ``ref``'s and
-    its rotation within ``angle_rad`` of ``ref``'s (``cos`` of the angle from the trace
-    of ``R_ref^T R``; a case on the edge either way keeps every z-buffer exact)."""
-    r2 = radius_m * radius_m
-    cos_lim = math.cos(angle_rad) if angle_rad < math.pi else -1.0
+def _spread(
+    poses: NDArray[np.float64], ref: NDArray[np.float64]
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """Largest distance (m) of the ``(N, 4, 4)`` poses' centres from ``ref``'s and largest
+    rotation angle (rad) of ``R_ref^T R`` (from its trace)."""
+    d2, a = 0.0, 0.0
     for p in range(poses.shape[0]):
         dx = poses[p, 0, 3] - ref[0, 3]
         dy = poses[p, 1, 3] - ref[1, 3]
         dz = poses[p, 2, 3] - ref[2, 3]
-        if dx * dx + dy * dy + dz * dz > r2:
-            return False
+        d2 = max(d2, dx * dx + dy * dy + dz * dz)
         tr = 0.0
         for i in range(3):
             for j in range(3):
                 tr += ref[i, j] * poses[p, i, j]
-        if 0.5 * (tr - 1.0) < cos_lim:
-            return False
-    return True
+        a = max(a, math.acos(min(1.0, max(-1.0, 0.5 * (tr - 1.0)))))
+    return math.sqrt(d2), a
 
 
 @numba.njit(cache=True)
@@ -137,12 +133,6 @@ def _rows(pts: NDArray[np.float32], keep: NDArray[np.bool_]) -> NDArray[np.float
             out[q, 0], out[q, 1], out[q, 2] = pts[p, 0], pts[p, 1], pts[p, 2]
             q += 1
     return out
-
-
-def _rotation_angles(R0: NDArray[np.float64], R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(N,)`` angles (rad) of ``R0^T R_i`` for ``(N, 3, 3)`` rotations ``R``."""
-    tr = np.einsum("ij,nij->n", R0, R)
-    return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
 
 
 class PointCaster:
@@ -307,24 +297,23 @@ class PointCaster:
         """Recompute the view cull unless every pose is within its bounds."""
         if self._view is not None and not tiles_changed:
             ref, rad, ang = self._view
-            if _within_view(poses, ref, rad, ang):
+            d, a = _spread(poses, ref)
+            if d <= rad and a <= ang:
                 return
         ref = poses[0].copy()
         centre = poses[:, :3, 3].mean(axis=0)
         ref[:3, 3] = centre
-        d = float(np.linalg.norm(poses[:, :3, 3] - centre, axis=1).max())
         # lead the view along the travel since the last cull, as far as the batch stays
         # within view_radius_m / 1.5: the next batches leave it later (any reference
         # holding every pose is exact; this only makes culls rarer)
         if self._last_centre is not None:
             step = centre - self._last_centre
             norm = float(np.linalg.norm(step))
-            lead = self.view_radius_m / 1.5 - d
+            lead = self.view_radius_m / 1.5 - _spread(poses, ref)[0]
             if norm > 1e-6 and lead > 0:
                 ref[:3, 3] = centre + step * (lead / norm)
-                d = float(np.linalg.norm(poses[:, :3, 3] - ref[:3, 3], axis=1).max())
         self._last_centre = centre
-        a = float(_rotation_angles(ref[:3, :3], poses[:, :3, :3]).max())
+        d, a = _spread(poses, ref)
         rad = max(self.view_radius_m, 1.5 * d)
         ang = max(self.view_angle_rad, 1.5 * a)
         keep = view_cull(self._active, ref, self._normals, rad, ang, self.cull_radius_m + rad)
