@@ -16,6 +16,61 @@ FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
+class TrackWindow:
+    """Where a run held the track: from its start until the first tracked frame beyond
+    the loss radius.
+
+    Attributes:
+        start_frame: the first frame of the window (the first tracked frame, or with
+            ``after_convergence`` the first tracked frame within the radius); ``None``
+            if there is none (then ``holds`` is all false).
+        lost_frame: the first tracked frame at or after ``start_frame`` beyond the
+            radius, or ``None`` if the track holds to the end.
+        holds: ``(T,) bool`` the tracked frames from ``start_frame`` up to (not
+            including) ``lost_frame``.
+    """
+
+    start_frame: int | None
+    lost_frame: int | None
+    holds: NDArray[np.bool_]
+
+
+def track_window(
+    tracked: ArrayLike, error_m: ArrayLike, lost_m: float, *, after_convergence: bool = False
+) -> TrackWindow:
+    """The :class:`TrackWindow` of one run.
+
+    Args:
+        tracked: ``(T,) bool`` the frames the tracker estimated from depth alone.
+        error_m: ``(T,) float64`` the translation error per frame, metres.
+        lost_m: the error that counts as the track lost, metres.
+        after_convergence: start the window at the first tracked frame within
+            ``lost_m`` instead of the first tracked frame, so a run that starts from a
+            bootstrap farther off than ``lost_m`` and converges is not counted as lost at
+            its first frame.
+
+    Raises:
+        InvalidValueError: the shapes differ or are not ``(T,)``.
+    """
+    trk = np.asarray(tracked, bool)
+    err = np.asarray(error_m, np.float64)
+    if trk.ndim != 1 or trk.shape != err.shape:
+        raise InvalidValueError(f"tracked has shape {trk.shape}, error_m {err.shape}: "
+                                "expected both (T,)")  # fmt: skip
+    candidates = trk & (err <= lost_m) if after_convergence else trk
+    first = np.flatnonzero(candidates)
+    holds = np.zeros(trk.shape, bool)
+    if not first.size:
+        return TrackWindow(None, None, holds)
+    start = int(first[0])
+    beyond = np.flatnonzero(trk & (err > lost_m))
+    beyond = beyond[beyond >= start]
+    lost = int(beyond[0]) if beyond.size else None
+    holds[start : len(trk) if lost is None else lost] = True
+    return TrackWindow(start, lost, holds & trk)
+
+
+@dataclass(frozen=True)
 class AxisErrors:
     """Signed errors of estimated poses in the true vehicle frame (x forward, y left,
     z up) per frame.

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from stereoloc_gym.bench import results as results_io
-from stereoloc_gym.evaluation.axes import AxisErrors, axis_errors
+from stereoloc_gym.evaluation.axes import AxisErrors, axis_errors, track_window
 from stereoloc_gym.leaderboard.group_tables import table_md
 from stereoloc_gym.leaderboard.stats import method_label, ok_rows_in_groups
 from stereoloc_gym.leaderboard.tables import Table, fmt
@@ -35,6 +35,7 @@ class _Acc:
     lost: list[str] = field(default_factory=list)
     lost_frame: list[int] = field(default_factory=list)
     lost_yaw: list[float] = field(default_factory=list)
+    start_frame: list[int] = field(default_factory=list)
 
 
 def _cell_errors(run_dir: Path, cell_id: str) -> AxisErrors | None:
@@ -44,10 +45,18 @@ def _cell_errors(run_dir: Path, cell_id: str) -> AxisErrors | None:
     return axis_errors(results_io.read_tum(est).poses(), results_io.read_tum(gt).poses())
 
 
-def axis_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: float = 1.0) -> Table:
+def axis_table(
+    run_dir: str | Path,
+    groups: Sequence[str] = ("*",),
+    lost_m: float = 1.0,
+    *,
+    after_convergence: bool = False,
+) -> Table:
     """The table described in the module doc for the ok cells of ``run_dir`` whose group
     matches one of ``groups`` (fnmatch), ``lost_m`` metres the error that counts as the
-    track lost.
+    track lost. With ``after_convergence`` the track is held from each run's first
+    tracked frame within ``lost_m`` (see :func:`~stereoloc_gym.evaluation.axes.track_window`),
+    and two columns say how many runs got there and at which median frame.
 
     Raises:
         MissingFileError: ``run_dir`` has no results file.
@@ -66,17 +75,16 @@ def axis_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: floa
             continue
         mode = np.array([s.get("mode") == "track" for s in recs])
         trans = np.hypot(np.hypot(err.along_m, err.cross_m), err.up_m)
-        beyond = np.flatnonzero(mode & (trans > lost_m))
-        holds = mode.copy()
-        if beyond.size:
-            holds[beyond[0] :] = False
+        w = track_window(mode, trans, lost_m, after_convergence=after_convergence)
         a = acc.setdefault((str(r.get("dataset") or "—"), method_label(r)), _Acc())
         a.runs += 1
-        a.frames += int(holds.sum())
+        a.frames += int(w.holds.sum())
         for k in a.sq:
-            a.sq[k] += float(np.sum(getattr(err, k)[holds] ** 2))
-        if beyond.size:
-            f = int(beyond[0])
+            a.sq[k] += float(np.sum(getattr(err, k)[w.holds] ** 2))
+        if w.start_frame is not None:
+            a.start_frame.append(w.start_frame)
+        if w.lost_frame is not None:
+            f = w.lost_frame
             comp = np.abs([getattr(err, k)[f] for k in _AXES])
             a.lost.append(_AXES[int(np.argmax(comp))])
             a.lost_frame.append(f)
@@ -84,6 +92,8 @@ def axis_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: floa
     header = ["data set", "method", "runs", "frames held", "RMS along m", "RMS cross m",
               "RMS up m", "RMS yaw deg", "along share", "lost", "largest when lost",
               "median frame lost", "median |yaw| when lost deg"]  # fmt: skip
+    if after_convergence:
+        header[3:3] = ["converged", "median frame converged"]
     out = []
     for (ds, m), a in acc.items():
         rms = {k: math.sqrt(v / a.frames) if a.frames else math.nan for k, v in a.sq.items()}
@@ -91,10 +101,14 @@ def axis_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: floa
         share = f"{100 * a.sq['along_m'] / tot:.0f} %" if tot > 0 else "—"
         largest = ", ".join(f"{k.split('_')[0]} {a.lost.count(k)}" for k in _AXES
                             if a.lost.count(k)) or "—"  # fmt: skip
-        out.append([ds, m, str(a.runs), str(a.frames), fmt(rms["along_m"]), fmt(rms["cross_m"]),
-                    fmt(rms["up_m"]), fmt(rms["yaw_deg"], 2), share, f"{len(a.lost)} of {a.runs}",
-                    largest, str(int(np.median(a.lost_frame))) if a.lost_frame else "—",
-                    fmt(float(np.median(a.lost_yaw)), 1) if a.lost_yaw else "—"])  # fmt: skip
+        row = [ds, m, str(a.runs), str(a.frames), fmt(rms["along_m"]), fmt(rms["cross_m"]),
+               fmt(rms["up_m"]), fmt(rms["yaw_deg"], 2), share, f"{len(a.lost)} of {a.runs}",
+               largest, str(int(np.median(a.lost_frame))) if a.lost_frame else "—",
+               fmt(float(np.median(a.lost_yaw)), 1) if a.lost_yaw else "—"]  # fmt: skip
+        if after_convergence:
+            row[3:3] = [f"{len(a.start_frame)} of {a.runs}",
+                        str(int(np.median(a.start_frame))) if a.start_frame else "—"]  # fmt: skip
+        out.append(row)
     notes = [
         "Errors of the estimate in the true vehicle frame (along: x forward, cross: y "
         f"left, up: z). frames held: tracked frames before the first one beyond {lost_m:g} m "
@@ -103,6 +117,12 @@ def axis_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: floa
         f"{lost_m:g} m; largest when lost: the component largest at that first frame; "
         "median frame lost: its frame index."
     ]
+    if after_convergence:
+        notes.append(
+            f"Held from each run's first tracked frame within {lost_m:g} m (converged: the "
+            "runs that reached one; median frame converged: its frame index); a run that "
+            "never converged holds no frames and is not counted as lost."
+        )
     if missing:
         notes.append(f"{missing} ok cells had no trajectory or steps files and are left out.")
     return Table(header, out, [""] * len(out), notes, left=(0, 1))
@@ -117,8 +137,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="only groups matching (fnmatch; repeatable)")  # fmt: skip
     ap.add_argument("--lost-m", type=float, default=1.0,
                     help="error counted as the track lost, metres (default 1)")  # fmt: skip
+    ap.add_argument("--after-convergence", action="store_true",
+                    help="hold the track from each run's first tracked frame within "
+                    "--lost-m, not its first tracked frame (bootstraps farther off)")  # fmt: skip
     args = ap.parse_args(argv)
-    print(table_md(axis_table(args.run_dir, args.group or ["*"], args.lost_m)), end="")
+    t = axis_table(args.run_dir, args.group or ["*"], args.lost_m,
+                   after_convergence=args.after_convergence)  # fmt: skip
+    print(table_md(t), end="")
     return 0
 
 

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from stereoloc_gym.bench import results as results_io
 from stereoloc_gym.bench.replay_cache import replay_env
+from stereoloc_gym.evaluation.axes import track_window
 from stereoloc_gym.leaderboard.group_tables import table_md
 from stereoloc_gym.leaderboard.stats import method_label, ok_rows_in_groups
 from stereoloc_gym.leaderboard.tables import Table, fmt
@@ -89,10 +90,16 @@ def _shifted(
 
 
 def lost_frames(
-    run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: float = 1.0
+    run_dir: str | Path,
+    groups: Sequence[str] = ("*",),
+    lost_m: float = 1.0,
+    *,
+    after_convergence: bool = False,
 ) -> list[LostFrame]:
     """The :class:`LostFrame` of every ok cell of ``run_dir`` in ``groups`` (fnmatch)
-    that has a tracked frame beyond ``lost_m`` metres (its first such frame)."""
+    that has a tracked frame beyond ``lost_m`` metres (its first such frame; with
+    ``after_convergence`` the first after its first tracked frame within ``lost_m``, see
+    :func:`~stereoloc_gym.evaluation.axes.track_window`)."""
     run_dir = Path(run_dir)
     rows = results_io.read_results(run_dir)
     steps = results_io.read_steps(run_dir)
@@ -100,12 +107,12 @@ def lost_frames(
     for r in ok_rows_in_groups(rows, groups):
         cid = str(r["cell_id"])
         recs = steps.get(cid) or []
-        lost = [
-            s["frame"] for s in recs if s.get("mode") == "track" and s["translation_m"] > lost_m
-        ]
-        if not lost:
+        w = track_window([s.get("mode") == "track" for s in recs],
+                         [s["translation_m"] for s in recs], lost_m,
+                         after_convergence=after_convergence)  # fmt: skip
+        if w.lost_frame is None:
             continue
-        f = int(lost[0])
+        f = int(recs[w.lost_frame]["frame"])
         est_path, gt_path = results_io.trajectory_paths(run_dir, cid)
         est = results_io.read_tum(est_path).poses()
         gt = results_io.read_tum(gt_path).poses()
@@ -170,8 +177,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="only groups matching (fnmatch; repeatable)")  # fmt: skip
     ap.add_argument("--lost-m", type=float, default=1.0,
                     help="error counted as the track lost, metres (default 1)")  # fmt: skip
+    ap.add_argument("--after-convergence", action="store_true",
+                    help="the first frame beyond --lost-m after the run's first tracked "
+                    "frame within it (for bootstraps farther off)")  # fmt: skip
     args = ap.parse_args(argv)
-    frames = lost_frames(args.run_dir, args.group or ["*"], args.lost_m)
+    frames = lost_frames(args.run_dir, args.group or ["*"], args.lost_m,
+                         after_convergence=args.after_convergence)  # fmt: skip
     if not frames:
         print("no cell lost the track")
         return 0

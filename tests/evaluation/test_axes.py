@@ -7,7 +7,7 @@ import pytest
 
 from stereoloc_gym.core.geometry import xyzrpy_to_matrix
 from stereoloc_gym.errors import InvalidValueError
-from stereoloc_gym.evaluation.axes import axis_errors, heading_deg
+from stereoloc_gym.evaluation.axes import axis_errors, heading_deg, track_window
 
 
 def _poses(xyzrpy: np.ndarray) -> np.ndarray:
@@ -57,3 +57,28 @@ def test_bad_input_is_named():
         axis_errors(T, bad)
     with pytest.raises(InvalidValueError, match="mask has shape"):
         axis_errors(T, T).rms(np.ones(2, bool))
+
+
+def test_track_window_from_the_first_tracked_frame_or_from_convergence():
+    # frames 0-1 GNSS bootstrap, tracked from 2: 6 m off, converging, held, lost at 8
+    tracked = np.array([0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1], bool)
+    err = np.array([5.0, 6, 6, 3, 0.8, 0.4, 0.3, 0.9, 1.5, 0.2, 4])
+    w = track_window(tracked, err, 1.0)
+    assert (w.start_frame, w.lost_frame) == (2, 2)
+    assert not w.holds.any()
+    c = track_window(tracked, err, 1.0, after_convergence=True)
+    assert (c.start_frame, c.lost_frame) == (4, 8)
+    assert np.flatnonzero(c.holds).tolist() == [4, 5, 6, 7]
+    # a bootstrap frame within the radius is not convergence: only tracked frames count
+    err2 = err.copy()
+    err2[:2] = 0.1
+    assert track_window(tracked, err2, 1.0, after_convergence=True).start_frame == 4
+    # never within the radius: no window, nothing lost
+    far = track_window(tracked, err + 10, 1.0, after_convergence=True)
+    assert (far.start_frame, far.lost_frame) == (None, None) and not far.holds.any()
+    # held to the end
+    ok = track_window(tracked, np.minimum(err, 0.5), 1.0)
+    assert (ok.start_frame, ok.lost_frame) == (2, None)
+    assert ok.holds.tolist() == tracked.tolist()
+    with pytest.raises(InvalidValueError, match="error_m"):
+        track_window(tracked, err[:-1], 1.0)

@@ -64,6 +64,13 @@ def test_axis_table_is_the_trajectories_split_along_the_road(run):
         assert row[3] == "5" and row[9] == "0 of 1"
         assert row[4] == f"{np.sqrt(np.mean(e.along_m[track] ** 2)):.3f}"
         assert row[5] == f"{np.sqrt(np.mean(e.cross_m[track] ** 2)):.3f}"
+    # held from convergence: within 1000 m from the first tracked frame, the same rows
+    # with the converged runs and their frame
+    c = axis_table(run, ["g"], lost_m=1000.0, after_convergence=True)
+    assert c.header[3:5] == ["converged", "median frame converged"]
+    for r in c.rows:
+        assert r[3:5] == ["1 of 1", "3"]
+        assert r[:3] + r[5:] == got[r[1]]
 
 
 @pytest.mark.slow
@@ -92,3 +99,5 @@ def test_cost_at_the_lost_frame_is_the_live_episodes(run):
     t = lost_table(frames)
     assert [r[2] for r in t.rows] == ["1", "1"]
     assert lost_frames(run, ["g"], lost_m=1e6) == []
+    # no tracked frame is within 0 m: nothing converged, so nothing was lost after it
+    assert lost_frames(run, ["g"], lost_m=0.0, after_convergence=True) == []
