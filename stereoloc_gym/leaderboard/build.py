@@ -57,7 +57,14 @@ from stereoloc_gym.leaderboard.page import (
     render_readme,
 )
 from stereoloc_gym.leaderboard.paper_layout import layout_parts
-from stereoloc_gym.leaderboard.stats import SELF_MAP_NOTE, group_cells, newest_content, table_tags
+from stereoloc_gym.leaderboard.stats import (
+    SELF_MAP_NOTE,
+    group_cells,
+    newest_content,
+    retired_groups,
+    table_tags,
+    without_retired,
+)
 from stereoloc_gym.leaderboard.summary import (
     PRIMARY,
     cross_summary,
@@ -126,6 +133,8 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
     from stereoloc_gym.leaderboard.calibration import calibration_table, is_calibration
 
     rows, steps = _load_inputs(results_path)
+    retired = retired_groups(rows)
+    rows = without_retired(rows)
     track_rows = [r for r in rows if not is_calibration(r)]
     calib_rows = [r for r in rows if is_calibration(r)]
     groups = group_cells(track_rows)
@@ -193,7 +202,7 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
             named[paper_key(tag, i, len(parts))] = t
     files = write_tables(out_dir / TABLES_DIR, named)
     page = _Page(rows, groups, tables, paper, figs, calib, _partial_groups(rows), cells,
-                 files, summary, page_sweeps, suite_notes(rows))  # fmt: skip
+                 files, summary, page_sweeps, suite_notes(rows), retired)  # fmt: skip
     (out_dir / "README.md").write_bytes(render_readme(page).encode("utf-8"))
     index = out_dir / "index.html"
     index.write_bytes(render_html(page).encode("utf-8"))

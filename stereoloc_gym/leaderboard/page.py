@@ -119,6 +119,19 @@ class _Page:
     sweeps: list[_Sweep] = field(default_factory=list)
     #: the suites' notes (Markdown), shown after the overview
     notes: str = ""
+    #: per shipped suite, the groups it no longer has, whose rows are left out
+    retired: dict[str, list[str]] = field(default_factory=dict)
+
+
+def retired_text(retired: dict[str, list[str]]) -> str:
+    """One sentence naming the groups left out because their suite no longer has them
+    (empty if none)."""
+    if not retired:
+        return ""
+    parts = [f"suite `{s}` no longer has {', '.join(f'`{g}`' for g in gs)}"
+             for s, gs in sorted(retired.items())]  # fmt: skip
+    return ("Left out: the rows of groups that their shipped suite no longer has ("
+            + "; ".join(parts) + "); the results file keeps them.")
 
 
 def paper_key(tag: str, i: int, n: int) -> str:
@@ -166,6 +179,8 @@ def render_readme(p: _Page) -> str:
         f"{len(p.groups)} groups (scenario × table tag × overrides). {RANKING_TEXT} The "
         "plots are in [index.html](index.html).\n",
     ]
+    if p.retired:
+        out.append(retired_text(p.retired) + "\n")
     if p.groups:  # a page of calibration cells alone has no tracking groups
         out += ["## Overview\n", table_md(overview_table(p.groups))]
         out.append(_md_files(p, "overview"))
@@ -306,6 +321,8 @@ def render_html(p: _Page) -> str:
         f"{html.escape(RANKING_TEXT)} Click a column header to sort by it, a tracker's name "
         "for its seeds, curves and files.</p>",
     ]
+    if p.retired:
+        out.append(f"<p>{html.escape(retired_text(p.retired))}</p>")
     if p.groups:
         out.append("<h2>Overview</h2>")
         out.append(table_html(overview_table(p.groups), label="overview",

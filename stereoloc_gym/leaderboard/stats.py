@@ -180,9 +180,44 @@ def newest_content(rows: Sequence[dict], groups: Sequence[Group] | None = None) 
         groups: ``group_cells(rows)`` where the caller has it already.
     """
     if groups is None:
-        groups = group_cells(rows)
+        groups = group_cells(without_retired(rows))
     keep = {id(c) for g in groups for c in g.cells}
     return [r for r in rows if id(r) in keep]
+
+
+def retired_groups(rows: Sequence[dict]) -> dict[str, list[str]]:
+    """Per shipped suite, the groups of ``rows`` that the suite as shipped now no longer
+    has (sorted): a group renamed or removed from the suite file, whose rows the results
+    file keeps. A group with a row that is a cell of the suite now is never retired.
+
+    Only rows of a suite shipped with the package count, and only when some of its rows
+    are cells of the suite as shipped now (their ``base_id`` among its cells), so a
+    suite of a user's own that shares a shipped suite's name keeps all its groups.
+    """
+    from stereoloc_gym.bench.suites import load_suite, suite_names
+
+    shipped = set(suite_names())
+    out: dict[str, list[str]] = {}
+    for name in sorted({str(r.get("suite")) for r in rows} & shipped):
+        suite = load_suite(name)
+        mine = [r for r in rows if r.get("suite") == name]
+        ids = {c.cell_id for c in suite.cells()}
+        if not any(r.get("base_id") in ids for r in mine):
+            continue
+        names = {g.name for g in suite.groups}
+        names |= {str(r.get("group")) for r in mine if r.get("base_id") in ids}
+        gone = sorted({str(r.get("group")) for r in mine} - names)
+        if gone:
+            out[name] = gone
+    return out
+
+
+def without_retired(rows: Sequence[dict]) -> list[dict]:
+    """``rows`` less those of :func:`retired_groups`, in order."""
+    gone = {(s, g) for s, gs in retired_groups(rows).items() for g in gs}
+    if not gone:
+        return list(rows)
+    return [r for r in rows if (str(r.get("suite")), str(r.get("group"))) not in gone]
 
 
 def _keep_newest_content(g: Group) -> None:

@@ -10,6 +10,7 @@ import pytest
 
 from stereoloc_gym.bench.suites import SuiteError, load_suite
 from stereoloc_gym.leaderboard.build import build_leaderboard, suite_notes
+from stereoloc_gym.leaderboard.stats import newest_content, retired_groups, without_retired
 
 FIXTURE = Path(__file__).resolve().parents[1] / "data" / "leaderboard"
 
@@ -48,3 +49,39 @@ def test_notes_must_be_a_string(tmp_path):
     )
     with pytest.raises(SuiteError, match="notes"):
         load_suite(bad)
+
+
+def _quick_rows() -> list[dict]:
+    rows = [json.loads(x) for x in (FIXTURE / "results.jsonl").read_text().splitlines()]
+    cells = load_suite("quick").cells()
+    for r, c in zip(rows, cells, strict=False):  # rows that are cells of quick as shipped
+        if r["group"] == "core":
+            r["base_id"], r["group"] = c.cell_id, c.group
+    return rows
+
+
+def test_rows_of_a_group_the_shipped_suite_no_longer_has_are_left_out(tmp_path):
+    rows = _quick_rows()
+    assert {r["group"] for r in rows} == {"quick", "table3"}
+    assert retired_groups(rows) == {"quick": ["table3"]}
+    kept = without_retired(rows)
+    assert kept == [r for r in rows if r["group"] == "quick"] and len(kept) < len(rows)
+    assert {r["group"] for r in newest_content(rows)} == {"quick"}
+    # another suite of the same groups, or a shipped suite's name with none of its
+    # cells (a user's own suite, or an older version): every group stays
+    mine = [dict(r, suite="my_suite") for r in rows]
+    assert retired_groups(mine) == {} and without_retired(mine) == mine
+    old = [r for r in rows if r["group"] == "table3"]
+    assert retired_groups(old) == {}
+    # the leaderboard says what it left out, and the results file keeps it
+    data = tmp_path / "data"
+    data.mkdir()
+    text = "".join(json.dumps(r) + "\n" for r in rows)
+    (data / "results.jsonl").write_text(text)
+    index = build_leaderboard(data / "results.jsonl", tmp_path / "out", plots=False)
+    readme = (tmp_path / "out" / "README.md").read_text()
+    assert "suite `quick` no longer has `table3`" in readme
+    assert f"{len(kept)} benchmark cells" in readme
+    assert "## urban_grid · table3" not in readme and "## urban_grid · quick" in readme
+    assert "no longer has" in index.read_text()
+    assert (data / "results.jsonl").read_text() == text
