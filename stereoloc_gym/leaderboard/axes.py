@@ -4,8 +4,10 @@ from a benchmark run's trajectory files.
 ``python -m stereoloc_gym.leaderboard.axes runs/paper --group 't3-D1-*'`` prints, per
 data set and method, the RMS of each error component over the tracked frames while the
 track holds (before the first frame beyond ``--lost-m``), and, for the runs that lose
-it, which component was the largest at that first frame. It needs the run's own
-``trajectories/`` and ``steps.jsonl`` (a results file alone does not hold them).
+it, which component was the largest at that first frame. With ``--after-convergence``
+the track is held from each run's first tracked frame within ``--lost-m`` (for
+bootstraps farther off than that, as on D3). It needs the run's own ``trajectories/``
+and ``steps.jsonl`` (a results file alone does not hold them).
 """
 
 from __future__ import annotations
