@@ -158,15 +158,21 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
 
     Args:
         scenario: a loaded :class:`~stereoloc_gym.config.schema.Scenario`.
-        sensors_only: leave out the ``tracker`` section, which shapes no sensor data:
-            the key of the replay cache, so the cells of a budget sweep share one
-            rendering per seed.
+        sensors_only: leave out the ``tracker`` and ``map`` sections, which shape no
+            sensor data: the key of the replay cache, so the cells of a budget sweep,
+            or of one world with another prior map, share one rendering per seed.
     """
     from stereoloc_gym import __version__
     from stereoloc_gym.recordings.native import FORMAT_VERSION
 
     d = dataclasses.asdict(scenario)
     d.pop("source_file", None)
+    if sensors_only:
+        # the prior map is built from the world at reset, with a generator of its own
+        # (the survey's noise from world.seed), and is not recorded: every map kind of
+        # one world replays one rendering. The default stands in for it, so the keys of
+        # mesh-map scenarios are the ones they had
+        d["map"] = dataclasses.asdict(type(scenario.map)())
     _drop_new_defaults(d)
     if sensors_only:
         d.pop("tracker", None)

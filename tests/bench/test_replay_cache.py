@@ -87,6 +87,36 @@ def test_cache_entry_per_scenario_content_and_seed(tmp_path):
     assert scenario_hash(load_scenario(scn.source_file, **OVERRIDES)) == scenario_hash(scn)
 
 
+def test_a_prior_map_of_another_kind_replays_the_same_rendering(tmp_path):
+    """The prior map is not recorded (it is built from the world at reset, the survey's
+    noise from world.seed): a point-map cell replays the mesh-map cell's rendering and
+    equals its own live run."""
+    mesh = load_scenario("urban_grid", **OVERRIDES)
+    points = load_scenario("urban_grid", **{**OVERRIDES, "map__kind": "points"})
+    assert scenario_hash(points) != scenario_hash(mesh)
+    assert cached_episode_dir(tmp_path, points, 0) == cached_episode_dir(tmp_path, mesh, 0)
+    suite = tmp_path / "tiny.toml"
+    suite.write_text(SUITE)
+    run_suite(suite, tmp_path / "a", progress=False)  # renders with the mesh map
+    entry = cached_episode_dir(tmp_path / "a" / ".replay", mesh, 0)
+    stamp = (entry / "manifest.json").stat().st_mtime_ns
+    pts = tmp_path / "tiny_points.toml"
+    pts.write_text(SUITE.replace('name = "tiny"', 'name = "tiny_points"')
+                   .replace("[[groups]]", 'map.kind = "points"\n[[groups]]'))  # fmt: skip
+    replayed = _rows(run_suite(pts, tmp_path / "a", progress=False))
+    live = _rows(run_suite(pts, tmp_path / "b", progress=False, replay=False))
+    assert (entry / "manifest.json").stat().st_mtime_ns == stamp  # not rendered again
+    assert [p.name for p in (tmp_path / "a" / ".replay").iterdir()] == [entry.name]
+    assert len(live) == 2
+    for cid, row in live.items():
+        assert row["map"]["kind"] == "points" and row["status"] == "ok"
+        a = {k: v for k, v in row["summary"].items() if k not in VOLATILE}
+        b = {k: v for k, v in replayed[cid]["summary"].items() if k not in VOLATILE}
+        assert a == b
+        est = f"trajectories/{cid}.est.tum"
+        assert (tmp_path / "a" / est).read_text() == (tmp_path / "b" / est).read_text()
+
+
 def test_key_follows_the_world_file_and_a_city_model_replays(tmp_path):
     """The key covers the bytes of the file the world is read from; a CityJSON world
     (delft) goes through the cache like a procedural one."""
