@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import fnmatch
 import sys
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,16 +88,26 @@ class Paired:
     p: float
 
 
-def compare(rows: Sequence[dict], a: Side, b: Side, metric: str = TEST_METRIC) -> Paired:
+def compare(
+    rows: Sequence[dict],
+    a: Side,
+    b: Side,
+    metric: str = TEST_METRIC,
+    seeds: Collection[int] | None = None,
+) -> Paired:
     """The paired sign-flip test of ``a`` against ``b`` on ``metric``.
 
     Only the rows of each group's newest content count
-    (:func:`~stereoloc_gym.leaderboard.stats.newest_content`).
+    (:func:`~stereoloc_gym.leaderboard.stats.newest_content`), and of those only the
+    trials (episode seeds) in ``seeds`` when it is given.
 
     Raises:
         InvalidValueError: a side has no ok runs, or the two share no pair key.
     """
     rows = newest_content(rows)
+    if seeds is not None:
+        keep = {int(s) for s in seeds}
+        rows = [r for r in rows if r.get("seed") is not None and int(r["seed"]) in keep]
     va, vb = a.values(rows, metric), b.values(rows, metric)
     for side, v in ((a, va), (b, vb)):
         if not v:
@@ -131,6 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("sides", nargs="+", metavar="GROUP:OPTIMIZER",
                     help="A B [A B ...]: each pair of sides is one comparison")  # fmt: skip
     ap.add_argument("--metric", default=TEST_METRIC, help=f"summary metric (default {TEST_METRIC})")
+    ap.add_argument("--seed", type=int, action="append", default=None,
+                    help="only these trials (episode seeds; repeatable)")  # fmt: skip
     args = ap.parse_args(argv)
     if len(args.sides) % 2:
         ap.error(f"sides come in pairs (A B); got {len(args.sides)}")
@@ -138,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sides = [Side.parse(s) for s in args.sides]
         rows = results_io.read_results(args.results)
         pairs = zip(sides[::2], sides[1::2], strict=True)
-        out = [compare(rows, a, b, args.metric) for a, b in pairs]
+        out = [compare(rows, a, b, args.metric, args.seed) for a, b in pairs]
     except StereoLocError as exc:
         print(f"{ap.prog}: error: {exc}", file=sys.stderr)
         return 2

@@ -46,6 +46,14 @@ def test_sides_pair_by_sequence_and_trial_across_groups():
     assert table.rows[1][-2:] == ["1", "1"]  # A against itself: no difference
 
 
+def test_only_the_trials_asked_for():
+    c = compare(_rows(), Side.parse("ab-*-wide:mpml"), Side.parse("t3-*:pf"), seeds=[1])
+    assert c.pairs == 2 and c.a_better == 2
+    assert c.mean_b == pytest.approx((0.11 + 0.21) / 2)  # the seed-1 runs of seq1, seq2
+    with pytest.raises(InvalidValueError, match="no ok runs"):
+        compare(_rows(), Side.parse("ab-*-wide:mpml"), Side.parse("t3-*:pf"), seeds=[7])
+
+
 def test_better_follows_the_metric_direction():
     """A recall is better when larger: the count flips, the p and the means do not."""
     rows = _rows()
@@ -83,6 +91,8 @@ def test_cli_prints_the_table(tmp_path, capsys):
     assert main([str(path), "ab-*-wide:mpml", "t3-*:pf"]) == 0
     out = capsys.readouterr().out
     assert "| ab-\\*-wide:mpml | t3-\\*:pf | 4 |" in out and "4 of 4" in out
+    assert main([str(path), "ab-*-wide:mpml", "t3-*:pf", "--seed", "0"]) == 0
+    assert "| ab-\\*-wide:mpml | t3-\\*:pf | 2 |" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main([str(path), "ab-*-wide:mpml"])
     assert main([str(path), "ab-*-wide:mpml", "t3-*:apf"]) == 2  # an error, not a traceback
