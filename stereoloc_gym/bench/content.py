@@ -168,14 +168,13 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
     d = dataclasses.asdict(scenario)
     d.pop("source_file", None)
     if sensors_only:
+        d.pop("tracker", None)
         # the prior map is built from the world at reset, with a generator of its own
         # (the survey's noise from world.seed), and is not recorded: every map kind of
         # one world replays one rendering. The default stands in for it, so the keys of
         # mesh-map scenarios are the ones they had
         d["map"] = dataclasses.asdict(type(scenario.map)())
     _drop_new_defaults(d)
-    if sensors_only:
-        d.pop("tracker", None)
     files = {k: path_digest(p) for k, p in scenario_files(scenario).items()}
     content = {"log_format": FORMAT_VERSION, "package": __version__, "scenario": d, "files": files}
     if scenario.route.seed:

@@ -306,14 +306,15 @@ class PointCaster:
         # lead the view along the travel since the last cull, as far as the batch stays
         # within view_radius_m / 1.5: the next batches leave it later (any reference
         # holding every pose is exact; this only makes culls rarer)
+        d, a = _spread(poses, ref)
         if self._last_centre is not None:
             step = centre - self._last_centre
             norm = float(np.linalg.norm(step))
-            lead = self.view_radius_m / 1.5 - _spread(poses, ref)[0]
+            lead = self.view_radius_m / 1.5 - d
             if norm > 1e-6 and lead > 0:
                 ref[:3, 3] = centre + step * (lead / norm)
+                d, a = _spread(poses, ref)  # the rotation is the same; d from the new centre
         self._last_centre = centre
-        d, a = _spread(poses, ref)
         rad = max(self.view_radius_m, 1.5 * d)
         ang = max(self.view_angle_rad, 1.5 * a)
         keep = view_cull(self._active, ref, self._normals, rad, ang, self.cull_radius_m + rad)

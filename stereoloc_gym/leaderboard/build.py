@@ -59,6 +59,7 @@ from stereoloc_gym.leaderboard.page import (
 from stereoloc_gym.leaderboard.paper_layout import layout_parts
 from stereoloc_gym.leaderboard.stats import (
     SELF_MAP_NOTE,
+    current_shipped_suites,
     group_cells,
     newest_content,
     retired_groups,
@@ -108,16 +109,7 @@ def suite_notes(rows: Sequence[dict]) -> str:
     (their ``base_id`` among the suite's cells); rows of a suite given as a path, or of
     another version of the suite, get none.
     """
-    from stereoloc_gym.bench.suites import load_suite, suite_names
-
-    shipped = set(suite_names())
-    parts = []
-    for name in sorted({str(r.get("suite")) for r in rows} & shipped):
-        suite = load_suite(name)
-        ids = {c.cell_id for c in suite.cells()}
-        if suite.notes and any(r.get("base_id") in ids for r in rows if r.get("suite") == name):
-            parts.append(suite.notes)
-    return "\n\n".join(parts)
+    return "\n\n".join(s.notes for _, s, _ in current_shipped_suites(rows) if s.notes)
 
 
 def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> Path:
@@ -134,7 +126,7 @@ def build_leaderboard(results_path: Path, out_dir: Path, plots: bool = True) -> 
 
     rows, steps = _load_inputs(results_path)
     retired = retired_groups(rows)
-    rows = without_retired(rows)
+    rows = without_retired(rows, retired)
     track_rows = [r for r in rows if not is_calibration(r)]
     calib_rows = [r for r in rows if is_calibration(r)]
     groups = group_cells(track_rows)

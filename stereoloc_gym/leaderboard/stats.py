@@ -185,25 +185,36 @@ def newest_content(rows: Sequence[dict], groups: Sequence[Group] | None = None) 
     return [r for r in rows if id(r) in keep]
 
 
+def current_shipped_suites(rows: Sequence[dict]) -> list[tuple[str, Any, set[str]]]:
+    """``(name, suite, cell ids)`` of the shipped suites (loaded by name) that some of
+    ``rows`` (by their ``suite`` field) are cells of as shipped now (their ``base_id``
+    among the suite's cells).
+
+    A suite of a user's own, or an older version of a shipped one, whose rows share a
+    shipped suite's name but none of its cells, is not among them.
+    """
+    from stereoloc_gym.bench.suites import load_suite, suite_names
+
+    out = []
+    for name in sorted({str(r.get("suite")) for r in rows} & set(suite_names())):
+        suite = load_suite(name)
+        ids = {c.cell_id for c in suite.cells()}
+        if any(r.get("base_id") in ids for r in rows if r.get("suite") == name):
+            out.append((name, suite, ids))
+    return out
+
+
 def retired_groups(rows: Sequence[dict]) -> dict[str, list[str]]:
     """Per shipped suite, the groups of ``rows`` that the suite as shipped now no longer
     has (sorted): a group renamed or removed from the suite file, whose rows the results
     file keeps. A group with a row that is a cell of the suite now is never retired.
 
-    Only rows of a suite shipped with the package count, and only when some of its rows
-    are cells of the suite as shipped now (their ``base_id`` among its cells), so a
-    suite of a user's own that shares a shipped suite's name keeps all its groups.
+    Only the suites of :func:`current_shipped_suites` count, so a suite of a user's own
+    that shares a shipped suite's name keeps all its groups.
     """
-    from stereoloc_gym.bench.suites import load_suite, suite_names
-
-    shipped = set(suite_names())
     out: dict[str, list[str]] = {}
-    for name in sorted({str(r.get("suite")) for r in rows} & shipped):
-        suite = load_suite(name)
+    for name, suite, ids in current_shipped_suites(rows):
         mine = [r for r in rows if r.get("suite") == name]
-        ids = {c.cell_id for c in suite.cells()}
-        if not any(r.get("base_id") in ids for r in mine):
-            continue
         names = {g.name for g in suite.groups}
         names |= {str(r.get("group")) for r in mine if r.get("base_id") in ids}
         gone = sorted({str(r.get("group")) for r in mine} - names)
@@ -212,9 +223,14 @@ def retired_groups(rows: Sequence[dict]) -> dict[str, list[str]]:
     return out
 
 
-def without_retired(rows: Sequence[dict]) -> list[dict]:
-    """``rows`` less those of :func:`retired_groups`, in order."""
-    gone = {(s, g) for s, gs in retired_groups(rows).items() for g in gs}
+def without_retired(
+    rows: Sequence[dict], retired: dict[str, list[str]] | None = None
+) -> list[dict]:
+    """``rows`` less those of the retired groups, in order (``retired``: what
+    :func:`retired_groups` gives for ``rows``, where the caller has it already)."""
+    if retired is None:
+        retired = retired_groups(rows)
+    gone = {(s, g) for s, gs in retired.items() for g in gs}
     if not gone:
         return list(rows)
     return [r for r in rows if (str(r.get("suite")), str(r.get("group"))) not in gone]
