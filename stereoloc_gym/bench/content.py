@@ -158,9 +158,10 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
 
     Args:
         scenario: a loaded :class:`~stereoloc_gym.config.schema.Scenario`.
-        sensors_only: leave out the ``tracker`` and ``map`` sections, which shape no
-            sensor data: the key of the replay cache, so the cells of a budget sweep,
-            or of one world with another prior map, share one rendering per seed.
+        sensors_only: leave out the ``tracker`` and ``map`` sections and the splat
+            size of the prior map's virtual depth (``cost.point_size_px``), which shape
+            no sensor data: the key of the replay cache, so the cells of a budget
+            sweep, or of one world with another prior map, share one rendering per seed.
     """
     from stereoloc_gym import __version__
     from stereoloc_gym.recordings.native import FORMAT_VERSION
@@ -174,6 +175,9 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
         # one world replays one rendering. The default stands in for it, so the keys of
         # mesh-map scenarios are the ones they had
         d["map"] = dataclasses.asdict(type(scenario.map)())
+        # likewise the splat size, which only draws that map (the default stands in:
+        # the keys of scenarios that keep it are the ones they had)
+        d["cost"]["point_size_px"] = type(scenario.cost)().point_size_px
     _drop_new_defaults(d)
     files = {k: path_digest(p) for k, p in scenario_files(scenario).items()}
     content = {"log_format": FORMAT_VERSION, "package": __version__, "scenario": d, "files": files}

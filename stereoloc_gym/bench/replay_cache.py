@@ -34,9 +34,10 @@ def scenario_hash(scenario: Any, *, sensors_only: bool = False) -> str:
 
     Args:
         scenario: a loaded :class:`~stereoloc_gym.config.schema.Scenario`.
-        sensors_only: leave out the ``tracker`` section, which shapes no sensor data:
-            the key of the replay cache, so the cells of a budget sweep share one
-            rendering per seed.
+        sensors_only: leave out what shapes no sensor data (the ``tracker`` and
+            ``map`` sections, ``cost.point_size_px``): the key of the replay cache, so
+            the cells of a budget sweep, or of one world with another prior map, share
+            one rendering per seed.
     """
     return _content_hash(scenario, sensors_only=sensors_only)
 

@@ -307,33 +307,41 @@ def test_paper_suite_shape():
         params = json.dumps(c.optimizer_params, sort_keys=True)
         stereo = c.overrides.get("stereo", {}).get("mode")
         mapk = c.overrides.get("map", {}).get("kind")
+        splat = c.overrides["cost"].get("point_size_px")
         return (c.dataset, c.optimizer, params, c.overrides["tracker"].get("budget"), stereo,
-                mapk)  # fmt: skip
+                mapk, splat)  # fmt: skip
 
     assert {variant(c) for c in ab} == {
-        ("D1", "pf", '{"motion_model": "random_walk"}', None, None, None),
-        ("D1", "apf", '{"motion_model": "random_walk"}', None, None, None),
-        ("D1", "mpml_paper", '{"prediction": "odometry"}', None, None, None),
-        ("D1", "mpml", wide, None, None, None),
-        ("D1", "mpml_paper", wide, None, None, None),
-        ("D1", "mpml", "{}", 1000, None, None),
-        ("D1", "mpml", "{}", None, "noise_model", None),
-        ("D1", "pf", "{}", None, "noise_model", None),
-        ("D1", "pf", "{}", None, None, "points"),
-        ("D1", "mpml", wide, None, None, "points"),
-        ("D2", "mpml", wide, None, None, None),
-        ("D3", "mpml", wide, None, None, None),
-        ("D3", "pf", "{}", None, None, None),
-        ("missing_gps", "mpml", wide, None, None, None),
+        ("D1", "pf", '{"motion_model": "random_walk"}', None, None, None, None),
+        ("D1", "apf", '{"motion_model": "random_walk"}', None, None, None, None),
+        ("D1", "mpml_paper", '{"prediction": "odometry"}', None, None, None, None),
+        ("D1", "mpml", wide, None, None, None, None),
+        ("D1", "mpml_paper", wide, None, None, None, None),
+        ("D1", "mpml", "{}", 1000, None, None, None),
+        ("D1", "mpml", "{}", None, "noise_model", None, None),
+        ("D1", "pf", "{}", None, "noise_model", None, None),
+        ("D1", "pf", "{}", None, None, "points", None),
+        ("D1", "mpml", wide, None, None, "points", None),
+        ("D1", "pf", "{}", None, None, "points", 1.0),
+        ("D1", "mpml", wide, None, None, "points", 1.0),
+        ("D2", "mpml", wide, None, None, None, None),
+        ("D3", "mpml", wide, None, None, None, None),
+        ("D3", "pf", "{}", None, None, None, None),
+        ("missing_gps", "mpml", wide, None, None, None, None),
     }
-    # the point-map cells: Table 3's D1 cells but for the prior map, so the same replays
+    # the point-map cells: Table 3's D1 cells but for the prior map and its splat size
+    # (3 px, the default, and 1 px), so the same replays
     t3_d1 = {(c.overrides["world"]["seed"], c.seed): c for c in cells
              if "table3" in c.tables and c.dataset == "D1"}  # fmt: skip
     pts = [c for c in ab if c.overrides.get("map", {}).get("kind") == "points"]
-    assert len(pts) == 4 * 3 * 2
+    assert len(pts) == 4 * 3 * 2 * 2
+    sizes = [c.overrides["cost"].get("point_size_px", 3.0) for c in pts]
+    assert (sizes.count(1.0), sizes.count(3.0)) == (24, 24)
     for c in pts:
         ref = t3_d1[(c.overrides["world"]["seed"], c.seed)].overrides
-        assert {k: v for k, v in c.overrides.items() if k != "map"} == ref
+        mine = {k: v for k, v in c.overrides.items() if k != "map"}
+        mine["cost"] = {k: v for k, v in mine["cost"].items() if k != "point_size_px"}
+        assert mine == ref
     exact = [c for c in ab if c.overrides.get("stereo", {}).get("mode") == "noise_model"]
     assert {(c.overrides["stereo"]["noise_px"], c.overrides["stereo"]["dropout"])
             for c in exact} == {(0.0, 0.0)}  # fmt: skip

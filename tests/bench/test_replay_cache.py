@@ -95,6 +95,11 @@ def test_a_prior_map_of_another_kind_replays_the_same_rendering(tmp_path):
     points = load_scenario("urban_grid", **{**OVERRIDES, "map__kind": "points"})
     assert scenario_hash(points) != scenario_hash(mesh)
     assert cached_episode_dir(tmp_path, points, 0) == cached_episode_dir(tmp_path, mesh, 0)
+    # nor is the splat size that draws it; a mesh scenario keeps its key
+    small = load_scenario("urban_grid", **{**OVERRIDES, "map__kind": "points",
+                                           "cost__point_size_px": 1.0})  # fmt: skip
+    assert scenario_hash(small) != scenario_hash(points)
+    assert cached_episode_dir(tmp_path, small, 0) == cached_episode_dir(tmp_path, mesh, 0)
     suite = tmp_path / "tiny.toml"
     suite.write_text(SUITE)
     run_suite(suite, tmp_path / "a", progress=False)  # renders with the mesh map

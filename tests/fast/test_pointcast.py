@@ -270,3 +270,37 @@ def test_cluster_culling_changes_no_cell(world):
             want = _every_point_splat(pmap.points_m, cam, fast, cells)
             assert (want > 0).mean() > 0.5
             assert np.array_equal(got[c], want), (k, c, int((got[c] != want).sum()))
+
+
+def test_wide_splats_pull_the_point_map_towards_the_camera():
+    """The nearest splat of a footprint wins, so the wider the splats the nearer the
+    virtual depth of receding surfaces: the urban_grid survey (20 points per m2) at the
+    true poses, against the mesh it was surveyed from (Embree), is 2-5 % nearer at the
+    default 3 px and within 1 % at 1 px (median over the covered cells)."""
+    units = {}
+    for kind in ("mesh", "points"):
+        env = gym.make("stereoloc_gym:StereoLoc-v0", scenario="urban_grid", episode_frames=30,
+                       map__kind=kind)  # fmt: skip
+        env.reset(seed=0)
+        units[kind] = env
+    try:
+        um, up = units["mesh"].unwrapped, units["points"].unwrapped
+        assert (um.source.map_model.kind, up.source.map_model.kind) == ("mesh", "points")
+        ren = up.map_renderer
+        grid = np.argwhere(np.ones((ren.small_rig.height, ren.small_rig.width), bool))
+        cells = grid[np.floor(np.arange(1024) * len(grid) / 1024).astype(int)]
+        cams = um.source.true_trajectory()[[0, 10, 20, 29]] @ um.rig.vehicle_T_camera
+        mesh_m = fast_backend_for(um.map_renderer, threads=1).depth_at_cells(cams, cells)
+        median = {}
+        for size in (1.0, 2.0, 3.0):
+            caster = PointCaster(ren.map, ren.small_rig, point_size_px=size,
+                                 cull_radius_m=ren.cull_radius_m, threads=1)  # fmt: skip
+            pts_m = caster.depth_at_cells(cams, cells)
+            both = (mesh_m > 0) & (pts_m > 0)
+            median[size] = float(np.median((pts_m[both] - mesh_m[both]) / mesh_m[both]))
+        assert -0.05 < median[3.0] < -0.02, median
+        assert median[3.0] < median[2.0] < median[1.0], median
+        assert abs(median[1.0]) < 0.01, median
+    finally:
+        for env in units.values():
+            env.close()
