@@ -444,7 +444,9 @@ class CostConfig:
             (:data:`stereoloc_gym.config.loading.KIND_DEFAULTS`).
         point_size_px: splat size of point maps in the virtual depth, cost-grid
             pixels (the nearest splat wins, so big splats pull the virtual depth of
-            receding surfaces such as the road towards the camera).
+            receding surfaces such as the road towards the camera: on urban_grid's
+            survey about 3.5 % at 3 px and 0.2 % at 1 px; keep it near the survey's
+            point spacing on the grid).
     """
 
     downsample: int = num(4, ge=1)
