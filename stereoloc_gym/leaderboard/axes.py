@@ -6,8 +6,10 @@ data set and method, the RMS of each error component over the tracked frames whi
 track holds (before the first frame beyond ``--lost-m``), and, for the runs that lose
 it, which component was the largest at that first frame. With ``--after-convergence``
 the track is held from each run's first tracked frame within ``--lost-m`` (for
-bootstraps farther off than that, as on D3). It needs the run's own ``trajectories/``
-and ``steps.jsonl`` (a results file alone does not hold them).
+bootstraps farther off than that, as on D3). With ``--per-run`` it prints instead one
+row per run: the frame it first got within ``--lost-m``, the frame it lost the track
+after that, and its capped mean error from convergence on. It needs the run's own
+``trajectories/`` and ``steps.jsonl`` (a results file alone does not hold them).
 """
 
 from __future__ import annotations
@@ -130,6 +132,50 @@ def axis_table(
     return Table(header, out, [""] * len(out), notes, left=(0, 1))
 
 
+def run_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: float = 1.0) -> Table:
+    """One row per ok run of ``run_dir`` in ``groups`` (fnmatch): when it converged and
+    lost the track (:func:`~stereoloc_gym.evaluation.axes.track_window` with
+    ``after_convergence``, ``lost_m`` metres) and its mean error over the tracked frames
+    from convergence to the end, each capped at the run's ``divergence_m`` (the
+    results' capped mean, from convergence on). Read from ``steps.jsonl``.
+
+    Raises:
+        MissingFileError: ``run_dir`` has no results or steps file.
+    """
+    run_dir = Path(run_dir)
+    rows = results_io.read_results(run_dir)
+    steps = results_io.read_steps(run_dir)
+    out, missing = [], 0
+    for r in ok_rows_in_groups(rows, groups):
+        recs = steps.get(str(r["cell_id"]))
+        if not recs:
+            missing += 1
+            continue
+        tracked = np.array([s.get("mode") == "track" for s in recs])
+        err = np.array([s["translation_m"] for s in recs], np.float64)
+        w = track_window(tracked, err, lost_m, after_convergence=True)
+        cap = float(r["summary"].get("divergence_m", math.inf))
+        after = np.zeros(len(err), bool) if w.start_frame is None else tracked.copy()
+        after[: w.start_frame or 0] = False
+        mean = float(np.mean(np.minimum(err[after], cap))) if after.any() else math.nan
+        out.append([str(r.get("dataset") or "—"), str(r.get("group")), method_label(r),
+                    str(r.get("seed")), "—" if w.start_frame is None else str(w.start_frame),
+                    "—" if w.lost_frame is None else str(w.lost_frame), str(int(w.holds.sum())),
+                    fmt(mean)])  # fmt: skip
+    out.sort(key=lambda row: (row[0], row[1], row[2], int(row[3])))
+    header = ["data set", "group", "method", "trial", "converged frame", "lost frame",
+              "frames held", "mean m from converged"]  # fmt: skip
+    notes = [
+        f"converged frame: the first tracked frame within {lost_m:g} m; lost frame: the "
+        f"first tracked frame beyond {lost_m:g} m after it; frames held: the tracked frames "
+        "between them; mean m from converged: the mean error of every tracked frame from "
+        "the converged frame to the end, each capped at the run's divergence radius."
+    ]
+    if missing:
+        notes.append(f"{missing} ok cells had no steps and are left out.")
+    return Table(header, out, [""] * len(out), notes, left=(0, 1, 2))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m stereoloc_gym.leaderboard.axes",
                                  description=__doc__.split("\n\n")[0])  # fmt: skip
@@ -142,9 +188,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--after-convergence", action="store_true",
                     help="hold the track from each run's first tracked frame within "
                     "--lost-m, not its first tracked frame (bootstraps farther off)")  # fmt: skip
+    ap.add_argument("--per-run", action="store_true",
+                    help="one row per run: its converged and lost frames and its mean "
+                    "error from convergence on (implies --after-convergence)")  # fmt: skip
     args = ap.parse_args(argv)
-    t = axis_table(args.run_dir, args.group or ["*"], args.lost_m,
-                   after_convergence=args.after_convergence)  # fmt: skip
+    if args.per_run:
+        t = run_table(args.run_dir, args.group or ["*"], args.lost_m)
+    else:
+        t = axis_table(args.run_dir, args.group or ["*"], args.lost_m,
+                       after_convergence=args.after_convergence)  # fmt: skip
     print(table_md(t), end="")
     return 0
 

@@ -11,7 +11,7 @@ import pytest
 from stereoloc_gym.bench.results import read_results, read_steps, read_tum, trajectory_files
 from stereoloc_gym.bench.runner import run_suite
 from stereoloc_gym.evaluation.axes import axis_errors
-from stereoloc_gym.leaderboard.axes import axis_table
+from stereoloc_gym.leaderboard.axes import axis_table, main, run_table
 from stereoloc_gym.leaderboard.lost_frames import ALONG_M, lost_frames, lost_table
 
 SUITE = """
@@ -71,6 +71,44 @@ def test_axis_table_is_the_trajectories_split_along_the_road(run):
     for r in c.rows:
         assert r[3:5] == ["1 of 1", "3"]
         assert r[:3] + r[5:] == got[r[1]]
+
+
+@pytest.mark.slow
+def test_per_run_table_is_each_runs_track_window(run, capsys):
+    """Per run: the first tracked frame within the radius, the first beyond it after
+    that, and the capped mean error from convergence on, from its steps."""
+    steps = read_steps(run)
+    rows = {(r["optimizer"], str(r["seed"])): r for r in read_results(run)}
+    t = run_table(run, ["g"], lost_m=1000.0)
+    assert t.header[4:] == ["converged frame", "lost frame", "frames held",
+                            "mean m from converged"]  # fmt: skip
+    assert sorted(r[2] for r in t.rows) == ["mpml", "pf"]
+    for row in t.rows:
+        r = rows[(row[2], row[3])]
+        recs = steps[r["cell_id"]]
+        err = np.array([s["translation_m"] for s in recs])
+        track = np.array([s["mode"] == "track" for s in recs])
+        cap = r["summary"]["divergence_m"]
+        assert row[4:7] == ["3", "—", "5"]  # tracked from frame 3, all within 1000 m
+        assert row[7] == f"{np.mean(np.minimum(err[track], cap)):.3f}"
+    # a radius the runs cross: converged at the first tracked frame within it, lost at
+    # the first one beyond it after that
+    lost_m = float(np.median([s["translation_m"] for v in steps.values() for s in v
+                              if s["mode"] == "track"]))  # fmt: skip
+    for row in run_table(run, ["g"], lost_m=lost_m).rows:
+        recs = steps[rows[(row[2], row[3])]["cell_id"]]
+        err = np.array([s["translation_m"] for s in recs])
+        track = np.array([s["mode"] == "track" for s in recs])
+        within = np.flatnonzero(track & (err <= lost_m))
+        if not within.size:
+            assert row[4:7] == ["—", "—", "0"]
+            continue
+        beyond = np.flatnonzero(track & (err > lost_m))
+        beyond = beyond[beyond > within[0]]
+        assert row[4] == str(within[0])
+        assert row[5] == (str(beyond[0]) if beyond.size else "—")
+    assert main([str(run), "--group", "g", "--per-run"]) == 0
+    assert "mean m from converged" in capsys.readouterr().out
 
 
 @pytest.mark.slow
