@@ -272,6 +272,7 @@ def test_cluster_culling_changes_no_cell(world):
             assert np.array_equal(got[c], want), (k, c, int((got[c] != want).sum()))
 
 
+@pytest.mark.slow  # two episodes and a survey of 3.5 million points
 def test_wide_splats_pull_the_point_map_towards_the_camera():
     """The nearest splat of a footprint wins, so the wider the splats the nearer the
     virtual depth of receding surfaces: the urban_grid survey (20 points per m2) at the
