@@ -20,8 +20,10 @@ city. Invalid pixels are handled explicitly:
 * virtual depth, mesh map: a pixel where the map has no surface is sky, i.e. at
   infinity: disparity 0, the physically right limit (never a NaN).
 * virtual depth, point map: a pixel without a splat is *unknown* (the survey has a
-  hole there), not sky: it scores ``tau / 2`` so that holes neither attract nor
-  repel the search.
+  hole there), not sky: it scores ``tau / 2``, halfway between a match and a miss.
+  That is not neutral where the residuals are smaller: near the truth the search
+  then prefers poses that see fewer holes (on the paper suite's D1 point map at 1-px
+  splats, about 0.25 deg nose up; see that suite's notes).
 * virtual depth beyond ``VIRTUAL_RANGE_FACTOR`` times the rig's ``max_depth_m``
   counts as sky: the map is used out to 1.1 x the stereo range, which both virtual
   depth backends (the pyrender reference and the ray caster) see identically.
