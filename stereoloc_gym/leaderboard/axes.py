@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from stereoloc_gym.bench import results as results_io
 from stereoloc_gym.evaluation.axes import AxisErrors, axis_errors, track_window
@@ -40,6 +41,13 @@ class _Acc:
     lost_frame: list[int] = field(default_factory=list)
     lost_yaw: list[float] = field(default_factory=list)
     start_frame: list[int] = field(default_factory=list)
+
+
+def steps_track(recs: Sequence[dict]) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """``(tracked, error_m)`` of one run's step records (``steps.jsonl``): ``(T,) bool``
+    the frames estimated from depth alone, ``(T,) float64`` the translation error, m."""
+    tracked = np.array([s.get("mode") == "track" for s in recs], bool)
+    return tracked, np.array([s["translation_m"] for s in recs], np.float64)
 
 
 def _cell_errors(run_dir: Path, cell_id: str) -> AxisErrors | None:
@@ -151,12 +159,11 @@ def run_table(run_dir: str | Path, groups: Sequence[str] = ("*",), lost_m: float
         if not recs:
             missing += 1
             continue
-        tracked = np.array([s.get("mode") == "track" for s in recs])
-        err = np.array([s["translation_m"] for s in recs], np.float64)
+        tracked, err = steps_track(recs)
         w = track_window(tracked, err, lost_m, after_convergence=True)
         cap = float(r["summary"].get("divergence_m", math.inf))
-        after = np.zeros(len(err), bool) if w.start_frame is None else tracked.copy()
-        after[: w.start_frame or 0] = False
+        start = len(err) if w.start_frame is None else w.start_frame
+        after = tracked & (np.arange(len(err)) >= start)
         mean = float(np.mean(np.minimum(err[after], cap))) if after.any() else math.nan
         out.append([str(r.get("dataset") or "—"), str(r.get("group")), method_label(r),
                     str(r.get("seed")), "—" if w.start_frame is None else str(w.start_frame),

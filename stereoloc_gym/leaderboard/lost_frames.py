@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from stereoloc_gym.bench import results as results_io
 from stereoloc_gym.bench.replay_cache import replay_env
 from stereoloc_gym.evaluation.axes import track_window
+from stereoloc_gym.leaderboard.axes import steps_track
 from stereoloc_gym.leaderboard.group_tables import table_md
 from stereoloc_gym.leaderboard.stats import method_label, ok_rows_in_groups
 from stereoloc_gym.leaderboard.tables import Table, fmt
@@ -107,9 +108,7 @@ def lost_frames(
     for r in ok_rows_in_groups(rows, groups):
         cid = str(r["cell_id"])
         recs = steps.get(cid) or []
-        w = track_window([s.get("mode") == "track" for s in recs],
-                         [s["translation_m"] for s in recs], lost_m,
-                         after_convergence=after_convergence)  # fmt: skip
+        w = track_window(*steps_track(recs), lost_m, after_convergence=after_convergence)
         if w.lost_frame is None:
             continue
         f = int(recs[w.lost_frame]["frame"])

@@ -30,12 +30,16 @@ def world():
     pts, _ = trimesh.sample.sample_surface(mesh, 400_000, seed=11)
     pmap = MapModel(kind="points", points_m=pts.astype(np.float32))
     ref = MapRenderer(pmap, u.rig, factor=u.scenario.cost.downsample)
-    small = ref.small_rig
-    grid = np.argwhere(np.ones((small.height, small.width), bool))
-    cells = grid[np.floor(np.arange(1024) * len(grid) / 1024).astype(int)]
+    cells = _stride_cells(ref.small_rig)
     yield u, pmap, ref, u.source.true_trajectory(), cells
     ref.close()
     env.close()
+
+
+def _stride_cells(small_rig, n=1024):
+    """``n`` cells of the grid at a fixed raster stride, as the cost samples them."""
+    grid = np.argwhere(np.ones((small_rig.height, small_rig.width), bool))
+    return grid[np.floor(np.arange(n) * len(grid) / n).astype(int)]
 
 
 def _candidates(T, n, seed, sigma_m=0.5):
@@ -288,8 +292,7 @@ def test_wide_splats_pull_the_point_map_towards_the_camera():
         um, up = units["mesh"].unwrapped, units["points"].unwrapped
         assert (um.source.map_model.kind, up.source.map_model.kind) == ("mesh", "points")
         ren = up.map_renderer
-        grid = np.argwhere(np.ones((ren.small_rig.height, ren.small_rig.width), bool))
-        cells = grid[np.floor(np.arange(1024) * len(grid) / 1024).astype(int)]
+        cells = _stride_cells(ren.small_rig)
         cams = um.source.true_trajectory()[[0, 10, 20, 29]] @ um.rig.vehicle_T_camera
         mesh_m = fast_backend_for(um.map_renderer, threads=1).depth_at_cells(cams, cells)
         median = {}
